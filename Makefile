@@ -1,0 +1,35 @@
+# The two commands a newcomer runs:  make demo   |   make test
+# Both create .venv/ (Python 3.11) with the pinned environment on first use and reuse it after.
+PYTHON ?= python3
+VENV   := .venv
+PY     := $(VENV)/bin/python
+STAMP  := $(VENV)/.installed
+
+.PHONY: demo test venv clean-venv free-body addon bench
+
+$(STAMP): requirements.lock pyproject.toml
+	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade "pip>=24" "setuptools>=77"
+	$(PY) -m pip install -q -r requirements.lock
+	$(PY) -m pip install -q --no-deps --no-build-isolation -e .
+	@touch $(STAMP)
+
+venv: $(STAMP)
+
+demo: $(STAMP)
+	$(PY) -m idol_core.cli demo -o out/demo
+
+test: $(STAMP)
+	$(PY) -m pytest tests
+	$(PY) -m pytest addon_tests
+
+# Rebuild the embedded free body from the anny package (needs anny==0.6.2, ~3 min, large cache).
+free-body: $(STAMP)
+	$(PY) -m pip install -q "anny==0.6.2"
+	ANNY_CACHE_DIR=$${ANNY_CACHE_DIR:-$(HOME)/.cache/anny} $(PY) scripts/build_free_body.py
+
+addon: $(STAMP)
+	$(PY) build_addon.py
+
+clean-venv:
+	rm -rf $(VENV)
