@@ -1,0 +1,27 @@
+"""Body models: the 55 SMPL-X joints, LBS with joint transforms, the user's SMPL-X files and
+the embedded free body, surface sampling and computed skinning weights."""
+from __future__ import annotations
+
+from pathlib import Path
+
+from .model import BodyModel, BodyModelData, BodyOutput, full_pose_from_groups
+
+BODY_KINDS = ("free", "smplx")
+
+
+def load_body(kind: str = "free", smplx_dir: str | Path | None = None, gender: str = "neutral") -> BodyModelData:
+    """The free embedded body ("free") or the user's SMPL-X files ("smplx", needs smplx_dir)."""
+    if kind == "free":
+        from .free_body import load_free_body
+
+        return load_free_body()
+    if kind == "smplx":
+        if not smplx_dir:
+            raise ValueError("--body smplx needs --smplx-dir pointing at the folder with SMPLX_NEUTRAL.npz")
+        from .smplx_file import load_smplx
+
+        return load_smplx(smplx_dir, gender)
+    raise ValueError(f"unknown body {kind!r}; choose one of {BODY_KINDS}")
+
+
+__all__ = ["BODY_KINDS", "BodyModel", "BodyModelData", "BodyOutput", "full_pose_from_groups", "load_body"]
