@@ -1,0 +1,23 @@
+"""IDOL Avatars: one photo -> an animatable 3D Gaussian avatar on an SMPL-X rig (Blender 4.2+ extension).
+
+Importing this package does nothing (no bpy, no torch), so `python -m idol_blender.runner`
+works in a plain Python too. Blender calls register()/unregister(); the classes live in
+`registration.py`. idol_core is found on the vendored path (the extension zip) or the
+repo checkout, set up by `paths.activate_idol_core()` before anything imports it.
+See README.md in this folder for the layout.
+"""
+
+
+def register() -> None:
+    from . import paths
+
+    paths.activate_idol_core()
+    from . import registration
+
+    registration.register()
+
+
+def unregister() -> None:
+    from . import registration
+
+    registration.unregister()

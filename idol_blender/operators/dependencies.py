@@ -1,0 +1,180 @@
+"""Operators of the preferences' dependency box: install (background pip), cancel, check, copy.
+
+The install never runs at register time and never by itself: only the button. It runs
+`python -m pip install --target <private site folder> -r requirements-blender.txt` as a
+subprocess, polled by a modal timer so the UI stays live; Esc or Cancel stops it. In
+background mode (no window) it blocks until pip is done.
+"""
+import os
+import shlex
+import subprocess
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import bpy
+
+from .. import deps
+from ..errors import IDOLError
+from ..preferences import addon_settings
+from .base import IDOLOperator
+
+POLL_SECONDS = 0.25
+
+
+@dataclass(frozen=True)
+class InstallSettings:
+    command: tuple[str, ...]
+    target: Path
+    requirements: Path
+    online_access: bool
+
+
+def install_settings(context) -> InstallSettings:
+    prefs = addon_settings(context)
+    target = deps.private_site_dir(create=False)
+    cmd = deps.pip_command(target, python=sys.executable,
+                           use_pytorch_cpu_index=prefs.use_pytorch_cpu_index,
+                           extra_args=prefs.pip_extra_args)
+    # bpy.app.online_access: Preferences > System > Network > Allow Online Access (4.2+).
+    return InstallSettings(tuple(cmd), target, deps.REQUIREMENTS_FILE,
+                           bool(getattr(bpy.app, "online_access", True)))
+
+
+def command_text(cmd) -> str:
+    """The argv list as one line for this platform's shell."""
+    return subprocess.list2cmdline(list(cmd)) if os.name == "nt" else shlex.join(cmd)
+
+
+def _redraw_all(context) -> None:
+    wm = context.window_manager
+    for window in wm.windows:
+        for area in window.screen.areas:
+            if area.type in {'PREFERENCES', 'VIEW_3D'}:
+                area.tag_redraw()
+
+
+class IDOL_OT_install_dependencies(IDOLOperator, bpy.types.Operator):
+    """Download and install torch and the other pinned Python packages into the add-on's
+    private folder (pip runs in the background; large download)"""
+    bl_idname = "idol.install_dependencies"
+    bl_label = "Install Dependencies"
+    bl_options = {'REGISTER', 'INTERNAL'}
+
+    @classmethod
+    def poll(cls, context) -> bool:
+        return deps.current_job() is None
+
+    def to_settings(self, context) -> InstallSettings:
+        return install_settings(context)
+
+    def run(self, context, settings: InstallSettings) -> set[str]:
+        if not settings.requirements.is_file():
+            raise IDOLError(f"Missing {settings.requirements.name}: the add-on is incomplete, reinstall it")
+        if deps.needs_network(settings.command) and not settings.online_access:
+            raise IDOLError("Online access is off (Preferences > System > Network): allow it, "
+                            "or add '--no-index --find-links <wheel folder>' to the pip arguments")
+        if not deps.pip_available(settings.command[0]):
+            raise IDOLError(f"pip is missing in Blender's Python; run '{settings.command[0]} -m ensurepip' "
+                            "once, or point 'External Python site-packages' at a ready folder")
+        settings.target.mkdir(parents=True, exist_ok=True)
+        self._job = deps.start_job(settings.command, expected=len(deps.read_requirements(settings.requirements)))
+        self._target = settings.target
+        print("IDOL: installing dependencies:", command_text(settings.command))
+
+        if context.window is None:  # background mode: nothing to poll from, just wait
+            return self._finish(context, self._job.wait())
+        wm = context.window_manager
+        self._timer = wm.event_timer_add(POLL_SECONDS, window=context.window)
+        wm.modal_handler_add(self)
+        return {'RUNNING_MODAL'}
+
+    def invoke(self, context, event) -> set[str]:
+        return self.execute(context)
+
+    def modal(self, context, event) -> set[str]:
+        def step() -> set[str]:
+            if event.type == 'ESC' and event.value == 'PRESS':
+                self._job.cancel()
+            elif event.type != 'TIMER':
+                return {'PASS_THROUGH'}
+            status = self._job.poll()
+            _redraw_all(context)
+            if status.running:
+                return {'RUNNING_MODAL'}
+            context.window_manager.event_timer_remove(self._timer)
+            return self._finish(context, status)
+        return self.guarded(context, step)
+
+    def cancel(self, context) -> None:  # Blender closing / operator cancelled by the window manager
+        deps.cancel_job()
+
+    def _finish(self, context, status: deps.JobStatus) -> set[str]:
+        if status.cancelled:
+            deps.finish_job("Install cancelled")
+            self.report({'WARNING'}, "Dependency install cancelled")
+            return {'CANCELLED'}
+        if status.returncode != 0:
+            for line in status.tail:
+                print("IDOL pip:", line, file=sys.stderr)
+            errors = [ln for ln in status.tail if ln.strip().startswith("ERROR")]
+            line = (errors or [ln for ln in status.tail if ln.strip()] or [f"exit code {status.returncode}"])[-1]
+            deps.finish_job(f"pip failed: {line.strip()}")
+            raise IDOLError(f"pip failed (exit {status.returncode}): {line.strip()} - full log in the system console")
+        deps.activate_private_site_dir(self._target)
+        report = deps.report(refresh=True)
+        if report.missing:
+            deps.finish_job("Installed, still missing: " + ", ".join(report.missing))
+            self.report({'WARNING'}, "pip finished but these still do not import: " + ", ".join(report.missing))
+        else:
+            deps.finish_job("Installed. Restart Blender if a module was imported before")
+            self.report({'INFO'}, "IDOL dependencies installed")
+        _redraw_all(context)
+        return {'FINISHED'}
+
+
+class IDOL_OT_cancel_dependency_install(IDOLOperator, bpy.types.Operator):
+    """Stop the running dependency install"""
+    bl_idname = "idol.cancel_dependency_install"
+    bl_label = "Cancel Install"
+    bl_options = {'REGISTER', 'INTERNAL'}
+
+    @classmethod
+    def poll(cls, context) -> bool:
+        return deps.current_job() is not None
+
+    def run(self, context, settings) -> set[str]:
+        job = deps.current_job()
+        if job is not None:
+            job.cancel()  # the install operator's next timer tick reports it
+        return {'FINISHED'}
+
+
+class IDOL_OT_check_dependencies(IDOLOperator, bpy.types.Operator):
+    """Look again for the required Python modules (after installing them yourself)"""
+    bl_idname = "idol.check_dependencies"
+    bl_label = "Check Again"
+    bl_options = {'REGISTER', 'INTERNAL'}
+
+    def run(self, context, settings) -> set[str]:
+        deps.set_external_site_dir(addon_settings(context).external_site_packages)
+        report = deps.report(refresh=True)
+        if report.missing:
+            self.report({'WARNING'}, "Missing: " + ", ".join(report.missing))
+        else:
+            self.report({'INFO'}, "All IDOL dependencies found")
+        return {'FINISHED'}
+
+
+class IDOL_OT_copy_pip_command(IDOLOperator, bpy.types.Operator):
+    """Copy the pip command to the clipboard, to run it yourself in a terminal"""
+    bl_idname = "idol.copy_pip_command"
+    bl_label = "Copy pip Command"
+    bl_options = {'REGISTER', 'INTERNAL'}
+
+    def run(self, context, settings) -> set[str]:
+        text = command_text(install_settings(context).command)
+        context.window_manager.clipboard = text
+        self.report({'INFO'}, "pip command copied to the clipboard")
+        return {'FINISHED'}
+

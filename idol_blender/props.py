@@ -1,0 +1,31 @@
+"""The add-on's one Scene property group: `scene.idol` (IDOL_SceneSettings).
+
+Per-scene inputs of the sidebar panel live here (saved with the .blend); per-user
+settings live in the preferences. Other features add their fields to this group rather
+than new loose Scene properties.
+"""
+import bpy
+from bpy.props import BoolProperty, PointerProperty, StringProperty
+
+
+def _poll_image(self, image) -> bool:
+    return image.type not in {'RENDER_RESULT', 'COMPOSITING'}
+
+
+class IDOL_SceneSettings(bpy.types.PropertyGroup):
+    image: PointerProperty(
+        name="Photo",
+        description="The photo of one person to reconstruct (full body, facing the camera)",
+        type=bpy.types.Image,
+        poll=_poll_image,
+    )
+    avatar_name: StringProperty(
+        name="Name",
+        description="Base name of the new objects: <name>_rig and <name>_splats",
+        default="avatar",
+    )
+    pose_to_photo: BoolProperty(
+        name="Pose to Photo",
+        description="Pose the new rig like the person in the photo (otherwise keep the rest T-pose)",
+        default=True,
+    )

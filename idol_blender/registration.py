@@ -1,0 +1,49 @@
+"""The add-on's one `classes` tuple and its symmetric register()/unregister().
+
+Add new bpy classes to `classes` (dependency order: property groups before what points
+at them); unregister() takes them back in reverse.
+"""
+import bpy
+
+from . import deps, paths
+from .operators.dependencies import (
+    IDOL_OT_cancel_dependency_install,
+    IDOL_OT_check_dependencies,
+    IDOL_OT_copy_pip_command,
+    IDOL_OT_install_dependencies,
+)
+from .preferences import IDOL_AddonPreferences, addon_preferences
+from .props import IDOL_SceneSettings
+from .ui.panels import IDOL_PT_main
+
+classes = (
+    IDOL_SceneSettings,
+    IDOL_AddonPreferences,
+    IDOL_OT_install_dependencies,
+    IDOL_OT_cancel_dependency_install,
+    IDOL_OT_check_dependencies,
+    IDOL_OT_copy_pip_command,
+    IDOL_PT_main,
+)
+
+
+def register() -> None:
+    for cls in classes:
+        bpy.utils.register_class(cls)
+    bpy.types.Scene.idol = bpy.props.PointerProperty(type=IDOL_SceneSettings)
+
+    # sys.path only; no pip, no network, no heavy imports (deps.report() uses find_spec).
+    deps.activate_private_site_dir(deps.private_site_dir(create=True))
+    prefs = addon_preferences()
+    if prefs is not None and prefs.external_site_packages:
+        deps.set_external_site_dir(bpy.path.abspath(prefs.external_site_packages))
+
+
+def unregister() -> None:
+    deps.cancel_job()
+    deps.set_external_site_dir(None)
+    del bpy.types.Scene.idol
+    for cls in reversed(classes):
+        bpy.utils.unregister_class(cls)
+    paths.remove_all()
+    deps.invalidate()

@@ -1,0 +1,56 @@
+"""Draws the dependency status (shared by the preferences and the sidebar panel)."""
+from .. import deps, paths
+from ..operators import dependencies as ops
+
+
+def draw_install_progress(layout) -> bool:
+    """Progress bar + Cancel while an install runs; returns True if one is running."""
+    job = deps.current_job()
+    if job is None:
+        return False
+    status = job.poll()
+    row = layout.row(align=True)
+    row.progress(factor=status.fraction, type='BAR', text=status.text)
+    row.operator(ops.IDOL_OT_cancel_dependency_install.bl_idname, text="", icon='CANCEL')
+    return True
+
+
+def draw_dependencies(layout, context, *, detailed: bool) -> deps.DependencyReport:
+    """Missing modules (and, if `detailed`, every module with its version and the buttons)."""
+    report = deps.report()
+    running = draw_install_progress(layout)
+
+    if not deps.python_matches_pins():
+        v = ".".join(map(str, deps.PINNED_PYTHON))
+        layout.label(text=f"This Blender's Python is not {v}: the pinned wheels may not install",
+                     icon='ERROR')
+
+    if detailed:
+        col = layout.column(align=True)
+        for m in report.modules:
+            text = f"{m.module} {m.version or ''}".strip() if m.found else f"{m.module}: missing"
+            col.label(text=text, icon='CHECKMARK' if m.found else 'ERROR')
+    elif report.missing:
+        layout.label(text="Missing Python modules:", icon='ERROR')
+        layout.label(text=", ".join(report.missing))
+    else:
+        layout.label(text="Python dependencies found", icon='CHECKMARK')
+
+    if deps.last_result and not running:
+        layout.label(text=deps.last_result, icon='INFO')
+
+    if detailed:
+        row = layout.row(align=True)
+        if report.missing and not running:
+            row.operator(ops.IDOL_OT_install_dependencies.bl_idname, icon='IMPORT')
+        row.operator(ops.IDOL_OT_check_dependencies.bl_idname, icon='FILE_REFRESH')
+        row.operator(ops.IDOL_OT_copy_pip_command.bl_idname, icon='COPYDOWN')
+        try:
+            target = deps.private_site_dir(create=False)
+            layout.label(text=f"Private folder: {target}")
+        except Exception:  # pragma: no cover - bpy paths unavailable
+            pass
+    elif report.missing:
+        layout.operator("preferences.addon_show", text="Install in Preferences",
+                        icon='PREFERENCES').module = paths.PACKAGE
+    return report
