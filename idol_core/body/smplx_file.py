@@ -6,6 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..errors import IdolError
 from ..io.safe_pickle import safe_load
 from . import joints as J
 from .model import BodyModelData
@@ -15,7 +16,7 @@ GENDERS = ("neutral", "male", "female")
 _REQUIRED = ("v_template", "f", "shapedirs", "J_regressor", "weights", "kintree_table")
 
 
-class SmplxFileError(ValueError):
+class SmplxFileError(IdolError, ValueError):
     pass
 
 

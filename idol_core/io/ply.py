@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..errors import IdolError
 from .atomic import atomic_path
 
 SH_C0 = 0.28209479177387814  # Y_0^0: colour = SH_C0 * f_dc + 0.5
@@ -48,7 +49,7 @@ def write_ply(path: str | Path, g: PlyGaussians) -> None:
             f.write(np.ascontiguousarray(data).tobytes())
 
 
-class PlyFormatError(ValueError):
+class PlyFormatError(IdolError, ValueError):
     pass
 
 

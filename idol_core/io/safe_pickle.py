@@ -9,6 +9,8 @@ import pickle
 from pathlib import Path
 from typing import Any
 
+from ..errors import IdolError
+
 _ALLOWED: set[tuple[str, str]] = {
     ("numpy", "ndarray"),
     ("numpy", "dtype"),
@@ -29,7 +31,7 @@ _ALLOWED: set[tuple[str, str]] = {
 }
 
 
-class UnsafePickleError(ValueError):
+class UnsafePickleError(IdolError, ValueError):
     pass
 
 
