@@ -46,7 +46,7 @@ def gather_info() -> dict[str, object]:
         blender = {
             "available": True,
             "version": bpy.app.version_string,
-            "binary": bpy.app.binary_path or "(bpy module)",
+            "binary": bpy.app.binary_path or "bpy module",
             "background": bool(bpy.app.background),
         }
 

@@ -82,7 +82,7 @@ class IDOL_OT_install_dependencies(IDOLOperator, bpy.types.Operator):
         self._target = settings.target
         print("IDOL: installing dependencies:", command_text(settings.command))
 
-        if context.window is None:  # background mode: nothing to poll from, just wait
+        if bpy.app.background or context.window is None:  # no event loop to poll from: wait
             return self._finish(context, self._job.wait())
         wm = context.window_manager
         self._timer = wm.event_timer_add(POLL_SECONDS, window=context.window)

@@ -1,0 +1,130 @@
+"""build_addon.py makes a deterministic extension zip that installs and enables in a
+headless Blender (own temporary user folders, in a subprocess)."""
+import json
+import subprocess
+import sys
+import zipfile
+
+import pytest
+
+import build_addon
+import idol_core
+from conftest import ROOT, blender_env, blender_ext_cli
+
+PKG = "bl_ext.user_default.idol_blender"
+
+
+@pytest.fixture(scope="module")
+def built_zip(tmp_path_factory):
+    return build_addon.build(tmp_path_factory.mktemp("dist"))
+
+
+def test_zip_name_and_layout(built_zip):
+    assert built_zip.name == f"idol_blender-{idol_core.__version__}.zip"
+    names = zipfile.ZipFile(built_zip).namelist()
+    assert "blender_manifest.toml" in names and "__init__.py" in names
+    assert "requirements-blender.txt" in names and "runner.py" in names
+    assert "vendor/idol_core/__init__.py" in names
+    addon_py = {p.relative_to(ROOT / "idol_blender").as_posix()
+                for p in (ROOT / "idol_blender").rglob("*.py") if "__pycache__" not in p.parts}
+    assert addon_py <= set(names)
+    core_py = {"vendor/idol_core/" + p.relative_to(ROOT / "idol_core").as_posix()
+               for p in (ROOT / "idol_core").rglob("*.py") if "__pycache__" not in p.parts}
+    assert core_py <= set(names)
+    for n in names:
+        assert "__pycache__" not in n and not n.endswith(".pyc")
+        assert "/tests/" not in "/" + n
+    assert names == sorted(names)
+    assert {i.date_time for i in zipfile.ZipFile(built_zip).infolist()} == {(1980, 1, 1, 0, 0, 0)}
+
+
+def test_build_is_deterministic(built_zip, tmp_path):
+    again = build_addon.build(tmp_path)
+    assert again.read_bytes() == built_zip.read_bytes()
+
+
+def test_build_refuses_a_version_mismatch(monkeypatch, tmp_path):
+    monkeypatch.setattr(build_addon, "core_version", lambda core=None: "9.9.9")
+    with pytest.raises(build_addon.BuildError, match="9.9.9"):
+        build_addon.build(tmp_path)
+
+
+def test_cli_builds_into_output_dir(tmp_path):
+    r = subprocess.run([sys.executable, str(ROOT / "build_addon.py"), "--output-dir", str(tmp_path)],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert (tmp_path / f"idol_blender-{idol_core.__version__}.zip").is_file()
+
+
+def test_zip_passes_blenders_validation(built_zip):
+    r = subprocess.run([sys.executable, blender_ext_cli(), "validate", str(built_zip)],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stdout + r.stderr
+
+
+INSTALL_SCRIPT = r'''
+import json, sys
+import bpy
+import addon_utils
+
+zip_path, pkg = sys.argv[-2], sys.argv[-1]
+out = {}
+out["install"] = sorted(bpy.ops.extensions.package_install_files(
+    filepath=zip_path, repo="user_default", enable_on_install=True))
+out["enabled"] = pkg in bpy.context.preferences.addons
+out["registered"] = [hasattr(bpy.types, n) for n in ("IDOL_PT_main", "IDOL_OT_install_dependencies")]
+out["registered"].append(bpy.types.Scene.bl_rna.properties["idol"].fixed_type.identifier)
+out["scene_idol"] = bpy.context.scene.idol.avatar_name
+prefs = bpy.context.preferences.addons[pkg].preferences
+out["prefs"] = [type(prefs).bl_idname, prefs.num_gaussians, prefs.device]
+out["heavy_imported"] = [m for m in ("torch", "mediapipe", "scipy") if m in sys.modules]
+deps = sys.modules[pkg + ".deps"]
+site = deps.private_site_dir()
+out["private_site"] = [str(site), site.is_dir(), str(site) in sys.path,
+                       bpy.utils.extension_path_user(pkg, path="site-packages")]
+out["deps_ok"] = deps.report().ok
+import idol_core
+out["idol_core"] = [idol_core.__version__, idol_core.__file__]
+out["addon_dir"] = sys.modules[pkg].__file__
+addon_utils.disable(pkg, default_set=True)
+out["after_disable"] = [hasattr(bpy.types.Scene, "idol"), hasattr(bpy.types, "IDOL_PT_main")]
+addon_utils.enable(pkg, default_set=True)
+out["reenabled"] = hasattr(bpy.types.Scene, "idol")
+out["uninstall"] = sorted(bpy.ops.extensions.package_uninstall(
+    repo_directory=bpy.utils.user_resource("EXTENSIONS", path="user_default"), pkg_id="idol_blender"))
+out["after_uninstall"] = [hasattr(bpy.types.Scene, "idol"), pkg in bpy.context.preferences.addons]
+print("RESULT " + json.dumps(out))
+'''
+
+
+def test_zip_installs_and_enables_in_headless_blender(built_zip, tmp_path):
+    user = tmp_path / "blender-user"
+    work = tmp_path / "cwd"  # not the repo: the extension must bring its own idol_core
+    work.mkdir()
+    script = work / "install_zip.py"
+    script.write_text(INSTALL_SCRIPT)
+    r = subprocess.run([sys.executable, str(script), str(built_zip), PKG], cwd=work,
+                       env=blender_env(user), capture_output=True, text=True, timeout=120)
+    lines = [ln for ln in r.stdout.splitlines() if ln.startswith("RESULT ")]
+    assert r.returncode == 0 and lines, r.stdout[-3000:] + r.stderr[-3000:]
+    out = json.loads(lines[-1][len("RESULT "):])
+
+    ext_dir = user / "extensions" / "user_default" / "idol_blender"
+    assert out["install"] == ["FINISHED"] and out["enabled"]
+    assert out["registered"] == [True, True, "IDOL_SceneSettings"]
+    assert out["scene_idol"] == "avatar"
+    assert out["prefs"] == [PKG, 50_000, "cpu"]
+    assert out["heavy_imported"] == []
+    assert out["addon_dir"] == str(ext_dir / "__init__.py")
+    # idol_core comes from the zip's vendored copy, not from the checkout
+    assert out["idol_core"] == [idol_core.__version__,
+                                str(ext_dir / "vendor" / "idol_core" / "__init__.py")]
+    site, is_dir, on_path, ext_user = out["private_site"]
+    assert site == ext_user == str(user / "extensions" / ".user" / "user_default" / "idol_blender"
+                                   / "site-packages")
+    assert is_dir and on_path
+    assert out["deps_ok"]  # this venv has them all
+    assert out["after_disable"] == [False, False]
+    assert out["reenabled"]
+    assert out["uninstall"] == ["FINISHED"] and out["after_uninstall"] == [False, False]
+    assert not ext_dir.exists()

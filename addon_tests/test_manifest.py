@@ -1,0 +1,81 @@
+"""The extension manifest and the add-on's source obey Blender's extension rules."""
+import ast
+import subprocess
+import sys
+import tomllib
+
+import idol_core
+from conftest import ROOT, blender_ext_cli
+
+ADDON_DIR = ROOT / "idol_blender"
+
+
+def manifest() -> dict:
+    with open(ADDON_DIR / "blender_manifest.toml", "rb") as f:
+        return tomllib.load(f)
+
+
+def test_manifest_fields_and_version_matches_idol_core():
+    m = manifest()
+    assert m["schema_version"] == "1.0.0"
+    assert m["id"] == "idol_blender"
+    assert m["version"] == idol_core.__version__ == "0.1.0"
+    assert m["name"] == "IDOL Avatars"
+    assert m["type"] == "add-on"
+    assert m["license"] == ["SPDX:GPL-3.0-or-later"]
+    assert m["blender_version_min"] == "4.2.0"
+    assert m["permissions"]["files"] == "Read photos, model files and write avatars"
+    assert m["tagline"] and m["maintainer"]
+
+
+def test_manifest_passes_blenders_validation():
+    r = subprocess.run([sys.executable, blender_ext_cli(), "validate", str(ADDON_DIR)],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stdout + r.stderr
+
+
+def _py_files():
+    return sorted(p for p in ADDON_DIR.rglob("*.py") if "vendor" not in p.parts)
+
+
+def test_only_relative_imports_of_the_addon_and_no_heavy_module_level_imports():
+    heavy = {"torch", "mediapipe", "scipy", "OpenImageIO", "trimesh", "safetensors", "idol_core"}
+    for path in _py_files():
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+        for node in ast.walk(tree):
+            if isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                assert node.module.split(".")[0] != "idol_blender" or path.name == "runner.py", \
+                    f"{path}: absolute import of {node.module}"
+        for node in tree.body:  # module level only
+            names = []
+            if isinstance(node, ast.Import):
+                names = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                names = [node.module]
+            for n in names:
+                assert n.split(".")[0] not in heavy, f"{path}: module-level import of {n}"
+
+
+def test_no_pip_or_network_in_register_and_nothing_heavy_imported(tmp_path):
+    """Enable the add-on with subprocess/socket use forbidden; torch & co stay unimported."""
+    from conftest import blender_env
+
+    code = f"""
+import socket, subprocess, sys
+import bpy
+import addon_utils
+def forbidden(*a, **k):
+    raise AssertionError("register() must not start processes or open sockets")
+subprocess.Popen = forbidden
+socket.socket = forbidden
+def fail(ex): raise ex
+assert addon_utils.enable("idol_blender", default_set=True, handle_error=fail) is not None
+heavy = [m for m in ("torch", "mediapipe", "scipy", "OpenImageIO", "trimesh", "safetensors")
+         if m in sys.modules]
+assert not heavy, heavy
+addon_utils.disable("idol_blender", default_set=True, handle_error=fail)
+print("OK")
+"""
+    r = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=blender_env(tmp_path),
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0 and "OK" in r.stdout, r.stdout[-2000:] + r.stderr[-2000:]

@@ -1,0 +1,149 @@
+"""The operator base (props -> frozen dataclass, one-line errors) and the install operator
+(driven with a stand-in for pip: pip never runs in tests)."""
+import dataclasses
+import sys
+
+import bpy
+import pytest
+
+from idol_blender import deps
+from idol_blender.errors import IDOLError, one_line
+from idol_blender.operators.base import IDOLOperator
+from test_deps import FAKE_PIP
+
+
+@dataclasses.dataclass(frozen=True)
+class ProbeSettings:
+    photo: str
+    count: int
+    offset: tuple
+    mode: str
+
+
+seen: list = []
+
+
+class IDOL_OT_test_probe(IDOLOperator, bpy.types.Operator):
+    bl_idname = "idol.test_probe"
+    bl_label = "Probe"
+    settings_type = ProbeSettings
+
+    photo: bpy.props.StringProperty(subtype='FILE_PATH', default="/tmp/photo.png")
+    count: bpy.props.IntProperty(default=3)
+    offset: bpy.props.FloatVectorProperty(size=3, default=(1.0, 2.0, 3.0))
+    mode: bpy.props.EnumProperty(items=[('OK', "ok", ""), ('EXPECTED', "expected", ""),
+                                        ('CORE', "core", ""), ('BUG', "bug", "")])
+
+    def run(self, context, settings):
+        seen.append(settings)
+        if settings.mode == 'EXPECTED':
+            raise IDOLError("The photo has no person in it.\nsecond line never shown")
+        if settings.mode == 'CORE':
+            from idol_core.errors import DetectionError
+            raise DetectionError("no usable person")
+        if settings.mode == 'BUG':
+            {}["missing key"]
+        return {'FINISHED'}
+
+
+@pytest.fixture
+def probe(factory_scene):
+    bpy.utils.register_class(IDOL_OT_test_probe)
+    seen.clear()
+    yield
+    bpy.utils.unregister_class(IDOL_OT_test_probe)
+
+
+def test_to_settings_makes_a_frozen_plain_dataclass(probe):
+    assert bpy.ops.idol.test_probe(count=7) == {'FINISHED'}
+    s = seen[-1]
+    assert s == ProbeSettings("/tmp/photo.png", 7, (1.0, 2.0, 3.0), "OK")
+    assert type(s.offset) is tuple
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        s.count = 1
+
+
+def test_expected_error_is_one_line_report_and_cancel(probe):
+    with pytest.raises(RuntimeError) as info:
+        bpy.ops.idol.test_probe(mode='EXPECTED')
+    assert str(info.value).strip() == "Error: The photo has no person in it."
+
+
+def test_idol_core_errors_are_expected_too(probe):
+    with pytest.raises(RuntimeError) as info:
+        bpy.ops.idol.test_probe(mode='CORE')
+    assert str(info.value).strip() == "Error: no usable person"
+
+
+def test_unexpected_error_is_one_line_not_a_traceback(probe, caplog):
+    with pytest.raises(RuntimeError) as info:
+        bpy.ops.idol.test_probe(mode='BUG')
+    msg = str(info.value).strip()
+    assert msg.startswith("Error: Unexpected error (KeyError)") and "\n" not in msg
+    assert "Traceback" not in msg
+    assert any(r.exc_info for r in caplog.records), "the traceback goes to the log"
+
+
+def test_one_line():
+    assert one_line(ValueError("a\n b")) == "a"
+    assert one_line(ValueError("")) == "ValueError"
+    assert len(one_line(ValueError("x" * 1000))) == 240
+
+
+# --------------------------------------------------------------------------- install
+
+class RecordingJob(deps.PipJob):
+    """Runs the stand-in script instead of the command it is given; remembers that command."""
+    commands: list = []
+    mode = "ok"
+
+    def __init__(self, cmd, *, expected, **kw):
+        RecordingJob.commands.append(list(cmd))
+        super().__init__([sys.executable, "-c", FAKE_PIP, self.mode], expected=expected, **kw)
+
+
+@pytest.fixture
+def recording_job(monkeypatch):
+    RecordingJob.commands = []
+    RecordingJob.mode = "ok"
+    monkeypatch.setattr(deps, "PipJob", RecordingJob)
+    yield RecordingJob
+    deps.cancel_job()
+    deps.last_result = ""
+
+
+def test_install_refuses_when_online_access_is_off(addon, recording_job):
+    assert bpy.app.online_access is False  # the bpy module's default, and this test's premise
+    with pytest.raises(RuntimeError, match="Online access is off"):
+        bpy.ops.idol.install_dependencies()
+    assert recording_job.commands == []
+
+
+def test_install_runs_pip_command_into_private_folder(addon, prefs, recording_job):
+    prefs.pip_extra_args = "--no-index --find-links /wheels"   # offline: allowed without online access
+    assert bpy.ops.idol.install_dependencies() == {'FINISHED'}  # background mode: waits for the job
+    (cmd,) = recording_job.commands
+    target = deps.private_site_dir()
+    assert cmd[:4] == [sys.executable, "-m", "pip", "install"]
+    assert cmd[cmd.index("--target") + 1] == str(target)
+    assert cmd[cmd.index("-r") + 1] == str(deps.REQUIREMENTS_FILE)
+    assert cmd[-3:] == ["--no-index", "--find-links", "/wheels"]
+    assert str(target) in sys.path and target.is_dir()
+    assert deps.last_result.startswith("Installed")
+    assert deps.current_job() is None
+
+
+def test_install_failure_is_one_line(addon, prefs, recording_job):
+    prefs.pip_extra_args = "--no-index"
+    recording_job.mode = "fail"
+    with pytest.raises(RuntimeError) as info:
+        bpy.ops.idol.install_dependencies()
+    msg = str(info.value).strip()
+    assert msg.startswith("Error: pip failed (exit 1): ERROR: No matching distribution") and "\n" not in msg
+    assert deps.last_result.startswith("pip failed")
+
+
+def test_check_and_copy_operators(addon):
+    assert bpy.ops.idol.check_dependencies() == {'FINISHED'}
+    assert bpy.ops.idol.copy_pip_command() == {'FINISHED'}
+    assert bpy.ops.idol.cancel_dependency_install.poll() is False  # nothing running

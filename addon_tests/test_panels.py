@@ -1,0 +1,45 @@
+"""The sidebar panel's drawing, headless (a recording layout stands in for UILayout)."""
+import bpy
+
+from conftest import FakeLayout
+from idol_blender import deps
+from idol_blender.ui import panels
+
+
+def test_with_dependencies_the_panel_shows_photo_picker_and_options(addon):
+    layout = FakeLayout()
+    panels.draw_main(layout, bpy.context)
+    assert [a[1] for a, _ in layout.calls("template_ID")] == ["image"]
+    assert {a[1] for a, _ in layout.calls("prop")} >= {"avatar_name", "pose_to_photo"}
+    assert "Python dependencies found" in layout.texts()
+    assert layout.calls("template_icon") == [], "no thumbnail without a photo"
+
+
+def test_thumbnail_appears_once_a_photo_is_picked(addon):
+    image = bpy.data.images.new("photo", 64, 96)
+    bpy.context.scene.idol.image = image
+    layout = FakeLayout()
+    panels.draw_main(layout, bpy.context)
+    assert len(layout.calls("template_icon")) == 1
+    assert "64 x 96 px" in layout.texts()
+
+
+def test_missing_dependencies_replace_the_ui_with_what_to_do(addon, monkeypatch):
+    missing = deps.detect((("torch", "torch"), ("idol_no_such_module", "nope")))
+    monkeypatch.setattr(deps, "report", lambda refresh=False: missing)
+    layout = FakeLayout()
+    panels.draw_main(layout, bpy.context)
+    assert "idol_no_such_module" in layout.texts()
+    assert [a[0] for a, _ in layout.calls("operator")] == ["preferences.addon_show"]
+    assert layout.calls("template_ID") == []
+
+
+def test_install_progress_is_drawn_while_a_job_runs(addon, monkeypatch):
+    status = deps.JobStatus(True, None, False, 0.4, "Collecting torch==2.13.0", ())
+    job = type("Job", (), {"poll": lambda self: status})()
+    monkeypatch.setattr(deps, "current_job", lambda: job)
+    layout = FakeLayout()
+    panels.draw_main(layout, bpy.context)
+    (args, kw), = layout.calls("progress")
+    assert kw["factor"] == 0.4 and kw["text"] == "Collecting torch==2.13.0"
+    assert "idol.cancel_dependency_install" in [a[0] for a, _ in layout.calls("operator")]
