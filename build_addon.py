@@ -9,6 +9,7 @@ Zip layout (what Blender's "Install from Disk" expects: the manifest at the top)
 
     blender_manifest.toml, __init__.py, ...   the idol_blender/ folder's files
     vendor/idol_core/...                      idol_core, found via idol_blender/paths.py
+    LICENSE                                   the repo's licence file, if there is one
 
 No __pycache__, *.pyc or tests. The zip is deterministic: sorted entries, fixed
 timestamps (SOURCE_DATE_EPOCH if set, else 1980-01-01), fixed permissions.
@@ -153,6 +154,9 @@ def zip_entries() -> list[tuple[str, Path]]:
     for p in CORE.rglob("*"):
         if _included(p, CORE):
             entries["vendor/idol_core/" + p.relative_to(CORE).as_posix()] = p
+    for name in ("LICENSE", "LICENSE.txt", "COPYING"):  # the GPL text, once the repo has it
+        if (ROOT / name).is_file():
+            entries[name] = ROOT / name
     return sorted(entries.items())
 
 

@@ -87,7 +87,8 @@ import idol_core
 out["idol_core"] = [idol_core.__version__, idol_core.__file__]
 out["addon_dir"] = sys.modules[pkg].__file__
 addon_utils.disable(pkg, default_set=True)
-out["after_disable"] = [hasattr(bpy.types.Scene, "idol"), hasattr(bpy.types, "IDOL_PT_main")]
+out["after_disable"] = [hasattr(bpy.types.Scene, "idol"), hasattr(bpy.types, "IDOL_PT_main"),
+                        "idol_core" in sys.modules]
 addon_utils.enable(pkg, default_set=True)
 out["reenabled"] = hasattr(bpy.types.Scene, "idol")
 out["uninstall"] = sorted(bpy.ops.extensions.package_uninstall(
@@ -124,7 +125,7 @@ def test_zip_installs_and_enables_in_headless_blender(built_zip, tmp_path):
                                    / "site-packages")
     assert is_dir and on_path
     assert out["deps_ok"]  # this venv has them all
-    assert out["after_disable"] == [False, False]
+    assert out["after_disable"] == [False, False, False]  # vendored idol_core forgotten too
     assert out["reenabled"]
     assert out["uninstall"] == ["FINISHED"] and out["after_uninstall"] == [False, False]
     assert not ext_dir.exists()

@@ -38,11 +38,14 @@ def test_info_in_process(capsys):
 
 
 def test_info_as_module(tmp_path):
+    # a private folder the installed extension would have filled
+    site = tmp_path / "extensions" / ".user" / "user_default" / "idol_blender" / "site-packages"
+    site.mkdir(parents=True)
     r = _run(["-m", "idol_blender.runner", "info", "--json"], tmp_path)
     assert r.returncode == 0, r.stderr
     info = json.loads(r.stdout)
     assert info["blender"]["available"] and info["dependencies"]["torch"]["found"]
-    assert info["private_site_packages"].startswith(str(tmp_path))
+    assert info["private_site_packages"] == [str(site)]
 
 
 def test_info_as_blender_python_script(tmp_path):

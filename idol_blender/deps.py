@@ -151,6 +151,24 @@ def private_site_dir(package: str = paths.PACKAGE, *, create: bool = False) -> P
 _external: str | None = None
 
 
+def existing_private_site_dirs() -> list[Path]:
+    """Private folders that exist for this Blender version: every extension repository's
+    `.user/<repo>/idol_blender/site-packages` and the plain-module fallback.
+
+    The headless runner (with --factory-startup the add-on is not enabled) uses them so
+    it sees the packages the add-on installed."""
+    import bpy
+
+    found = []
+    ext_root = bpy.utils.user_resource("EXTENSIONS")
+    if ext_root:
+        found += sorted(Path(ext_root, ".user").glob("*/idol_blender/site-packages"))
+    fallback = Path(bpy.utils.user_resource("SCRIPTS"), FALLBACK_SITE_SUBDIR)
+    if fallback.is_dir():
+        found.append(fallback)
+    return [p for p in found if p.is_dir()]
+
+
 def activate_private_site_dir(private: Path) -> None:
     """The private folder goes FIRST on sys.path: the pinned packages win over anything else."""
     paths.add(private, front=True)
@@ -345,8 +363,8 @@ def start_job(cmd: Sequence[str], *, expected: int) -> PipJob:
 
 
 def current_job() -> PipJob | None:
-    """The running install, if any."""
-    return _job if _job is not None and _job.poll().running else None
+    """The install in progress: running, or finished but not yet reported by its operator."""
+    return _job
 
 
 def finish_job(message: str) -> None:

@@ -77,3 +77,13 @@ def activate_idol_core() -> Path | None:
     if root is not None:
         add(root, front=True)
     return root
+
+
+def forget_vendored_modules() -> None:
+    """Drop the vendored idol_core modules from sys.modules (unregister), so an upgraded
+    extension imports its own copy instead of the previous version's."""
+    vendor = str(VENDOR_DIR)
+    for name, mod in list(sys.modules.items()):
+        if name == "idol_core" or name.startswith("idol_core."):
+            if str(getattr(mod, "__file__", "") or "").startswith(vendor):
+                del sys.modules[name]

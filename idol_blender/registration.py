@@ -46,4 +46,5 @@ def unregister() -> None:
     for cls in reversed(classes):
         bpy.utils.unregister_class(cls)
     paths.remove_all()
+    paths.forget_vendored_modules()
     deps.invalidate()

@@ -58,9 +58,10 @@ def gather_info() -> dict[str, object]:
     except ImportError as ex:
         core = {"version": None, "error": str(ex)}
 
-    private = None
-    if blender["available"]:
-        private = str(deps.private_site_dir(create=False))
+    # What the add-on installed for this Blender version (it is not enabled here).
+    private = deps.existing_private_site_dirs() if blender["available"] else []
+    for folder in reversed(private):
+        deps.activate_private_site_dir(folder)
 
     return {
         "blender": blender,
@@ -68,7 +69,7 @@ def gather_info() -> dict[str, object]:
         "idol_core": core,
         "idol_blender": {"version": _manifest_version(), "package": paths.PACKAGE},
         "dependencies": deps.detect().as_dict(),
-        "private_site_packages": private,
+        "private_site_packages": [str(p) for p in private],
     }
 
 
@@ -96,8 +97,8 @@ def format_info(info: dict) -> str:
     for name, d in deps_.items():
         state = (d["version"] or "found") if d["found"] else "MISSING"
         lines.append(f"  {name:<12} {state}")
-    if info["private_site_packages"]:
-        lines.append(f"Private site-packages: {info['private_site_packages']}")
+    for folder in info["private_site_packages"]:
+        lines.append(f"Private site-packages: {folder}")
     return "\n".join(lines)
 
 

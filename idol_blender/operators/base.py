@@ -24,8 +24,8 @@ an `idol_core.errors.IdolError` (or a type listed in `expected_errors`) becomes 
 and {'CANCELLED'}; any other exception is a bug: its traceback goes to the console/log,
 the user sees one line. Never a traceback dump in a report.
 
-This module must not use `from __future__ import annotations`-style string annotations for
-bpy properties in subclasses (Blender reads the annotation objects themselves).
+Modules that declare bpy properties avoid `from __future__ import annotations` (Blender 5.0
+evaluates string annotations; keep the property annotations plain objects to be safe on 4.2).
 """
 from __future__ import annotations
 

@@ -107,6 +107,8 @@ class IDOL_OT_install_dependencies(IDOLOperator, bpy.types.Operator):
         return self.guarded(context, step)
 
     def cancel(self, context) -> None:  # Blender closing / operator cancelled by the window manager
+        if getattr(self, "_timer", None) is not None:
+            context.window_manager.event_timer_remove(self._timer)
         deps.cancel_job()
 
     def _finish(self, context, status: deps.JobStatus) -> set[str]:

@@ -45,11 +45,7 @@ def draw_dependencies(layout, context, *, detailed: bool) -> deps.DependencyRepo
             row.operator(ops.IDOL_OT_install_dependencies.bl_idname, icon='IMPORT')
         row.operator(ops.IDOL_OT_check_dependencies.bl_idname, icon='FILE_REFRESH')
         row.operator(ops.IDOL_OT_copy_pip_command.bl_idname, icon='COPYDOWN')
-        try:
-            target = deps.private_site_dir(create=False)
-            layout.label(text=f"Private folder: {target}")
-        except Exception:  # pragma: no cover - bpy paths unavailable
-            pass
+        layout.label(text=f"Private folder: {deps.private_site_dir(create=False)}")
     elif report.missing:
         layout.operator("preferences.addon_show", text="Install in Preferences",
                         icon='PREFERENCES').module = paths.PACKAGE
