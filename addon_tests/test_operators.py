@@ -147,3 +147,55 @@ def test_check_and_copy_operators(addon):
     assert bpy.ops.idol.check_dependencies() == {'FINISHED'}
     assert bpy.ops.idol.copy_pip_command() == {'FINISHED'}
     assert bpy.ops.idol.cancel_dependency_install.poll() is False  # nothing running
+
+
+class ModalHarness:
+    """Stands in for the operator instance so its modal() can be stepped without an event
+    loop (the bpy module is always in background mode)."""
+    expected_errors = ()
+    guarded = IDOLOperator.guarded
+
+    def __init__(self, job, context):
+        from idol_blender.operators.dependencies import IDOL_OT_install_dependencies as op
+        self._op = op
+        self._job = job
+        self._target = deps.private_site_dir(create=True)
+        self._timer = context.window_manager.event_timer_add(10.0, window=context.window)
+        self.reports = []
+
+    def report(self, kind, message):
+        self.reports.append((set(kind), message))
+
+    def _finish(self, context, status):
+        return self._op._finish(self, context, status)
+
+    def step(self, context, event_type, value="NOTHING"):
+        event = type("Event", (), {"type": event_type, "value": value})()
+        return self._op.modal(self, context, event)
+
+
+def _wait_until(predicate, timeout=10.0):
+    import time
+    deadline = time.monotonic() + timeout
+    while not predicate() and time.monotonic() < deadline:
+        time.sleep(0.02)
+
+
+def test_modal_polls_until_done(addon):
+    job = deps.start_job([sys.executable, "-c", FAKE_PIP, "ok"], expected=2)
+    harness = ModalHarness(job, bpy.context)
+    assert harness.step(bpy.context, 'MOUSEMOVE') == {'PASS_THROUGH'}
+    _wait_until(lambda: not job.poll().running)
+    assert harness.step(bpy.context, 'TIMER') == {'FINISHED'}
+    assert harness.reports == [({'INFO'}, "IDOL dependencies installed")]
+    assert deps.current_job() is None
+
+
+def test_modal_escape_cancels(addon):
+    job = deps.start_job([sys.executable, "-c", FAKE_PIP, "hang"], expected=2)
+    harness = ModalHarness(job, bpy.context)
+    assert harness.step(bpy.context, 'TIMER') == {'RUNNING_MODAL'}
+    assert bpy.ops.idol.install_dependencies.poll() is False, "one install at a time"
+    assert harness.step(bpy.context, 'ESC', 'PRESS') == {'CANCELLED'}
+    assert harness.reports == [({'WARNING'}, "Dependency install cancelled")]
+    assert deps.current_job() is None and not job.poll().running
