@@ -9,13 +9,13 @@ returned un-premultiplied (straight alpha).
 from __future__ import annotations
 
 import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import ImageError
+from .atomic import atomic_path
 
 DEFAULT_MAX_MEGAPIXELS: float = 50.0  # refuse larger inputs unless the caller raises the limit
 MAX_MEGAPIXELS_ENV = "IDOL_MAX_IMAGE_MEGAPIXELS"
@@ -198,10 +198,8 @@ def write_image(path: str | os.PathLike, rgb: np.ndarray, alpha: np.ndarray | No
             spec.attribute("oiio:UnassociatedAlpha", 1)  # our colours are straight, store them as they are
     if ext in (".jpg", ".jpeg", ".webp"):
         spec.attribute("Compression", f"jpeg:{int(quality)}" if ext != ".webp" else f"webp:{int(quality)}")
-    p.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{p.stem}.", suffix=ext, dir=str(p.parent))
-    os.close(fd)
-    try:
+    with atomic_path(p, suffix=ext) as tmp_path:
+        tmp = str(tmp_path)
         out = oiio.ImageOutput.create(tmp)
         if out is None:
             raise ImageError(f"cannot write {ext or 'extension-less'} images ({oiio.geterror().strip()})")
@@ -211,8 +209,5 @@ def write_image(path: str | os.PathLike, rgb: np.ndarray, alpha: np.ndarray | No
         out.close()
         if not ok:
             raise ImageError(f"writing {p.name} failed: {err.strip()}")
-        os.replace(tmp, p)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+        os.chmod(tmp, 0o644)  # mkstemp makes 0600 files; images are for sharing
     return p

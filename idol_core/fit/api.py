@@ -1,0 +1,265 @@
+"""`fit_image`: photo -> SMPL-X parameters + camera + IDOL's 640x896 reference crop, and the
+IDOL per-image JSON (`save_fit_json` / `load_fit_json`, validated).
+
+JSON (IDOL's keys plus ours): root_pose [3], body_pose [63], jaw_pose, leye_pose, reye_pose
+[3], lhand_pose, rhand_pose [45] (absolute axis-angle: the hand mean is NOT added on top),
+expr [10], trans [3], betas [S], camera {R [3x3], t [3], focal [fx, fy], princpt [cx, cy]}
+(OpenCV, world-to-camera, SMPL-X world, photo pixels), crop_camera (the same camera for the
+640x896 crop), body_model {name, num_betas}, image_size [W, H], upper_body_only, warnings.
+"""
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from ..body import joints as J
+from ..body.model import BodyModel, BodyModelData, full_pose_from_groups
+from ..errors import FitFileError, ImageError
+from ..io.atomic import write_text_atomic
+from ..io.images import LoadedImage, as_rgb, read_image
+from . import render
+from .detect import Detection, detect_person
+from .framing import Framing, crop_intrinsics, frame_person
+from .landmarks import MP_POSE_NAMES, POSE_TARGETS, vertex_landmarks
+from .smplify import CAM_R, FitBody, FitConfig, Observation, fit_smplify
+
+FORMAT = "idol-fit"
+VERSION = 1
+NUM_EXPR = 10
+_POSE_SIZES = {k: J.POSE_GROUP[g].size for k, g in J.IDOL_JSON_POSE_KEYS.items()}
+
+
+@dataclass
+class FitResult:
+    params: dict[str, np.ndarray]  # IDOL keys: root_pose [3], body_pose [63], ..., expr [10], trans [3], betas [S]
+    camera: dict[str, np.ndarray]  # R [3, 3], t [3], focal [2], princpt [2] (photo pixels)
+    body_model: dict  # {"name", "num_betas"}
+    image_size: tuple[int, int]  # (W, H)
+    mask: np.ndarray  # [H, W] person mask in [0, 1]
+    keypoints: np.ndarray  # [33, 3] detected pose keypoints (x, y, conf), photo pixels
+    hands: dict[str, np.ndarray | None]  # detected hand keypoints [21, 3] per side
+    crop: Framing | None  # IDOL's 640x896 reference image + photo->crop affine
+    upper_body_only: bool = False
+    warnings: list[str] = field(default_factory=list)
+    timings: dict[str, float] = field(default_factory=dict)
+    metrics: dict[str, float] = field(default_factory=dict)  # reprojection px, mask IoU
+
+    @property
+    def intrinsics(self) -> np.ndarray:
+        """[3, 3] K for the photo."""
+        return render.intrinsics(tuple(self.camera["focal"]), tuple(self.camera["princpt"]))
+
+    @property
+    def world_to_camera(self) -> np.ndarray:
+        m = np.eye(4)
+        m[:3, :3], m[:3, 3] = self.camera["R"], self.camera["t"]
+        return m
+
+    def full_pose(self) -> torch.Tensor:
+        """[1, J, 3] axis-angle full pose for BodyModel (add_hands_mean=False)."""
+        return full_pose_from_params(self.params)
+
+
+def full_pose_from_params(params: dict) -> torch.Tensor:
+    groups = {g: torch.as_tensor(np.asarray(params[k], np.float32)) for k, g in J.IDOL_JSON_POSE_KEYS.items() if k in params}
+    return full_pose_from_groups(1, torch.float32, **groups)
+
+
+def body_vertices(body: BodyModelData | BodyModel, params: dict) -> tuple[np.ndarray, np.ndarray]:
+    """Posed vertices [V, 3] and joints [J, 3] (world) for fit parameters."""
+    model = body if isinstance(body, BodyModel) else BodyModel(body)
+    with torch.no_grad():
+        out = model(betas=torch.as_tensor(np.asarray(params["betas"], np.float32))[None],
+                    full_pose=full_pose_from_params(params),
+                    transl=torch.as_tensor(np.asarray(params["trans"], np.float32))[None])
+    return out.vertices[0].numpy().astype(np.float64), out.joints[0].numpy().astype(np.float64)
+
+
+def model_keypoints(body: BodyModelData, verts: np.ndarray, joints: np.ndarray) -> np.ndarray:
+    """[33, 3] world positions of the mediapipe pose landmarks on the posed body."""
+    vl = vertex_landmarks(body)
+    out = []
+    for n in MP_POSE_NAMES:
+        t = POSE_TARGETS[n]
+        out.append(verts[vl[t.name]] if t.kind == "vertex" else joints[J.JOINT_INDEX[t.name]])
+    return np.array(out)
+
+
+def _to_image(image) -> tuple[np.ndarray, np.ndarray | None, str]:
+    if isinstance(image, LoadedImage):
+        return image.rgb, image.alpha, Path(image.path).name or "image"
+    if isinstance(image, (str, Path)):
+        im = read_image(image)
+        return im.rgb, im.alpha, Path(image).name
+    a = np.asarray(image)
+    if a.ndim == 3 and a.shape[2] == 4:
+        return as_rgb(a[..., :3]), as_rgb(a[..., 3:])[..., 0], "image"
+    if a.ndim not in (2, 3):
+        raise ImageError(f"expected an image path or an [H, W, 3] array, got shape {a.shape}")
+    return as_rgb(a), None, "image"
+
+
+def fit_image(image, body: BodyModelData, config: FitConfig | None = None, *, focal_px: float | None = None,
+              detection: Detection | None = None, make_crop: bool = True, evaluate: bool = True,
+              fit_body: FitBody | None = None) -> FitResult:
+    """Fit the body to one photo (path, LoadedImage or [H, W, 3] array in [0, 1]).
+    focal_px fixes the focal length (pixels); detection skips mediapipe (e.g. synthetic inputs)."""
+    timings: dict[str, float] = {}
+    t0 = time.perf_counter()
+    rgb, alpha, name = _to_image(image)
+    h, w = rgb.shape[:2]
+    timings["read"] = time.perf_counter() - t0
+    t = time.perf_counter()
+    det = detection or detect_person(rgb, alpha, name=name)
+    timings["detect"] = time.perf_counter() - t
+    cfg = config or FitConfig()
+    obs = Observation(keypoints=det.keypoints, mask=det.mask, image_size=(w, h), hands=det.hands,
+                      world=det.world, upper_body_only=det.upper_body_only)
+    fb = fit_body if fit_body is not None and fit_body.data is body else FitBody(body, cfg.num_betas, cfg.sil_points, cfg.seed)
+    out = fit_smplify(fb, obs, cfg, focal_px)
+    timings["fit"] = out.timings["total"]
+    pose = out.full_pose
+    params: dict[str, np.ndarray] = {}
+    for key, group in J.IDOL_JSON_POSE_KEYS.items():
+        g = J.POSE_GROUP[group]
+        params[key] = pose[list(g.joints)].reshape(-1).copy()
+    params["expr"] = np.zeros(NUM_EXPR)
+    params["trans"] = out.trans
+    params["betas"] = out.betas
+    camera = {"R": CAM_R.copy(), "t": np.zeros(3), "focal": np.array([out.focal, out.focal]),
+              "princpt": np.array(out.princpt)}
+    res = FitResult(params=params, camera=camera, body_model={"name": body.name, "num_betas": int(len(out.betas))},
+                    image_size=(w, h), mask=det.mask, keypoints=det.keypoints, hands=det.hands, crop=None,
+                    upper_body_only=det.upper_body_only, warnings=list(det.warnings), timings=timings)
+    if make_crop:
+        t = time.perf_counter()
+        res.crop = frame_person(rgb, det.mask)
+        timings["crop"] = time.perf_counter() - t
+    if evaluate:
+        t = time.perf_counter()
+        res.metrics = evaluate_fit(res, body)
+        timings["evaluate"] = time.perf_counter() - t
+    timings["total"] = time.perf_counter() - t0
+    return res
+
+
+def evaluate_fit(res: FitResult, body: BodyModelData) -> dict[str, float]:
+    """Keypoint reprojection error (px, confidence > 0.5, visible targets) and the IoU of the
+    rendered fitted body against the mask (inside the photo)."""
+    verts, joints = body_vertices(body, res.params)
+    k = res.intrinsics
+    cam = verts @ res.camera["R"].T + res.camera["t"]
+    w, h = res.image_size
+    sil = render.rasterize_silhouette(render.project(cam, k), body.faces, w, h, cam[:, 2])
+    kp3 = model_keypoints(body, verts, joints) @ res.camera["R"].T + res.camera["t"]
+    uv = render.project(kp3, k)
+    ok = res.keypoints[:, 2] > 0.5
+    err = np.linalg.norm(uv - res.keypoints[:, :2], axis=1)
+    return {"reproj_px": float(err[ok].mean()) if ok.any() else float("nan"),
+            "reproj_px_median": float(np.median(err[ok])) if ok.any() else float("nan"),
+            "mask_iou": render.iou(sil, res.mask > 0.5)}
+
+
+def preview_image(res: FitResult, body: BodyModelData, photo: np.ndarray, max_side: int = 720) -> np.ndarray:
+    """The fitted body shaded over the photo, detected (red) and fitted (green) keypoints."""
+    verts, joints = body_vertices(body, res.params)
+    cam = verts @ res.camera["R"].T + res.camera["t"]
+    kp3 = model_keypoints(body, verts, joints) @ res.camera["R"].T + res.camera["t"]
+    fitted = render.project(kp3, res.intrinsics)[res.keypoints[:, 2] > 0.5]
+    return render.render_overlay(photo, cam, body.faces, res.intrinsics, res.keypoints, fitted, max_side=max_side)
+
+
+def _camera_json(r: np.ndarray, t: np.ndarray, k: np.ndarray) -> dict:
+    return {"R": np.asarray(r).tolist(), "t": np.asarray(t).tolist(), "focal": [float(k[0, 0]), float(k[1, 1])],
+            "princpt": [float(k[0, 2]), float(k[1, 2])]}
+
+
+def fit_to_json(res: FitResult) -> dict:
+    d = {"format": FORMAT, "version": VERSION}
+    d.update({k: np.asarray(v, np.float64).tolist() for k, v in res.params.items()})
+    d["camera"] = _camera_json(res.camera["R"], res.camera["t"], res.intrinsics)
+    if res.crop is not None:
+        d["crop_camera"] = _camera_json(res.camera["R"], res.camera["t"], crop_intrinsics(res.intrinsics, res.crop.affine))
+        d["crop"] = {"size": [640, 896], "affine": np.asarray(res.crop.affine).tolist()}
+    d["body_model"] = dict(res.body_model)
+    d["image_size"] = list(res.image_size)
+    d["upper_body_only"] = bool(res.upper_body_only)
+    d["warnings"] = list(res.warnings)
+    d["metrics"] = {k: float(v) for k, v in res.metrics.items()}
+    return d
+
+
+def save_fit_json(res: FitResult | dict, path: str | Path) -> Path:
+    d = fit_to_json(res) if isinstance(res, FitResult) else res
+    validate_fit_json(d)
+    write_text_atomic(path, json.dumps(d, indent=1) + "\n")
+    return Path(path)
+
+
+def validate_fit_json(d: dict, name: str = "fit") -> dict:
+    """Check keys, sizes and the camera; raises FitFileError (one line)."""
+    if not isinstance(d, dict):
+        raise FitFileError(f"{name}: expected a JSON object")
+
+    def vec(key, n=None, src=d):
+        if key not in src:
+            raise FitFileError(f"{name}: missing '{key}'")
+        try:
+            a = np.asarray(src[key], dtype=np.float64)
+        except (TypeError, ValueError):
+            raise FitFileError(f"{name}: '{key}' is not numeric") from None
+        if not np.isfinite(a).all():
+            raise FitFileError(f"{name}: '{key}' has non-finite values")
+        if n is not None and a.size != n:
+            raise FitFileError(f"{name}: '{key}' has {a.size} values, expected {n}")
+        return a
+
+    for key, n in _POSE_SIZES.items():
+        vec(key, n)
+    vec("trans", 3)
+    betas = vec("betas")
+    vec("expr")
+    cam = d.get("camera")
+    if not isinstance(cam, dict):
+        raise FitFileError(f"{name}: missing 'camera'")
+    r = vec("R", 9, cam).reshape(3, 3)
+    if not np.allclose(r @ r.T, np.eye(3), atol=1e-4) or np.linalg.det(r) < 0:
+        raise FitFileError(f"{name}: camera R is not a rotation")
+    vec("t", 3, cam)
+    f = vec("focal", None, cam)
+    if f.size not in (1, 2) or (f <= 0).any():
+        raise FitFileError(f"{name}: camera focal must be 1 or 2 positive numbers")
+    vec("princpt", 2, cam)
+    bm = d.get("body_model")
+    if bm is not None and (not isinstance(bm, dict) or "name" not in bm):
+        raise FitFileError(f"{name}: body_model must be an object with a name")
+    if bm is not None and int(bm.get("num_betas", betas.size)) != betas.size:
+        raise FitFileError(f"{name}: body_model.num_betas does not match betas")
+    return d
+
+
+def load_fit_json(path: str | Path) -> dict:
+    """The validated JSON as a dict with numpy arrays for the parameters and the camera."""
+    p = Path(path)
+    try:
+        d = json.loads(p.read_text())
+    except FileNotFoundError:
+        raise FitFileError(f"fit file not found: {p}") from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise FitFileError(f"{p.name} is not valid JSON ({e})") from None
+    validate_fit_json(d, p.name)
+    out = dict(d)
+    for k in (*_POSE_SIZES, "trans", "betas", "expr"):
+        out[k] = np.asarray(d[k], np.float64).reshape(-1)
+    for ck in ("camera", "crop_camera"):
+        if ck in d:
+            c = d[ck]
+            f = np.asarray(c["focal"], np.float64).reshape(-1)
+            out[ck] = {"R": np.asarray(c["R"], np.float64).reshape(3, 3), "t": np.asarray(c["t"], np.float64),
+                       "focal": np.repeat(f, 2) if f.size == 1 else f, "princpt": np.asarray(c["princpt"], np.float64)}
+    return out

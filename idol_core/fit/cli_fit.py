@@ -1,0 +1,91 @@
+"""`idol fit IMAGE -o OUT.json [--body free|smplx --smplx-dir DIR] [--preview PNG] [--crop PNG]`.
+
+The lead's idol_core/cli.py wires `add_parser` / `run`; `python -m idol_core.fit.cli_fit`
+runs the same command standalone.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from ..errors import IdolError
+
+
+def add_parser(subparsers) -> argparse.ArgumentParser:
+    p = subparsers.add_parser("fit", help="estimate SMPL-X shape, pose and camera from one photo (offline, CPU)",
+                              description="Estimate body shape, pose and camera from one photo; writes IDOL's "
+                                          "per-image JSON and, on request, a preview and the 640x896 reference crop.")
+    _arguments(p)
+    p.set_defaults(func=run)
+    return p
+
+
+def _arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("image", help="photo (any format OpenImageIO reads: jpg, png, exr, tif, webp...)")
+    p.add_argument("-o", "--output", required=True, help="output JSON (IDOL per-image parameters + camera)")
+    p.add_argument("--body", choices=("free", "smplx"), default="free", help="body model (default: the free body)")
+    p.add_argument("--smplx-dir", help="folder with SMPLX_NEUTRAL.npz (for --body smplx)")
+    p.add_argument("--gender", default="neutral", choices=("neutral", "male", "female"), help="SMPL-X file to use")
+    p.add_argument("--preview", help="PNG: the fitted body over the photo")
+    p.add_argument("--crop", help="PNG: IDOL's matted 640x896 reference image for the network")
+    p.add_argument("--focal-mm", type=float, help="fix the full-frame-equivalent focal length (mm); default: estimated")
+    p.add_argument("--quiet", action="store_true", help="print nothing but errors")
+
+
+def _load_body(args):
+    from ..body import load_body
+
+    try:
+        return load_body(args.body, args.smplx_dir, args.gender)
+    except IdolError:
+        raise
+    except (ValueError, FileNotFoundError, OSError) as e:
+        raise IdolError(str(e)) from None
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run `idol fit`; returns the exit status (2 with `error: <msg>` on a user-facing problem)."""
+    try:
+        return _run(args)
+    except IdolError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return e.exit_code
+
+
+def _run(args: argparse.Namespace) -> int:
+    from ..io.images import read_image, write_image
+    from .api import fit_image, preview_image, save_fit_json
+    from .smplify import FitConfig
+
+    for opt in ("output", "preview", "crop"):
+        val = getattr(args, opt)
+        if val and Path(val).exists() and Path(val).is_dir():
+            raise IdolError(f"--{opt} {val} is a folder; give a file name")
+    image = read_image(args.image)
+    body = _load_body(args)
+    cfg = FitConfig(focal_mm=args.focal_mm)
+    res = fit_image(image, body, cfg, make_crop=True, evaluate=True)
+    save_fit_json(res, args.output)
+    if args.crop:
+        write_image(args.crop, res.crop.image)
+    if args.preview:
+        write_image(args.preview, preview_image(res, body, image.rgb))
+    if not args.quiet:
+        m = res.metrics
+        print(f"fit {Path(args.image).name}: {body.name} body, focal {res.camera['focal'][0]:.0f} px, "
+              f"reprojection {m.get('reproj_px', float('nan')):.1f} px, mask IoU {m.get('mask_iou', float('nan')):.2f}, "
+              f"{res.timings.get('total', 0.0):.1f} s -> {args.output}")
+        for w in res.warnings:
+            print(f"warning: {w}")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="idol fit", description=__doc__.splitlines()[0])
+    _arguments(parser)
+    return run(parser.parse_args(argv))
+
+
+if __name__ == "__main__":
+    sys.exit(main())

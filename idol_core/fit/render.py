@@ -1,0 +1,142 @@
+"""Small renderers for fitting: perspective projection, exact mesh silhouettes (numpy/cv2),
+a differentiable soft silhouette (torch point splatting) and the preview overlay.
+
+Cameras are OpenCV (docs/CONVENTIONS.md): camera-frame points [N, 3] with +z forward,
+K = [[fx, 0, cx], [0, fy, cy], [0, 0, 1]]; pixel (0, 0) covers [0, 1]^2.
+"""
+from __future__ import annotations
+
+import numpy as np
+import torch
+from torch import Tensor
+from torch.nn import functional as F
+
+SUBPIXEL_BITS = 4  # cv2 fixed-point precision for polygon filling
+
+
+def intrinsics(focal: float | tuple[float, float], princpt: tuple[float, float]) -> np.ndarray:
+    fx, fy = (focal, focal) if np.isscalar(focal) else focal
+    return np.array([[fx, 0.0, princpt[0]], [0.0, fy, princpt[1]], [0.0, 0.0, 1.0]])
+
+
+def project(points_cam: np.ndarray, k: np.ndarray) -> np.ndarray:
+    """[..., 3] camera-frame points -> [..., 2] pixels (our convention)."""
+    p = np.asarray(points_cam, dtype=np.float64)
+    z = np.maximum(p[..., 2:3], 1e-6)
+    return (p[..., :2] / z) * np.array([k[0, 0], k[1, 1]]) + np.array([k[0, 2], k[1, 2]])
+
+
+def project_t(points_cam: Tensor, fx: Tensor, fy: Tensor, cx: float, cy: float) -> Tensor:
+    """Torch projection: [..., N, 3] -> [..., N, 2]."""
+    z = points_cam[..., 2:3].clamp_min(1e-3)
+    xy = points_cam[..., :2] / z
+    return torch.stack([xy[..., 0] * fx + cx, xy[..., 1] * fy + cy], -1)
+
+
+def rasterize_silhouette(uv: np.ndarray, faces: np.ndarray, width: int, height: int,
+                         depth: np.ndarray | None = None) -> np.ndarray:
+    """Exact silhouette: union of projected triangles. uv [V, 2] pixels, faces [F, 3];
+    faces with a vertex behind the camera (depth <= 0) are skipped. -> bool [H, W]."""
+    import cv2
+
+    img = np.zeros((height, width), np.uint8)
+    tri = np.asarray(uv, dtype=np.float64)[faces]  # [F, 3, 2]
+    keep = np.isfinite(tri).all((1, 2))
+    if depth is not None:
+        keep &= (np.asarray(depth)[faces] > 1e-6).all(1)
+    lo, hi = tri.min(1), tri.max(1)
+    keep &= (hi[:, 0] >= 0) & (hi[:, 1] >= 0) & (lo[:, 0] <= width) & (lo[:, 1] <= height)
+    # our pixel centres are at +0.5; cv2's at integers
+    pts = np.round((tri[keep] - 0.5) * (1 << SUBPIXEL_BITS)).astype(np.int64)
+    pts = np.clip(pts, -(1 << 28), 1 << 28).astype(np.int32)
+    for p in pts:
+        cv2.fillConvexPoly(img, p, 1, lineType=cv2.LINE_8, shift=SUBPIXEL_BITS)
+    return img.astype(bool)
+
+
+def iou(a: np.ndarray, b: np.ndarray) -> float:
+    a, b = np.asarray(a, bool), np.asarray(b, bool)
+    union = np.logical_or(a, b).sum()
+    return float(np.logical_and(a, b).sum() / union) if union else 1.0
+
+
+def gaussian_kernel1d(sigma: float) -> Tensor:
+    r = max(1, int(np.ceil(2.5 * sigma)))
+    x = torch.arange(-r, r + 1, dtype=torch.float32)
+    k = torch.exp(-0.5 * (x / sigma) ** 2)
+    return k / k.sum()
+
+
+def splat_density(points: Tensor, height: int, width: int, kernel: Tensor) -> Tensor:
+    """Differentiable point density: points [N, 2] in grid pixels (our convention) are
+    bilinearly scattered onto an [H, W] grid and blurred with the separable `kernel`. -> [H, W]."""
+    x = points[:, 0] - 0.5
+    y = points[:, 1] - 0.5
+    x0 = torch.floor(x).detach()
+    y0 = torch.floor(y).detach()
+    fx, fy = x - x0, y - y0
+    grid = points.new_zeros(height * width)
+    for dx, dy, w in ((0, 0, (1 - fx) * (1 - fy)), (1, 0, fx * (1 - fy)), (0, 1, (1 - fx) * fy), (1, 1, fx * fy)):
+        xi, yi = (x0 + dx).long(), (y0 + dy).long()
+        ok = (xi >= 0) & (xi < width) & (yi >= 0) & (yi < height)
+        grid = grid.index_add(0, (yi * width + xi)[ok], w[ok])
+    g = grid.reshape(1, 1, height, width)
+    r = kernel.numel() // 2
+    g = F.conv2d(F.pad(g, (r, r, 0, 0)), kernel.reshape(1, 1, 1, -1).to(g))
+    g = F.conv2d(F.pad(g, (0, 0, r, r)), kernel.reshape(1, 1, -1, 1).to(g))
+    return g[0, 0]
+
+
+def soft_silhouette(points: Tensor, height: int, width: int, kernel: Tensor, tau: float) -> Tensor:
+    """[N, 2] grid-pixel points -> soft coverage [H, W] in [0, 1): 1 - exp(-density / tau)."""
+    return 1.0 - torch.exp(-splat_density(points, height, width, kernel) / tau)
+
+
+def _lambert(verts_cam: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    tri = verts_cam[faces]
+    n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
+    light = np.array([0.3, -0.4, -1.0])
+    light /= np.linalg.norm(light)
+    return np.abs(n @ light)  # two-sided
+
+
+def render_overlay(photo: np.ndarray, verts_cam: np.ndarray, faces: np.ndarray, k: np.ndarray,
+                   detected: np.ndarray | None = None, fitted: np.ndarray | None = None,
+                   max_side: int = 720, opacity: float = 0.6, colour=(0.55, 0.75, 1.0)) -> np.ndarray:
+    """Preview: the fitted body, shaded (painter's algorithm), over photo [H, W, 3]; detected
+    keypoints [K, 3] (x, y, conf) as red dots, the fitted body's keypoints [K, 2] as green dots.
+    Returns float32 RGB [h, w, 3], downscaled so its long side is <= max_side."""
+    import cv2
+
+    h, w = photo.shape[:2]
+    s = min(1.0, max_side / max(h, w))
+    out_w, out_h = max(1, round(w * s)), max(1, round(h * s))
+    img = cv2.resize(np.asarray(photo, np.float32), (out_w, out_h), interpolation=cv2.INTER_AREA)
+    ks = k.copy()
+    ks[:2] *= np.array([[out_w / w], [out_h / h]])
+    uv = project(verts_cam, ks)
+    front = (verts_cam[faces, 2] > 1e-3).all(1)
+    fcs = faces[front]
+    order = np.argsort(-verts_cam[fcs].mean(1)[:, 2])  # far to near
+    shade = 0.35 + 0.65 * _lambert(verts_cam, fcs)
+    layer = img.copy()
+    cover = np.zeros((out_h, out_w), np.uint8)
+    tri = np.round((uv[fcs] - 0.5) * (1 << SUBPIXEL_BITS)).clip(-(1 << 28), 1 << 28).astype(np.int32)
+    col = np.asarray(colour, np.float32)
+    for i in order:
+        c = tuple(float(v) for v in col * shade[i])
+        cv2.fillConvexPoly(layer, tri[i], c, lineType=cv2.LINE_AA, shift=SUBPIXEL_BITS)
+        cv2.fillConvexPoly(cover, tri[i], 1, shift=SUBPIXEL_BITS)
+    a = opacity * cover[..., None].astype(np.float32)
+    img = img * (1 - a) + layer * a
+    r = max(2, round(max(out_w, out_h) / 220))
+    if detected is not None:
+        for x, y, c in np.asarray(detected):
+            if c > 0.3:
+                cv2.circle(img, (int(x * out_w / w), int(y * out_h / h)), r + 1, (1.0, 0.15, 0.1), -1, cv2.LINE_AA)
+    if fitted is not None:
+        for x, y in np.asarray(fitted)[:, :2]:
+            if np.isfinite(x) and np.isfinite(y):
+                cv2.circle(img, (int(x * out_w / w), int(y * out_h / h)), max(1, r - 1), (0.1, 0.95, 0.2), -1, cv2.LINE_AA)
+    return np.clip(img, 0.0, 1.0).astype(np.float32)

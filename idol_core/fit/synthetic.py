@@ -1,0 +1,96 @@
+"""Synthetic fitting inputs with known answers: a body in a random A-pose-like pose and shape,
+seen by a known camera; the "detection" is the exact silhouette plus projected landmarks
+(with pixel noise). Used by tests/test_fit.py and benchmarks/fit_bench.py."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..body import joints as J
+from ..body.model import BodyModelData
+from . import render
+from .api import body_vertices, model_keypoints
+from .detect import Detection
+from .landmarks import MP_HAND_NAMES, hand_targets, vertex_landmarks
+from .smplify import CAM_R, focal_from_mm
+
+
+@dataclass
+class SyntheticCase:
+    params: dict[str, np.ndarray]  # IDOL keys (ground truth)
+    detection: Detection  # exact mask + noisy projected keypoints
+    image: np.ndarray  # [H, W, 3] shaded render on grey
+    k: np.ndarray  # [3, 3] true intrinsics
+    joints: np.ndarray  # [J, 3] true posed joints, world
+    mask: np.ndarray  # [H, W] bool true silhouette
+
+
+def random_params(body: BodyModelData, rng: np.random.Generator, num_betas: int = 10, shape_sigma: float = 0.8) -> dict:
+    """A-pose-like random pose and shape (IDOL JSON keys)."""
+    ix = J.JOINT_INDEX
+    pose = rng.normal(0.0, 0.05, (J.NUM_JOINTS, 3))
+    pose[list(J.HAND_JOINTS)] = 0.0
+    pose[list(J.FACE_JOINTS)] = 0.0
+    for s, sg in (("left", 1.0), ("right", -1.0)):
+        pose[ix[f"{s}_shoulder"]] += [0.0, rng.uniform(-0.3, 0.3), -sg * rng.uniform(0.8, 1.3)]
+        pose[ix[f"{s}_elbow"]] += [0.0, -sg * rng.uniform(0.0, 0.7), 0.0]
+        pose[ix[f"{s}_hip"]] += [rng.uniform(-0.3, 0.1), 0.0, sg * rng.uniform(0.0, 0.2)]
+        pose[ix[f"{s}_knee"], 0] = rng.uniform(0.0, 0.4)
+    pose[0] = [rng.normal(0, 0.05), rng.uniform(-0.5, 0.5), rng.normal(0, 0.03)]
+    s = min(num_betas, body.num_betas)
+    std = body.shape_std[:s] if body.shape_std is not None else np.ones(s)
+    params = {k: pose[list(J.POSE_GROUP[g].joints)].reshape(-1) for k, g in J.IDOL_JSON_POSE_KEYS.items()}
+    params.update(betas=rng.normal(0.0, shape_sigma, s) * std, trans=np.zeros(3), expr=np.zeros(10))
+    return params
+
+
+def make_case(body: BodyModelData, seed: int = 0, width: int = 720, height: int = 960, kp_noise: float = 0.004,
+              num_betas: int = 10, world_noise: float = 0.03, with_hands: bool = False) -> SyntheticCase:
+    """Render one case. kp_noise is the keypoint noise as a fraction of the person's height
+    (mediapipe is ~0.5-1 %), world_noise the metric-landmark noise in metres."""
+    rng = np.random.default_rng(seed)
+    params = random_params(body, rng, num_betas)
+    verts, joints = body_vertices(body, params)
+    f = focal_from_mm(rng.uniform(35.0, 80.0), width, height)
+    k = render.intrinsics(f, (width / 2.0, height / 2.0))
+    tall = verts[:, 1].max() - verts[:, 1].min()
+    dist = f * tall / (rng.uniform(0.65, 0.85) * height)
+    centre = 0.5 * (verts.max(0) + verts.min(0))
+    params["trans"] = np.array([rng.normal(0, 0.05), 0.0, -dist]) - centre
+    verts, joints = body_vertices(body, params)
+    cam = verts @ CAM_R.T
+    uv = render.project(cam, k)
+    mask = render.rasterize_silhouette(uv, body.faces, width, height, cam[:, 2])
+    kp3 = model_keypoints(body, verts, joints) @ CAM_R.T
+    kp = render.project(kp3, k)
+    person_px = tall * f / dist
+    kp = kp + rng.normal(0.0, kp_noise * person_px, kp.shape)
+    keypoints = np.concatenate([kp, np.full((len(kp), 1), 0.95)], axis=1)
+    world = kp3 - 0.5 * (kp3[23] + kp3[24])  # hip-centred, camera-aligned, like mediapipe
+    world = world + rng.normal(0.0, world_noise, world.shape)
+    hands = {"left": None, "right": None}
+    if with_hands:
+        vl = vertex_landmarks(body)
+        for side in ("left", "right"):
+            tg = hand_targets(side)
+            p3 = np.array([verts[vl[tg[n].name]] if tg[n].kind == "vertex" else joints[J.JOINT_INDEX[tg[n].name]]
+                           for n in MP_HAND_NAMES]) @ CAM_R.T
+            huv = render.project(p3, k) + rng.normal(0.0, 0.002 * person_px, (len(MP_HAND_NAMES), 2))
+            hands[side] = np.concatenate([huv, np.full((len(huv), 1), 0.9)], axis=1)
+    ys, xs = np.nonzero(mask)
+    bbox = (float(xs.min()), float(ys.min()), float(xs.max() + 1), float(ys.max() + 1))
+    det = Detection(keypoints=keypoints, world=world, hands=hands, mask=mask.astype(np.float32),
+                    image_size=(width, height), bbox=bbox)
+    image = np.full((height, width, 3), 0.5, np.float32)
+    image = render.render_overlay(image, cam, body.faces, k, max_side=max(width, height), opacity=1.0)
+    return SyntheticCase(params=params, detection=det, image=image, k=k, joints=joints, mask=mask)
+
+
+def mpjpe_mm(body: BodyModelData, fitted: dict, truth_joints: np.ndarray, joints: int = 22) -> float:
+    """Mean joint position error (mm) over the first `joints` SMPL-X joints (body, no hands),
+    after aligning the pelvis."""
+    _, fj = body_vertices(body, fitted)
+    a = fj[:joints] - fj[:1]
+    b = truth_joints[:joints] - truth_joints[:1]
+    return float(np.linalg.norm(a - b, axis=1).mean() * 1000.0)
