@@ -95,3 +95,74 @@ def blender_intrinsics(k: np.ndarray, width: int, height: int) -> dict[str, floa
         "shift_x": (width / 2.0 - cx) / ref,
         "shift_y": (cy - height / 2.0) / ref,
     }
+
+
+# --- Orientations and armature bones (the Blender scene of an avatar) -----------------------
+
+# SMPLX_TO_BLENDER as a wxyz quaternion (+90 degrees about x).
+_Q_SMPLX_TO_BLENDER: np.ndarray = np.array([np.sqrt(0.5), np.sqrt(0.5), 0.0, 0.0])
+
+
+def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    aw, ax, ay, az = np.moveaxis(np.asarray(a, dtype=float), -1, 0)
+    bw, bx, by, bz = np.moveaxis(np.asarray(b, dtype=float), -1, 0)
+    return np.stack([
+        aw * bw - ax * bx - ay * by - az * bz,
+        aw * bx + ax * bw + ay * bz - az * by,
+        aw * by - ax * bz + ay * bw + az * bx,
+        aw * bz + ax * by - ay * bx + az * bw,
+    ], axis=-1)
+
+
+def orientation_quat_smplx_to_blender(q_wxyz: np.ndarray) -> np.ndarray:
+    """[..., 4] wxyz ORIENTATION of an object (e.g. a Gaussian: its local axes -> SMPL-X world)
+    -> its orientation in the Blender world (local axes -> Blender world): q_C * q.
+
+    Not the same as quat_smplx_to_blender, which converts a rotation ACTING on world vectors
+    (C R C^T). A Gaussian's covariance R S^2 R^T becomes (C R) S^2 (C R)^T in Blender."""
+    return _quat_mul(np.broadcast_to(_Q_SMPLX_TO_BLENDER, np.shape(q_wxyz)), q_wxyz)
+
+
+def orientation_quat_blender_to_smplx(q_wxyz: np.ndarray) -> np.ndarray:
+    """Inverse of orientation_quat_smplx_to_blender."""
+    inv = _Q_SMPLX_TO_BLENDER * np.array([1.0, -1.0, -1.0, -1.0])
+    return _quat_mul(np.broadcast_to(inv, np.shape(q_wxyz)), q_wxyz)
+
+
+def _bone_frame_in_smplx(bone_rest: np.ndarray) -> np.ndarray:
+    """Q = C^T B: a bone's armature-space rest rotation B [..., 3, 3] (Blender axes; column 1 is
+    the bone direction) expressed in SMPL-X axes."""
+    return BLENDER_TO_SMPLX @ np.asarray(bone_rest, dtype=float)
+
+
+def bone_basis_from_smplx(local_rot: np.ndarray, bone_rest: np.ndarray) -> np.ndarray:
+    """SMPL-X local joint rotation [..., 3, 3] -> the pose bone's basis rotation [..., 3, 3].
+
+    Setting: an armature (object transform = identity) in the Blender world whose bone j has
+    its head at the Blender-frame rest joint j and armature-space rest rotation `bone_rest`
+    [..., 3, 3] (Bone.matrix_local's 3x3), bones parented as the SMPL-X tree, rotation and
+    scale inherited. SMPL-X rest joint frames are the identity, so with Q = C^T bone_rest the
+    bone's pose basis that reproduces SMPL-X forward kinematics (hence the same skinning
+    transforms, converted to Blender) is Q^T R Q. Bones whose rest rotation is exactly
+    SMPLX_TO_BLENDER (Q = I, all bones pointing up) take R itself."""
+    q = _bone_frame_in_smplx(bone_rest)
+    return np.swapaxes(q, -1, -2) @ np.asarray(local_rot, dtype=float) @ q
+
+
+def bone_basis_to_smplx(basis_rot: np.ndarray, bone_rest: np.ndarray) -> np.ndarray:
+    """Inverse of bone_basis_from_smplx: pose bone basis rotation -> SMPL-X local rotation."""
+    q = _bone_frame_in_smplx(bone_rest)
+    return q @ np.asarray(basis_rot, dtype=float) @ np.swapaxes(q, -1, -2)
+
+
+def bone_location_from_smplx(transl: np.ndarray, bone_rest: np.ndarray) -> np.ndarray:
+    """SMPL-X root translation [..., 3] (world, metres) -> the root pose bone's location
+    [..., 3] (bone-local axes, as PoseBone.location): Q^T t. Setting as bone_basis_from_smplx."""
+    q = _bone_frame_in_smplx(bone_rest)
+    return (np.swapaxes(q, -1, -2) @ np.asarray(transl, dtype=float)[..., None])[..., 0]
+
+
+def bone_location_to_smplx(location: np.ndarray, bone_rest: np.ndarray) -> np.ndarray:
+    """Inverse of bone_location_from_smplx."""
+    q = _bone_frame_in_smplx(bone_rest)
+    return (q @ np.asarray(location, dtype=float)[..., None])[..., 0]
