@@ -72,14 +72,13 @@ PRESETS: dict[str, dict[str, list[str]]] = {
         **_fingers("l{finger}{k}", {"index": "Index", "middle": "Mid", "ring": "Ring", "pinky": "Pinky", "thumb": "Thumb"}),
     }),
     "unreal": _sided({
-        "pelvis": ["pelvis"], "spine1": ["spine_01"], "spine2": ["spine_02", "spine_03"], "spine3": ["spine_05", "spine_03"],
-        "neck": ["neck_01"], "head": ["head"],
+        "pelvis": ["pelvis"], "neck": ["neck_01"], "head": ["head"],  # spine_01..03 (UE4) / ..05 (UE5): spread
         "left_hip": ["thigh_l"], "left_knee": ["calf_l"], "left_ankle": ["foot_l"], "left_foot": ["ball_l"],
         "left_collar": ["clavicle_l"], "left_shoulder": ["upperarm_l"], "left_elbow": ["lowerarm_l"], "left_wrist": ["hand_l"],
         **{f"left_{f}{k}": [f"{f}_0{k}_l"] for f in ("index", "middle", "ring", "pinky", "thumb") for k in (1, 2, 3)},
     }),
     "rokoko": _sided({
-        "pelvis": ["Hips"], "spine1": ["Spine1"], "spine2": ["Spine2"], "spine3": ["Spine4", "Spine3"], "neck": ["Neck"], "head": ["Head"],
+        "pelvis": ["Hips"], "neck": ["Neck"], "head": ["Head"],  # Spine..Spine4: spread over spine1..3
         "left_hip": ["LeftThigh", "LeftUpLeg"], "left_knee": ["LeftShin", "LeftLeg"], "left_ankle": ["LeftFoot"], "left_foot": ["LeftToe", "LeftToeBase"],
         "left_collar": ["LeftShoulder"], "left_shoulder": ["LeftArm"], "left_elbow": ["LeftForeArm"], "left_wrist": ["LeftHand"],
         **{f"left_{f}{k}": [f"LeftFinger{n}{seg}"] for f, n in (("thumb", 1), ("index", 2), ("middle", 3), ("ring", 4), ("pinky", 5))

@@ -18,14 +18,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..conventions import BLENDER_TO_SMPLX
 from . import quat as Q
 from .errors import MotionError, warn
-from .skeleton import Animation, Skeleton, change_basis, rest_height, scale
-
-# A z-up, -y-forward file (Blender / 3ds Max export) -> y-up, +z-forward: the same rotation
-# as Blender -> SMPL-X, (x, y, z) -> (x, z, -y).
-Z_UP_TO_Y_UP = BLENDER_TO_SMPLX
+from .skeleton import Z_UP_TO_Y_UP, Animation, Skeleton, change_basis, rest_height, scale
 
 # Metres per file unit. "cmu": the CMU ASF length unit (1/0.45 inch), used by cgspeed BVH.
 UNITS: dict[str, float] = {"m": 1.0, "cm": 0.01, "mm": 0.001, "inch": 0.0254, "cmu": 0.0254 / 0.45}
@@ -254,7 +249,10 @@ def parse_bvh(text: str, source: str = "<bvh>") -> Animation:
     translations = positions if has_pos[1:].any() else None
     skel = Skeleton(names, np.array(parents), offsets, None, is_end)
     meta = {"source": source, "format": "bvh", "notes": notes, "channels": {names[j]: c for j, c in enumerate(channels) if c}}
-    return Animation(skel, rotations, positions[:, 0].copy(), 1.0 / frame_time, translations, {}, meta)
+    fps = 1.0 / frame_time
+    if abs(fps - round(fps)) < 1e-4 * fps:  # ".0083333" is 120 fps
+        fps = float(round(fps))
+    return Animation(skel, rotations, positions[:, 0].copy(), fps, translations, {}, meta)
 
 
 def read_bvh(path: str | Path, units: str | float = "auto", up_axis: str = "auto") -> Animation:

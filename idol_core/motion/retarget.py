@@ -317,6 +317,8 @@ def retarget(source: Animation, target=None, bone_map: BoneMap | dict | None = N
         local = Q.canonical(Q.normalize(anim.rotations.copy()))
     else:
         local = _local(_world_rotations(plan, ws, psf))
+        rest_pose = [j for j in range(1, J.NUM_JOINTS) if plan.src[j] < 0 and j not in plan.interp]
+        local[:, rest_pose] = Q.identity()  # exactly, not a round-off away
     pelvis = root_scale * psf[:, plan.src[0]]
     if not (np.isfinite(local).all() and np.isfinite(pelvis).all()):
         raise MotionError(f"{anim.meta.get('source', 'motion')}: retargeting produced non-finite values")

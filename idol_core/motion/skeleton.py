@@ -10,8 +10,13 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from ..conventions import BLENDER_TO_SMPLX
 from . import quat as Q
 from .errors import MotionError
+
+# z-up world (AMASS; Blender / 3ds Max exports facing -y) -> the SMPL-X y-up world. It is the
+# same rotation as Blender -> SMPL-X in idol_core.conventions: (x, y, z) -> (x, z, -y).
+Z_UP_TO_Y_UP: np.ndarray = BLENDER_TO_SMPLX
 
 
 @dataclass
