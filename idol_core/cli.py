@@ -10,23 +10,18 @@ from .errors import IdolError
 
 # subcommand -> module with add_parser(subparsers) and run(args)
 SUBCOMMANDS: dict[str, str] = {
-    "demo": "idol_core.demo",
-}
-OPTIONAL_SUBCOMMANDS: dict[str, str] = {
+    "reconstruct": "idol_core.pipeline.cli_reconstruct",
     "fit": "idol_core.fit.cli_fit",
+    "animate": "idol_core.pipeline.cli_animate",
+    "demo": "idol_core.demo",
 }
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="idol", description="One photo -> animatable 3D Gaussian avatar (IDOL).")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for name, module in {**SUBCOMMANDS, **OPTIONAL_SUBCOMMANDS}.items():
-        try:
-            mod = importlib.import_module(module)
-        except ModuleNotFoundError as e:
-            if name in SUBCOMMANDS or e.name != module:
-                raise
-            continue
+    for module in SUBCOMMANDS.values():
+        mod = importlib.import_module(module)
         p = mod.add_parser(sub)
         p.set_defaults(_run=mod.run)
     return parser

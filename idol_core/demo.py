@@ -1,0 +1,54 @@
+"""`idol demo` (`make demo`): the main job on the embedded defaults.
+
+bundled photo -> `reconstruct` (free body, default model) -> avatar files in OUT/ ->
+`animate` with the bundled CMU clip (turntable if motion support is unavailable) -> OUT/animation/."""
+from __future__ import annotations
+
+import argparse
+import importlib.util
+from pathlib import Path
+
+from tqdm import tqdm
+
+from .pipeline.animate import animate
+from .pipeline.reconstruct import ReconstructOptions, reconstruct
+
+ROOT = Path(__file__).resolve().parents[1]
+DEMO_PHOTO = ROOT / "examples" / "photos" / "pose2sim_cam01_frame000.jpg"
+DEMO_MOTION = ROOT / "examples" / "motion" / "cmu_01_01.bvh"
+
+
+def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    p = sub.add_parser("demo", help="reconstruct the bundled photo and animate it (the main job)")
+    p.add_argument("-o", "--output", default="out/demo")
+    p.add_argument("--photo", default=str(DEMO_PHOTO))
+    p.add_argument("--model", default="baseline")
+    p.add_argument("--frames", type=int, default=48, help="animation frames to render")
+    return p
+
+
+def _bar(desc: str):
+    bar = tqdm(total=100, desc=desc, bar_format="{desc}: {percentage:3.0f}%|{bar}| {elapsed} {postfix}")
+
+    def progress(stage: str, frac: float) -> None:
+        bar.set_postfix_str(stage)
+        bar.update(round(frac * 100) - bar.n)
+
+    return bar, progress
+
+
+def run(args: argparse.Namespace) -> int:
+    out = Path(args.output)
+    bar, progress = _bar("reconstruct")
+    with bar:
+        result = reconstruct(args.photo, out, ReconstructOptions(model=args.model), progress)
+    have_motion = DEMO_MOTION.is_file() and importlib.util.find_spec("idol_core.motion.api") is not None
+    motion = str(DEMO_MOTION) if have_motion else "turntable"
+    bar, progress = _bar("animate")
+    with bar:
+        info = animate(out / "avatar.npz", out / "animation", motion=motion, fps=30.0 if have_motion else None,
+                       camera="front", max_frames=args.frames, progress=progress)
+    print(f"avatar:    {result.files['avatar']} ({result.avatar.num_gaussians} Gaussians, {result.timings['total']:.1f} s)")
+    print(f"preview:   {result.files['preview']}")
+    print(f"animation: {out / 'animation'} ({info['frames']} frames, motion: {info['motion']})")
+    return 0

@@ -1,0 +1,1 @@
+"""End-to-end jobs: photo -> avatar files (reconstruct), avatar + motion -> frames (animate)."""

@@ -1,0 +1,124 @@
+"""`animate`: an avatar + a motion (or the built-in turntable) -> rendered frames (PNG, and
+an mp4 when PyAV is available) and optionally one posed .ply per frame."""
+from __future__ import annotations
+
+import math
+import shutil
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import torch
+
+from ..avatar.avatar import Avatar, load_avatar
+from ..avatar.deform import AvatarDeformer
+from ..avatar.preview import orbit_camera
+from ..body import BodyModel, joints as J, load_body
+from ..errors import IdolError
+from ..io.images import write_image
+from ..io.ply import PlyGaussians, write_ply
+from ..render import GaussianSet, render
+
+Progress = Callable[[str, float], None]
+
+
+@dataclass
+class MotionClip:
+    """SMPL-X-style motion: full_pose [T, J, 3] axis-angle, transl [T, 3], fps."""
+
+    full_pose: torch.Tensor
+    transl: torch.Tensor
+    fps: float
+    name: str = "motion"
+
+
+def a_pose(batch: int = 1) -> torch.Tensor:
+    """[B, J, 3]: arms ~45 degrees down from the T-pose."""
+    pose = torch.zeros(batch, J.NUM_JOINTS, 3)
+    pose[:, J.JOINT_INDEX["left_shoulder"], 2] = -0.75
+    pose[:, J.JOINT_INDEX["right_shoulder"], 2] = 0.75
+    return pose
+
+
+def turntable(frames: int = 48, fps: float = 24.0) -> MotionClip:
+    """The avatar in an A-pose turning once around the vertical axis."""
+    pose = a_pose(frames)
+    angle = torch.arange(frames) / frames * 2 * math.pi
+    pose[:, 0, 1] = angle  # global orient about +y
+    return MotionClip(full_pose=pose, transl=torch.zeros(frames, 3), fps=fps, name="turntable")
+
+
+def load_motion_clip(path: str | Path, fps: float | None, body) -> MotionClip:
+    from ..motion.api import load_motion_for_body  # readers + retargeting (idol_core.motion)
+
+    return load_motion_for_body(path, body, fps=fps)
+
+
+def _encode_mp4(frames_dir: Path, out: Path, fps: float) -> bool:
+    try:
+        import av
+    except ImportError:
+        return False
+    from ..io.images import read_image
+
+    files = sorted(frames_dir.glob("frame_*.png"))
+    first = read_image(files[0]).rgb
+    h, w = first.shape[:2]
+    with av.open(str(out), "w") as container:
+        stream = container.add_stream("libx264" if "libx264" in av.codecs_available else "mpeg4", rate=round(fps))
+        stream.width, stream.height, stream.pix_fmt = w - w % 2, h - h % 2, "yuv420p"
+        for f in files:
+            img = (read_image(f).rgb[: h - h % 2, : w - w % 2] * 255 + 0.5).astype(np.uint8)
+            for packet in stream.encode(av.VideoFrame.from_ndarray(img, format="rgb24")):
+                container.mux(packet)
+        for packet in stream.encode():
+            container.mux(packet)
+    return True
+
+
+def animate(avatar_path: str | Path, out_dir: str | Path, motion: str | None = None, fps: float | None = None,
+            camera: str = "orbit", write_plys: bool = False, size: tuple[int, int] = (320, 448),
+            max_frames: int | None = None, progress: Progress | None = None, smplx_dir: str | None = None) -> dict:
+    say = progress or (lambda s, f: None)
+    avatar: Avatar = load_avatar(avatar_path)
+    body = load_body("free" if avatar.body_name == "free" else "smplx", smplx_dir,
+                     avatar.body_name.split("_", 1)[1] if avatar.body_name.startswith("smplx_") else "neutral")
+    clip = turntable(fps=fps or 24.0) if motion in (None, "turntable") else load_motion_clip(motion, fps, body)
+    if max_frames:
+        clip = MotionClip(clip.full_pose[:max_frames], clip.transl[:max_frames], clip.fps, clip.name)
+    if camera not in ("orbit", "front"):
+        raise IdolError(f"--camera must be orbit or front, got {camera!r}")
+    deformer = AvatarDeformer(avatar, BodyModel(body))
+    n = clip.full_pose.shape[0]
+    # Frame the whole clip: the bounding box of the posed joints over all frames.
+    with torch.no_grad():
+        joints = torch.cat([deformer(clip.full_pose[i:i + 64], clip.transl[i:i + 64]).joints for i in range(0, n, 64)])
+    lo, hi = joints.reshape(-1, 3).min(0).values.numpy(), joints.reshape(-1, 3).max(0).values.numpy()
+    center = (lo + hi) / 2
+    height = float(max(hi[1] - lo[1] + 0.4, hi[0] - lo[0], hi[2] - lo[2], 1.0))
+    out_dir = Path(out_dir)
+    out_dir.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", dir=out_dir.parent))
+    try:
+        for i in range(n):
+            say(f"frame {i + 1}/{n}", i / n)
+            with torch.no_grad():
+                p = deformer(clip.full_pose[i:i + 1], clip.transl[i:i + 1])
+                az = 360.0 * i / n if (camera == "orbit" and clip.name != "turntable") else 0.0
+                cam = orbit_camera(center, height, az, *size)
+                g = GaussianSet(means=p.means[0], quats=p.quats[0], scales=p.scales, opacities=p.opacities, colors=p.colors)
+                write_image(tmp / f"frame_{i:05d}.png", render(g, cam).image.clamp(0, 1).numpy())
+            if write_plys:
+                write_ply(tmp / f"frame_{i:05d}.ply", PlyGaussians(means=p.means[0].numpy(), quats=p.quats[0].numpy(),
+                                                                  scales=avatar.scales, opacities=avatar.opacities,
+                                                                  colors=avatar.colors))
+        video = _encode_mp4(tmp, tmp / "animation.mp4", clip.fps)
+        out_dir.mkdir(exist_ok=True)
+        for f in sorted(tmp.iterdir()):
+            f.replace(out_dir / f.name)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    say("done", 1.0)
+    return {"frames": n, "fps": clip.fps, "motion": clip.name, "mp4": str(out_dir / "animation.mp4") if video else None}

@@ -1,0 +1,34 @@
+"""`idol animate AVATAR --motion FILE|turntable -o DIR [--fps F] [--camera orbit|front] [--ply]`"""
+from __future__ import annotations
+
+import argparse
+
+from tqdm import tqdm
+
+from .animate import animate
+
+
+def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    p = sub.add_parser("animate", help="render an avatar moving (motion file or the built-in turntable)")
+    p.add_argument("avatar", help="avatar.npz from `idol reconstruct`")
+    p.add_argument("--motion", default="turntable", help="BVH / AMASS .npz / Motion-X .npy|.json / IDOL .json, or 'turntable'")
+    p.add_argument("-o", "--output", required=True, help="output folder (frames, animation.mp4)")
+    p.add_argument("--fps", type=float, help="output frame rate (default: the motion's, resampled)")
+    p.add_argument("--camera", default="front", choices=["orbit", "front"])
+    p.add_argument("--ply", action="store_true", help="also write one posed .ply per frame")
+    p.add_argument("--max-frames", type=int, help="stop after this many frames")
+    p.add_argument("--size", type=int, nargs=2, default=(320, 448), metavar=("W", "H"))
+    p.add_argument("--smplx-dir", help="folder with the SMPL-X files (avatars made with --body smplx)")
+    return p
+
+
+def run(args: argparse.Namespace) -> int:
+    with tqdm(total=100, desc="animate", bar_format="{desc}: {percentage:3.0f}%|{bar}| {elapsed} {postfix}") as bar:
+        def progress(stage: str, frac: float) -> None:
+            bar.set_postfix_str(stage)
+            bar.update(round(frac * 100) - bar.n)
+
+        info = animate(args.avatar, args.output, args.motion, args.fps, args.camera, args.ply, tuple(args.size),
+                       args.max_frames, progress, args.smplx_dir)
+    print(f"{info['frames']} frames at {info['fps']:g} fps -> {args.output}" + (f" ({info['mp4']})" if info["mp4"] else ""))
+    return 0

@@ -1,0 +1,37 @@
+"""`idol reconstruct IMAGE -o DIR [--model ...] [--body free|smplx --smplx-dir DIR] ...`"""
+from __future__ import annotations
+
+import argparse
+
+from tqdm import tqdm
+
+from .reconstruct import ReconstructOptions, reconstruct
+
+
+def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    p = sub.add_parser("reconstruct", help="photo -> animatable Gaussian avatar (avatar.npz, .ply, preview)")
+    p.add_argument("image", help="photo of one person (any format OpenImageIO reads)")
+    p.add_argument("-o", "--output", required=True, help="output folder")
+    p.add_argument("--model", default="baseline", help="baseline | tiny | paper | path to a checkpoint (.safetensors)")
+    p.add_argument("--body", default="free", choices=["free", "smplx"], help="body model (default: the embedded free body)")
+    p.add_argument("--smplx-dir", help="folder with SMPLX_NEUTRAL.npz (for --body smplx)")
+    p.add_argument("--device", default="cpu", choices=["cpu", "cuda"])
+    p.add_argument("--num-gaussians", type=int, default=ReconstructOptions.num_gaussians)
+    p.add_argument("--refine-steps", type=int, default=0, help="test-time optimisation steps against the photo")
+    p.add_argument("--seed", type=int, default=0)
+    return p
+
+
+def run(args: argparse.Namespace) -> int:
+    opts = ReconstructOptions(model=args.model, body=args.body, smplx_dir=args.smplx_dir, device=args.device,
+                              num_gaussians=args.num_gaussians, refine_steps=args.refine_steps, seed=args.seed)
+    with tqdm(total=100, desc="reconstruct", bar_format="{desc}: {percentage:3.0f}%|{bar}| {elapsed} {postfix}") as bar:
+        def progress(stage: str, frac: float) -> None:
+            bar.set_postfix_str(stage)
+            bar.update(round(frac * 100) - bar.n)
+
+        result = reconstruct(args.image, args.output, opts, progress)
+    for name, path in result.files.items():
+        print(f"{name:>8}: {path}")
+    print(f"{result.avatar.num_gaussians} Gaussians, {result.timings['total']:.1f} s")
+    return 0

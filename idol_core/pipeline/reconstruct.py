@@ -1,0 +1,172 @@
+"""`reconstruct`: photo -> fitted body -> canonical Gaussians -> Avatar, written atomically to
+an output folder (avatar.npz, avatar.ply, smplx.json, crop.png, preview.png, report.json)."""
+from __future__ import annotations
+
+import json
+import shutil
+import tempfile
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import torch
+
+from ..avatar.avatar import Avatar, save_avatar
+from ..avatar.baseline import baseline_colors
+from ..avatar.build import build_avatar
+from ..avatar.deform import AvatarDeformer
+from ..avatar.preview import gaussians_from_arrays, render_views, sheet
+from ..body import BodyModel, load_body
+from ..body.model import BodyModelData
+from ..body.sampling import SurfaceSamples, sample_surface_by_uv
+from ..errors import IdolError
+from ..io.images import read_image, write_image
+from ..io.ply import PlyGaussians, write_ply
+from ..skinning import build_weight_volume, compute_skinning_weights
+
+Progress = Callable[[str, float], None]  # (stage text, fraction done in [0, 1])
+MODELS = ("baseline", "tiny", "paper")
+
+
+@dataclass(frozen=True)
+class ReconstructOptions:
+    model: str = "baseline"  # baseline | tiny | paper | path to a checkpoint
+    body: str = "free"  # free | smplx
+    smplx_dir: str | None = None
+    device: str = "cpu"
+    num_gaussians: int = 50_000
+    refine_steps: int = 0
+    seed: int = 0
+
+
+@dataclass
+class ReconstructResult:
+    avatar: Avatar
+    fit: object  # idol_core.fit.api.FitResult
+    files: dict[str, str]
+    timings: dict[str, float]
+
+
+def _posed_surface(body: BodyModelData, samples: SurfaceSamples, fit) -> tuple[np.ndarray, np.ndarray]:
+    """Sample points and their face normals [N, 3] on the body posed as in the photo (world)."""
+    from ..fit.api import body_vertices
+
+    verts, _ = body_vertices(body, fit.params)
+    tri = verts[body.faces[samples.face]]
+    n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
+    return samples.points(verts, body.faces), n
+
+
+def _baseline_avatar(body, samples, fit, photo, volume) -> Avatar:
+    canonical = samples.points(body.v_template, body.faces)
+    weights = compute_skinning_weights(body, samples, torch.as_tensor(canonical, dtype=torch.float32), volume).numpy()
+    posed, normals = _posed_surface(body, samples, fit)
+    colors, vis = baseline_colors(canonical, posed, normals, weights, photo, fit.mask, fit.intrinsics, fit.world_to_camera)
+    return build_avatar(body, samples, colors=colors, betas=np.asarray(fit.params["betas"]), volume=volume,
+                        meta={"model": "baseline", "visible_fraction": float(vis.mean())})
+
+
+def _network_avatar(options: ReconstructOptions, body, samples, fit, volume) -> Avatar:
+    from ..model.inference import predict_attributes  # the trained network path
+
+    attrs = predict_attributes(options.model, fit.crop.image, samples.uv, device=options.device)
+    return build_avatar(body, samples, colors=attrs.colors, betas=np.asarray(fit.params["betas"]),
+                        offsets=attrs.offsets, radius=attrs.radius, rotation_aa=attrs.rotation_aa, volume=volume,
+                        meta={"model": attrs.model_name})
+
+
+def posed_to_photo(avatar: Avatar, body: BodyModelData, fit) -> PlyGaussians:
+    """The avatar in the photo's pose (world frame of the photo camera)."""
+    from ..fit.api import full_pose_from_params
+
+    d = AvatarDeformer(avatar, BodyModel(body))
+    with torch.no_grad():
+        out = d(full_pose_from_params(fit.params), transl=torch.as_tensor(np.asarray(fit.params["trans"], np.float32))[None])
+    return PlyGaussians(means=out.means[0].numpy(), quats=out.quats[0].numpy(), scales=avatar.scales,
+                        opacities=avatar.opacities, colors=avatar.colors)
+
+
+def canonical_shaped(avatar: Avatar, body: BodyModelData) -> PlyGaussians:
+    """The avatar in its own shape, T-pose (the .ply users import)."""
+    d = AvatarDeformer(avatar, BodyModel(body))
+    with torch.no_grad():
+        out = d(torch.zeros(1, 55, 3))
+    return PlyGaussians(means=out.means[0].numpy(), quats=out.quats[0].numpy(), scales=avatar.scales,
+                        opacities=avatar.opacities, colors=avatar.colors)
+
+
+def reconstruct(image_path: str | Path, out_dir: str | Path, options: ReconstructOptions = ReconstructOptions(),
+                progress: Progress | None = None) -> ReconstructResult:
+    """Runs the whole job. Nothing is written to out_dir unless every stage succeeds."""
+    from ..fit.api import fit_image, save_fit_json
+
+    say = progress or (lambda stage, frac: None)
+    if options.model not in MODELS and not Path(options.model).is_file():
+        raise IdolError(f"--model must be one of {', '.join(MODELS)} or a checkpoint file; got {options.model!r}")
+    if options.num_gaussians < 1000 or options.num_gaussians > 2_000_000:
+        raise IdolError(f"number of Gaussians must be in [1000, 2000000], got {options.num_gaussians}")
+    timings: dict[str, float] = {}
+    t0 = time.perf_counter()
+
+    def stage(name: str, frac: float) -> None:
+        nonlocal t0
+        now = time.perf_counter()
+        say(name, frac)
+        t0 = now
+
+    def timed(key: str, fn, *a, **kw):
+        t = time.perf_counter()
+        r = fn(*a, **kw)
+        timings[key] = round(time.perf_counter() - t, 3)
+        return r
+
+    stage("reading photo", 0.0)
+    image = timed("read", read_image, image_path)
+    body = timed("body", load_body, options.body, options.smplx_dir)
+    stage("fitting body to photo", 0.05)
+    fit = timed("fit", fit_image, image, body)
+    stage("placing Gaussians", 0.45)
+    samples = timed("sample", sample_surface_by_uv, body, options.num_gaussians, options.seed)
+    volume = timed("weight_volume", build_weight_volume, body.v_template, body.lbs_weights)
+    stage(f"predicting Gaussians ({options.model})", 0.55)
+    if options.model == "baseline":
+        avatar = timed("model", _baseline_avatar, body, samples, fit, image.rgb, volume)
+    else:
+        avatar = timed("model", _network_avatar, options, body, samples, fit, volume)
+    if options.refine_steps > 0:
+        from .refine import refine_avatar
+
+        stage(f"refining against the photo ({options.refine_steps} steps)", 0.7)
+        avatar = timed("refine", refine_avatar, avatar, body, fit, image.rgb, options.refine_steps)
+    avatar.meta.update({"source_image": Path(image_path).name, "num_gaussians": avatar.num_gaussians,
+                        "options": asdict(options)})
+    stage("writing files", 0.85)
+    out_dir = Path(out_dir)
+    out_dir.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", dir=out_dir.parent))
+    try:
+        save_avatar(tmp / "avatar.npz", avatar)
+        write_ply(tmp / "avatar.ply", timed("ply", canonical_shaped, avatar, body))
+        save_fit_json(tmp / "smplx.json", fit)
+        write_image(tmp / "crop.png", fit.crop.image)
+        posed = posed_to_photo(avatar, body, fit)
+        g = gaussians_from_arrays(posed.means, posed.quats, posed.scales, posed.opacities, posed.colors)
+        views = timed("preview", render_views, g, ("front", "left", "back"))
+        write_image(tmp / "preview.png", sheet([fit.crop.image, *views]))
+        timings["total"] = round(sum(v for k, v in timings.items()), 3)
+        report = {"model": avatar.meta.get("model"), "body": body.name, "num_gaussians": avatar.num_gaussians,
+                  "seconds": timings, "fit": {"warnings": fit.warnings, "metrics": fit.metrics,
+                                              "upper_body_only": fit.upper_body_only}}
+        (tmp / "report.json").write_text(json.dumps(report, indent=2))
+        out_dir.mkdir(exist_ok=True)
+        files = {}
+        for f in sorted(tmp.iterdir()):
+            f.replace(out_dir / f.name)
+            files[f.stem] = str(out_dir / f.name)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    stage("done", 1.0)
+    return ReconstructResult(avatar=avatar, fit=fit, files=files, timings=timings)
