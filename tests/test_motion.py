@@ -263,7 +263,7 @@ def test_name_key_normalisation():
     assert name_key("LThumb") == ("l", "thumb") and name_key("right_index3") == ("r", "index3")
 
 
-@pytest.mark.parametrize("preset", ["smplx", "mixamo", "cmu", "daz", "unreal", "rokoko", "unity", "biped"])
+@pytest.mark.parametrize("preset", ["smplx", "mixamo", "cmu", "daz", "unreal", "rokoko", "unity", "motionbuilder", "biped"])
 def test_presets_are_detected(preset):
     names = preset_names(preset)
     skel, _ = source_skeleton(names, TEMPLATE_JOINTS)
@@ -618,3 +618,44 @@ def test_foot_cleanup_reduces_sliding():
     up = [J.JOINT_INDEX[n] for n in ("pelvis", "spine3", "head", "left_wrist")]
     assert np.allclose(plain.joint_positions()[:, up], res.joint_positions()[:, up])  # only the legs change
     assert sliding(np.zeros((5, 3)), np.ones(5, bool), 30.0) == 0.0
+
+
+# ---------------------------------------------------------------- Blender-facing helpers (no bpy)
+
+def test_armature_world_matrices_round_trip_and_retarget():
+    from idol_core.conventions import SMPLX_TO_BLENDER
+    from idol_core.motion.skeleton import from_world_transforms
+
+    skel, mapping = source_skeleton(preset_names("mixamo"), apose(TEMPLATE_JOINTS, 35))
+    src = _with_random_rest(random_motion(skel, seed=13), seed=4)
+    wr, wp = src.fk()
+    rr, rp = src.skeleton.rest_world()
+
+    def mats(r, p):  # SMPL-X world -> Blender world 4x4, with a 2x scale left on the rotation block
+        m = np.zeros((*r.shape[:-1], 4, 4))
+        m[..., :3, :3] = SMPLX_TO_BLENDER @ Q.to_matrix(r) * 2.0
+        m[..., :3, 3] = p @ SMPLX_TO_BLENDER.T
+        m[..., 3, 3] = 1
+        return m
+
+    arm = from_world_transforms(src.skeleton.names, src.skeleton.parents, mats(rr, rp), mats(wr, wp), src.fps)
+    assert np.abs(arm.fk()[1] - wp).max() < 1e-9
+    a, b = retarget(src, TEMPLATE_JOINTS), retarget(arm, TEMPLATE_JOINTS)
+    assert np.degrees(Q.angle(Q.mul(Q.conj(a.local_rotations), b.local_rotations))).max() < 1e-6
+
+
+def test_blender_pose_quaternions_reproduce_world_rotations():
+    from idol_core.conventions import quat_smplx_to_blender
+    from idol_core.motion.smplx_rig import blender_pose_quaternions
+
+    rng = np.random.default_rng(8)
+    local = Q.from_axis_angle(rng.normal(0, 0.5, (5, J.NUM_JOINTS, 3)))
+    bone_rest = Q.from_axis_angle(rng.normal(0, 1.0, (J.NUM_JOINTS, 3)))  # bone.matrix_local rotations
+    basis = blender_pose_quaternions(local, bone_rest)
+    world, _ = fk(smplx_skeleton(), local, np.zeros((5, 3)))
+    posed = np.empty_like(basis)  # Blender: posed_j = posed_parent @ (rest_parent^-1 @ rest_j) @ basis_j
+    for j, p in enumerate(J.PARENTS):
+        rel = bone_rest[j] if p < 0 else Q.mul(Q.conj(bone_rest[p]), bone_rest[j])
+        posed[:, j] = Q.mul(Q.mul(posed[:, p], rel), basis[:, j]) if p >= 0 else Q.mul(rel, basis[:, j])
+    want = Q.mul(quat_smplx_to_blender(world), bone_rest[None])
+    assert np.degrees(Q.angle(Q.mul(Q.conj(posed), want))).max() < 1e-6

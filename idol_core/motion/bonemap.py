@@ -1,7 +1,7 @@
 """Bone maps: which source joint drives which SMPL-X joint.
 
 detect_bone_map() tries the name presets (SMPL-X/SMPL, Mixamo, CMU/cgspeed, Daz/Poser,
-UE4/UE5 mannequin, Rokoko, Unity humanoid / VRoid, 3ds Max Biped) on normalised names
+UE4/UE5 mannequin, Rokoko, Unity humanoid / VRoid, MotionBuilder-style, 3ds Max Biped) on normalised names
 (case, separators, namespaces like "mixamorig:", sides Left/Right/L/R/_l/_r/.L), keeps the
 best, and fills what names miss from the topology of the rest skeleton (the two lowest
 leaves are feet, the highest the head, the outermost the hands; chains between them give
@@ -90,6 +90,11 @@ PRESETS: dict[str, dict[str, list[str]]] = {
         "left_collar": ["LeftShoulder"], "left_shoulder": ["LeftUpperArm"], "left_elbow": ["LeftLowerArm"], "left_wrist": ["LeftHand"],
         **{f"left_{f}{k}": [f"Left{src}{seg}", f"Left{src}{k}"] for f, src in (("index", "Index"), ("middle", "Middle"), ("ring", "Ring"), ("pinky", "Little"), ("thumb", "Thumb"))
            for k, seg in zip((1, 2, 3), ("Proximal", "Intermediate", "Distal"))},
+    }),
+    "motionbuilder": _sided({  # MotionBuilder / Vicon-style BVH (Hips, Ab, Chest, LeftCollar, LeftHip, LeftToes)
+        "pelvis": ["Hips"], "spine1": ["Ab", "Abdomen"], "spine2": ["Chest"], "spine3": ["Chest2", "Chest"], "neck": ["Neck"], "head": ["Head"],
+        "left_hip": ["LeftHip"], "left_knee": ["LeftKnee"], "left_ankle": ["LeftAnkle"], "left_foot": ["LeftToes", "LeftToe"],
+        "left_collar": ["LeftCollar"], "left_shoulder": ["LeftShoulder"], "left_elbow": ["LeftElbow"], "left_wrist": ["LeftWrist"],
     }),
     "biped": _sided({  # 3ds Max Biped
         "pelvis": ["Bip01 Pelvis"], "spine1": ["Bip01 Spine"], "spine2": ["Bip01 Spine1"], "spine3": ["Bip01 Spine2", "Bip01 Spine1"],
@@ -197,8 +202,6 @@ def _spread(n: int, k: int = 3) -> list[int | None]:
 
 def topology_map(skel: Skeleton) -> dict[str, str]:
     """Body joints from the rest geometry alone (identity-rest skeleton, y up)."""
-    from .skeleton import with_identity_rest  # noqa: F401  (callers pass identity-rest skeletons)
-
     _, pos = skel.rest_world()
     height = float(pos[:, 1].max() - pos[:, 1].min())
     if height <= 0:
@@ -320,8 +323,9 @@ def detect_bone_map(skel: Skeleton, min_body_joints: int = 12) -> BoneMap:
     _fix_spine(skel, mapping)
     for s in _SPINE:
         if mapping.get(s) != before[s]:
-            how[s] = "topology" if s in mapping else how.pop(s, "")
-            if s not in mapping:
+            if s in mapping:
+                how[s] = "topology"
+            else:
                 how.pop(s, None)
     if "pelvis" not in mapping:
         raise MotionError("could not find the pelvis/hips of the source skeleton by names or topology; map it by hand")

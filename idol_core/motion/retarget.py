@@ -12,8 +12,9 @@ for joints with several (pelvis, chest, wrist with fingers). With T-pose and A-p
 alike the target bone then points where the source bone points. C_j(t) is a per-frame swing
 that re-aims the bone when unmapped source joints sit on it (CMU Neck1, LHipJoint,
 LeftFingerBase): it rotates the rigidly carried rest direction onto the actual one.
-Unmapped target joints between mapped ones share the rotation (slerp); others stay at rest
-relative to their parent. Root motion is the source pelvis trajectory scaled by the leg
+Unmapped target joints stay at rest relative to their parent (identity local rotation), so
+a mapped chain across them (spine1 -> spine3 when the source has two spine joints) points
+exactly like the source. Root motion is the source pelvis trajectory scaled by the leg
 length ratio (floor at y = 0 in both). SMPL-family sources (npz, Motion-X, IDOL JSON) on the
 SMPL-X skeleton are copied parameter for parameter.
 """
@@ -52,7 +53,6 @@ class RetargetPlan:
     eff: np.ndarray  # [55] source joint whose world rotation is used
     align: np.ndarray  # [55, 4] rest alignment A_j
     pairs: list[list[_Pair]]
-    interp: dict[int, tuple[int, int, float]]  # unmapped j -> (ancestor, descendant, fraction)
     scale: float
     axes: list[list[tuple[int, int, int, int]]]  # lateral axes (target a, b; source a, b) of branching joints
 
@@ -182,23 +182,11 @@ def build_plan(skel, rest_joints: np.ndarray, bone_map: BoneMap) -> RetargetPlan
             for k in skel.path(s, pairs[j][0].s_node)[1:-1]:
                 if np.linalg.norm(ps[k] - ps[s]) < eps:
                     eff[j] = k
-    interp = {}
-    for j in range(n):
-        if src[j] >= 0 or J.PARENTS[j] < 0:
-            continue
-        a, k = J.PARENTS[j], 1
-        while a >= 0 and src[a] < 0:
-            a, k = J.PARENTS[a], k + 1
-        d, m = j, 0
-        while src[d] < 0 and len(tchildren[d]) == 1:
-            d, m = tchildren[d][0], m + 1
-        if a >= 0 and src[d] >= 0:
-            interp[j] = (a, d, k / (k + m))
     idx_t = {nm: i for i, nm in enumerate(J.JOINT_NAMES)}
     idx_s = {t: int(src[J.JOINT_INDEX[t]]) for t in bone_map.mapping}
     lt, ls = _leg_length(pt, idx_t), _leg_length(ps, idx_s)
     scale = lt / ls if lt and ls else 1.0
-    return RetargetPlan(src, eff, align, pairs, interp, scale, axes)
+    return RetargetPlan(src, eff, align, pairs, scale, axes)
 
 
 def _fit(tv: np.ndarray, sv: np.ndarray) -> np.ndarray:
@@ -275,13 +263,8 @@ def _world_rotations(plan: RetargetPlan, ws: np.ndarray, psf: np.ndarray) -> np.
                                    actual / np.maximum(np.linalg.norm(actual, axis=-1, keepdims=True), 1e-12))
             w0 = Q.mul(c, w0)
         w[:, j] = w0
-    for j in range(n):
-        if plan.src[j] >= 0:
-            continue
-        if j in plan.interp:
-            a, d, f = plan.interp[j]
-            w[:, j] = Q.slerp(w[:, a], w[:, d], f)
-        else:
+    for j in range(n):  # unmapped: rigid with the parent, so mapped chains across them stay exact
+        if plan.src[j] < 0:
             w[:, j] = w[:, J.PARENTS[j]] if J.PARENTS[j] >= 0 else Q.identity(t)
     return w
 
@@ -317,7 +300,7 @@ def retarget(source: Animation, target=None, bone_map: BoneMap | dict | None = N
         local = Q.canonical(Q.normalize(anim.rotations.copy()))
     else:
         local = _local(_world_rotations(plan, ws, psf))
-        rest_pose = [j for j in range(1, J.NUM_JOINTS) if plan.src[j] < 0 and j not in plan.interp]
+        rest_pose = [j for j in range(1, J.NUM_JOINTS) if plan.src[j] < 0]
         local[:, rest_pose] = Q.identity()  # exactly, not a round-off away
     pelvis = root_scale * psf[:, plan.src[0]]
     if not (np.isfinite(local).all() and np.isfinite(pelvis).all()):

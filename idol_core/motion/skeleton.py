@@ -79,6 +79,11 @@ class Skeleton:
 
     def rest_world(self) -> tuple[np.ndarray, np.ndarray]:
         """Rest world rotations [J, 4] and positions [J, 3]."""
+        if self.has_identity_rest():  # positions are summed offsets
+            pos = self.offsets.copy()
+            for j in range(1, self.num_joints):
+                pos[j] += pos[self.parents[j]]
+            return Q.identity(self.num_joints), pos
         rot, pos = fk(self, self.rest_rotations[None], self.offsets[:1])
         return rot[0], pos[0]
 
@@ -218,3 +223,39 @@ def rest_height(skel: Skeleton) -> float:
     """Vertical (y) extent of the rest pose, end sites included."""
     _, pos = skel.rest_world()
     return float(pos[:, 1].max() - pos[:, 1].min())
+
+
+def from_world_transforms(names: list[str], parents, rest_world: np.ndarray, world: np.ndarray, fps: float,
+                          z_up: bool = True, meta: dict | None = None) -> Animation:
+    """An armature as any importer left it (e.g. Blender's FBX / BVH import): rest world
+    matrices [J, 4, 4] and per-frame world matrices [T, J, 4, 4] (metres; scale removed),
+    parents[j] < j -> Animation with the rig's own rest frames, y up (z_up: Blender frame)."""
+    rest_world = np.asarray(rest_world, dtype=float)
+    world = np.asarray(world, dtype=float)
+    if z_up:
+        c = Z_UP_TO_Y_UP
+        rest_world = _conj3(rest_world, c)
+        world = _conj3(world, c)
+    par = np.asarray(parents, dtype=np.int64)
+    g = Q.from_matrix(_orthonormal(rest_world[..., :3, :3]))
+    p = rest_world[..., :3, 3]
+    w = Q.from_matrix(_orthonormal(world[..., :3, :3]))
+    gp = np.where((par >= 0)[:, None], g[np.maximum(par, 0)], Q.identity(len(par)))
+    offsets = Q.rotate(Q.conj(gp), p - np.where((par >= 0)[:, None], p[np.maximum(par, 0)], 0.0))
+    offsets[0] = p[0]
+    skel = Skeleton(list(names), par, offsets, Q.mul(Q.conj(gp), g))
+    wp = np.where((par >= 0)[None, :, None], w[:, np.maximum(par, 0)], Q.identity(*w.shape[:2]))
+    return Animation(skel, Q.mul(Q.conj(wp), w), world[:, 0, :3, 3].copy(), float(fps), None, {}, dict(meta or {}))
+
+
+def _conj3(m: np.ndarray, c: np.ndarray) -> np.ndarray:
+    out = m.copy()
+    out[..., :3, :3] = c @ m[..., :3, :3] @ c.T
+    out[..., :3, 3] = m[..., :3, 3] @ c.T
+    return out
+
+
+def _orthonormal(r: np.ndarray) -> np.ndarray:
+    """Remove scale (and shear) from rotation blocks [..., 3, 3] by SVD."""
+    u, _, vt = np.linalg.svd(r)
+    return u @ vt

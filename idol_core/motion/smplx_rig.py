@@ -9,6 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..body import joints as J
+from ..conventions import quat_smplx_to_blender
 from . import quat as Q
 from .errors import MotionError
 from .skeleton import Animation, Skeleton
@@ -122,3 +123,14 @@ def smplx_params(local: np.ndarray, pelvis_positions: np.ndarray, rest_joints: n
     out = {g.name: aa[:, g.joints].reshape(aa.shape[0], -1) for g in J.POSE_GROUPS}
     out["transl"] = pelvis_positions - rest_joints[0]
     return out
+
+
+def blender_pose_quaternions(local: np.ndarray, bone_rest: np.ndarray) -> np.ndarray:
+    """Our local rotations [T, J, 4] (SMPL-X frame, identity rest frames) -> Blender
+    pose_bone.rotation_quaternion [T, J, 4] for a rig whose bones have armature-space rest
+    rotations bone_rest [J, 4] (bone.matrix_local, Blender frame, wxyz):
+    basis_j = B_j^-1 (C L_j C^-1) B_j, so the posed armature-space rotation of bone j is
+    C W_j C^-1 B_j (W_j: our world rotation, C: SMPL-X -> Blender)."""
+    lb = quat_smplx_to_blender(local)
+    b = np.asarray(bone_rest, dtype=float)[None]
+    return Q.canonical(Q.mul(Q.mul(Q.conj(b), lb), b))
