@@ -391,16 +391,29 @@ def _with_random_rest(anim: Animation, seed: int) -> Animation:
     return out
 
 
+def _free_body_or_none():
+    try:
+        from idol_core.body import load_body
+
+        return load_body("free")
+    except (FileNotFoundError, ValueError):
+        return None
+
+
 @pytest.mark.skipif(CMU is None, reason="CMU clip not available")
-def test_cmu_clip_retargets_without_nan_and_follows_bone_directions():
+@pytest.mark.parametrize("target", ["template", "free"])
+def test_cmu_clip_retargets_without_nan_and_follows_bone_directions(target):
     anim = read_motion(CMU)
-    res = retarget(anim, None, fps=30)
+    body = None if target == "template" else _free_body_or_none()
+    if target == "free" and body is None:
+        pytest.skip("free body asset not built")
+    res = retarget(anim, body, fps=30)
     assert res.num_frames == 688 and res.fps == 30.0
     for k, v in res.params.items():
         assert np.isfinite(v).all(), k
     assert res.params["body_pose"].shape == (688, 63) and res.hands.shape == (688, 90) and not res.hands.any()
     errs = direction_errors(anim, res)
-    print("\nCMU 01_01 -> SMPL-X bone direction error, degrees (mean / max):")
+    print(f"\nCMU 01_01 -> SMPL-X ({target}) bone direction error, degrees (mean / max):")
     for j, (m, x) in errs.items():
         print(f"  {j:16s} {m:7.3f} {x:7.3f}")
     for j in LIMBS + ["neck", "head", "spine1", "spine2", "left_foot", "right_foot"]:
