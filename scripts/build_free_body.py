@@ -19,8 +19,10 @@ anny version, seed and sample count. What it does (details in docs/BODY.md):
 4. Merges anny's bone weights onto the 55 SMPL-X joints (each bone goes to the SMPL-X joint
    of its nearest mapped ancestor) and places the SMPL-X joints at the heads of the mapped
    anny bones (left_foot: mean of the toe bases).
-5. Samples anny's phenotype and (left/right-symmetrised) local-change parameters uniformly,
-   T-poses every sample with its own skeleton, centres it on its pelvis joint, and runs a PCA:
+5. Samples anny's phenotype and (left/right-symmetrised) local-change parameters uniformly
+   over a box (adult ages, a realistic height range, shape-only local changes at half range,
+   leaving out those anny's skeleton does not follow), T-poses every sample with its own
+   skeleton, centres it on its pelvis joint, and runs a PCA:
    v_template = sample mean, shapedirs = principal components scaled to one standard
    deviation per unit coefficient.
 6. Fits a sparse non-negative joint regressor (rows sum to 1) on the samples so that the
@@ -66,7 +68,6 @@ LEG_ABDUCTION_DEG = 3.0
 # 1.36-2.45 m (male) / 1.22-2.31 m (female); [0.2, 0.6] gives ~1.57-2.0 m / 1.44-1.88 m and
 # contains anny's WHO-calibrated adult height distribution (Beta(16.5, 25.7): 0.39 +- 0.075).
 PHENOTYPE_RANGES = {"age": (2.0 / 3.0, 1.0), "height": (0.2, 0.6)}
-AGE_RANGE = PHENOTYPE_RANGES["age"]
 # Local changes sampled: anny's "local change" targets that change the body's shape (scale,
 # length, girth, fat, muscle, ...). Not sampled: translations / rotations of body parts
 # ("-trans-", "-rot-", "angle"; anny's skeleton does not follow most of them, e.g.
