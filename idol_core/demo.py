@@ -5,12 +5,10 @@ bundled photo -> `reconstruct` (free body, default model) -> avatar files in OUT
 from __future__ import annotations
 
 import argparse
-import importlib.util
 from pathlib import Path
 
-from tqdm import tqdm
-
 from .pipeline.animate import animate
+from .progress import tqdm_progress
 from .pipeline.reconstruct import ReconstructOptions, reconstruct
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -27,28 +25,16 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     return p
 
 
-def _bar(desc: str):
-    bar = tqdm(total=100, desc=desc, bar_format="{desc}: {percentage:3.0f}%|{bar}| {elapsed} {postfix}")
-
-    def progress(stage: str, frac: float) -> None:
-        bar.set_postfix_str(stage)
-        bar.update(round(frac * 100) - bar.n)
-
-    return bar, progress
-
-
 def run(args: argparse.Namespace) -> int:
     out = Path(args.output)
-    bar, progress = _bar("reconstruct")
-    with bar:
+    with tqdm_progress("reconstruct") as progress:
         result = reconstruct(args.photo, out, ReconstructOptions(model=args.model), progress)
-    have_motion = DEMO_MOTION.is_file() and importlib.util.find_spec("idol_core.motion.api") is not None
+    have_motion = DEMO_MOTION.is_file()
     motion = str(DEMO_MOTION) if have_motion else "turntable"
-    bar, progress = _bar("animate")
-    with bar:
+    with tqdm_progress("animate") as progress:
         info = animate(out / "avatar.npz", out / "animation", motion=motion, fps=30.0 if have_motion else None,
                        camera="front", max_frames=args.frames, progress=progress)
-    print(f"avatar:    {result.files['avatar']} ({result.avatar.num_gaussians} Gaussians, {result.timings['total']:.1f} s)")
-    print(f"preview:   {result.files['preview']}")
+    print(f"avatar:    {result.files['avatar.npz']} ({result.avatar.num_gaussians} Gaussians, {result.timings['total']:.1f} s)")
+    print(f"preview:   {result.files['preview.png']}")
     print(f"animation: {out / 'animation'} ({info['frames']} frames, motion: {info['motion']})")
     return 0

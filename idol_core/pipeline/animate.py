@@ -7,8 +7,6 @@ import shutil
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
-
 import numpy as np
 import torch
 
@@ -19,9 +17,9 @@ from ..body import BodyModel, joints as J, load_body
 from ..errors import IdolError
 from ..io.images import write_image
 from ..io.ply import PlyGaussians, write_ply
+from ..progress import Progress
 from ..render import GaussianSet, render
 
-Progress = Callable[[str, float], None]
 
 
 @dataclass
@@ -50,10 +48,14 @@ def turntable(frames: int = 48, fps: float = 24.0) -> MotionClip:
     return MotionClip(full_pose=pose, transl=torch.zeros(frames, 3), fps=fps, name="turntable")
 
 
-def load_motion_clip(path: str | Path, fps: float | None, body) -> MotionClip:
-    from ..motion.api import load_motion_for_body  # readers + retargeting (idol_core.motion)
+def load_motion_clip(path: str | Path, fps: float | None, body, betas: np.ndarray | None = None) -> MotionClip:
+    """Any supported motion file, retargeted onto the avatar's SMPL-X armature (its own shape)."""
+    from ..motion import read_motion, retarget
 
-    return load_motion_for_body(path, body, fps=fps)
+    result = retarget(read_motion(path), body, fps=fps, betas=betas)
+    return MotionClip(full_pose=torch.as_tensor(result.full_pose(), dtype=torch.float32),
+                      transl=torch.as_tensor(result.params["transl"], dtype=torch.float32), fps=result.fps,
+                      name=Path(path).stem)
 
 
 def _encode_mp4(frames_dir: Path, out: Path, fps: float) -> bool:
@@ -85,7 +87,7 @@ def animate(avatar_path: str | Path, out_dir: str | Path, motion: str | None = N
     avatar: Avatar = load_avatar(avatar_path)
     body = load_body("free" if avatar.body_name == "free" else "smplx", smplx_dir,
                      avatar.body_name.split("_", 1)[1] if avatar.body_name.startswith("smplx_") else "neutral")
-    clip = turntable(fps=fps or 24.0) if motion in (None, "turntable") else load_motion_clip(motion, fps, body)
+    clip = turntable(fps=fps or 24.0) if motion in (None, "turntable") else load_motion_clip(motion, fps, body, avatar.betas)
     if max_frames:
         clip = MotionClip(clip.full_pose[:max_frames], clip.transl[:max_frames], clip.fps, clip.name)
     if camera not in ("orbit", "front"):

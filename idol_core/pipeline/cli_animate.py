@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import argparse
 
-from tqdm import tqdm
+from ..progress import tqdm_progress
 
 from .animate import animate
 
@@ -23,11 +23,7 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 
 
 def run(args: argparse.Namespace) -> int:
-    with tqdm(total=100, desc="animate", bar_format="{desc}: {percentage:3.0f}%|{bar}| {elapsed} {postfix}") as bar:
-        def progress(stage: str, frac: float) -> None:
-            bar.set_postfix_str(stage)
-            bar.update(round(frac * 100) - bar.n)
-
+    with tqdm_progress("animate") as progress:
         info = animate(args.avatar, args.output, args.motion, args.fps, args.camera, args.ply, tuple(args.size),
                        args.max_frames, progress, args.smplx_dir)
     print(f"{info['frames']} frames at {info['fps']:g} fps -> {args.output}" + (f" ({info['mp4']})" if info["mp4"] else ""))

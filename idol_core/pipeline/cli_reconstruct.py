@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import argparse
 
-from tqdm import tqdm
+from ..progress import tqdm_progress
 
 from .reconstruct import ReconstructOptions, reconstruct
 
@@ -25,11 +25,7 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 def run(args: argparse.Namespace) -> int:
     opts = ReconstructOptions(model=args.model, body=args.body, smplx_dir=args.smplx_dir, device=args.device,
                               num_gaussians=args.num_gaussians, refine_steps=args.refine_steps, seed=args.seed)
-    with tqdm(total=100, desc="reconstruct", bar_format="{desc}: {percentage:3.0f}%|{bar}| {elapsed} {postfix}") as bar:
-        def progress(stage: str, frac: float) -> None:
-            bar.set_postfix_str(stage)
-            bar.update(round(frac * 100) - bar.n)
-
+    with tqdm_progress("reconstruct") as progress:
         result = reconstruct(args.image, args.output, opts, progress)
     for name, path in result.files.items():
         print(f"{name:>8}: {path}")

@@ -8,8 +8,6 @@ import tempfile
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Callable
-
 import numpy as np
 import torch
 
@@ -26,7 +24,6 @@ from ..io.images import read_image, write_image
 from ..io.ply import PlyGaussians, write_ply
 from ..skinning import build_weight_volume, compute_skinning_weights
 
-Progress = Callable[[str, float], None]  # (stage text, fraction done in [0, 1])
 MODELS = ("baseline", "tiny", "paper")
 
 
@@ -150,7 +147,7 @@ def reconstruct(image_path: str | Path, out_dir: str | Path, options: Reconstruc
     try:
         save_avatar(tmp / "avatar.npz", avatar)
         write_ply(tmp / "avatar.ply", timed("ply", canonical_shaped, avatar, body))
-        save_fit_json(tmp / "smplx.json", fit)
+        save_fit_json(fit, tmp / "smplx.json")
         write_image(tmp / "crop.png", fit.crop.image)
         posed = posed_to_photo(avatar, body, fit)
         g = gaussians_from_arrays(posed.means, posed.quats, posed.scales, posed.opacities, posed.colors)
@@ -165,7 +162,7 @@ def reconstruct(image_path: str | Path, out_dir: str | Path, options: Reconstruc
         files = {}
         for f in sorted(tmp.iterdir()):
             f.replace(out_dir / f.name)
-            files[f.stem] = str(out_dir / f.name)
+            files[f.name] = str(out_dir / f.name)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     stage("done", 1.0)
