@@ -366,6 +366,10 @@ def test_official_layout_strict_load_and_equivalence(tmp_path, shaped_cfg):
     a = out.attributes
     for mine, ref in ((a.offsets, off), (a.colors, rgb), (a.radius, rad), (a.rotation_aa, rot)):
         assert torch.allclose(mine, ref, atol=2e-5)
+    # conversion to our one-file format keeps every tensor
+    from idol_core.model.official import convert_official_checkpoint
+    conv = load_checkpoint(convert_official_checkpoint(ckpt, tmp_path / "idol.safetensors", shaped_cfg))
+    assert all(torch.equal(v, conv.state_dict()[k]) for k, v in ours.items())
 
 
 def test_official_layout_rejects_unknown_and_missing(shaped_cfg):

@@ -159,3 +159,30 @@ def convert_official_checkpoint(src: Union[str, Path], dst: Union[str, Path],
     """Official checkpoint -> our one-file safetensors checkpoint (config in the metadata)."""
     net, _ = load_official_checkpoint(src, config, "cpu", sapiens_path)
     return save_state(net.state_dict(), net.config, dst, {"source": f"official IDOL checkpoint {Path(src).name}"})
+
+
+def main(argv: Optional[list[str]] = None) -> int:
+    """python -m idol_core.model.official MODEL.ckpt [--sapiens S.safetensors] [-o OUT.safetensors]:
+    check the mapping table against a real file (and convert it)."""
+    import argparse
+    ap = argparse.ArgumentParser(description="Check / convert the authors' IDOL checkpoint (paper config).")
+    ap.add_argument("checkpoint")
+    ap.add_argument("--sapiens", default=None, help="Sapiens-1B weights, if the checkpoint has no encoder")
+    ap.add_argument("-o", "--output", default=None, help="write our one-file safetensors checkpoint here")
+    a = ap.parse_args(argv)
+    try:
+        sd = read_state_dict(a.checkpoint)
+        _, report = map_official_state_dict(sd, paper_config(), require_encoder=a.sapiens is None)
+        print(f"ok: {len(report.mapped)} tensors mapped, {len(report.ignored)} ignored")
+        for key, why in sorted(report.ignored.items())[:20]:
+            print(f"  ignored {key}: {why}")
+        if a.output:
+            print("written", convert_official_checkpoint(a.checkpoint, a.output, sapiens_path=a.sapiens))
+    except WeightsFileError as e:
+        print(f"error: {e}")
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

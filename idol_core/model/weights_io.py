@@ -59,11 +59,10 @@ def read_state_dict(path: PathLike) -> dict[str, Tensor]:
 def flatten_state_dict(obj: object, where: str = "weights") -> dict[str, Tensor]:
     if isinstance(obj, dict):
         for key in ("state_dict", "model", "module"):
-            if key in obj and isinstance(obj[key], dict) and not isinstance(obj.get(key), Tensor):
-                inner = obj[key]
-                if inner and all(isinstance(v, Tensor) for v in inner.values()):
-                    obj = inner
-                    break
+            inner = obj.get(key)
+            if isinstance(inner, dict) and inner and all(isinstance(v, Tensor) for v in inner.values()):
+                obj = inner
+                break
     if not isinstance(obj, dict) or not obj:
         raise WeightsFileError(f"{where}: expected a dict of tensors")
     bad = [k for k, v in obj.items() if not isinstance(v, Tensor) or not isinstance(k, str)]
