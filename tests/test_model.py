@@ -481,6 +481,8 @@ def test_knn_scale_matches_brute_force():
     d2 = torch.cdist(pts, pts).square() + torch.eye(300) * 1e9
     ref = d2.topk(3, dim=-1, largest=False).values.mean(-1)
     assert torch.allclose(knn_mean_sq_dist(pts), ref, rtol=1e-4)
+    from idol_core.model.postprocess import _knn_brute_force  # the CUDA path, run on CPU
+    assert torch.allclose(_knn_brute_force(pts[0], 3, chunk=64), ref[0], rtol=1e-4, atol=1e-7)
     radius = torch.zeros(2, 300, 3, requires_grad=True)
     s = knn_scale(pts.requires_grad_(), radius)
     assert torch.allclose(s, ref.sqrt()[..., None].expand(-1, -1, 3), rtol=1e-4)

@@ -29,13 +29,20 @@ def knn_mean_sq_dist(points: Tensor, k: int = 3, chunk: int = 4096) -> Tensor:
                 out.append(torch.from_numpy((d[:, 1:] ** 2).mean(1)))
             res = torch.stack(out).float()
         else:
-            res = torch.empty(b, n, device=p.device)
-            for bi in range(b):
-                for s in range(0, n, chunk):
-                    d2 = torch.cdist(p[bi, s:s + chunk], p[bi]).square_()  # [c, N]
-                    d2[torch.arange(d2.shape[0], device=p.device), torch.arange(s, s + d2.shape[0], device=p.device)] = float("inf")
-                    res[bi, s:s + chunk] = d2.topk(k, dim=1, largest=False).values.mean(1)
+            res = torch.stack([_knn_brute_force(pb, k, chunk) for pb in p])
         return res.clamp_min(1e-7).to(points.device)
+
+
+def _knn_brute_force(p: Tensor, k: int, chunk: int) -> Tensor:
+    """p [N, 3] -> [N] mean squared distance to the k nearest others, in chunks of rows."""
+    n = p.shape[0]
+    out = torch.empty(n, device=p.device)
+    for s in range(0, n, chunk):
+        d2 = torch.cdist(p[s:s + chunk], p).square_()  # [c, N]
+        rows = torch.arange(d2.shape[0], device=p.device)
+        d2[rows, rows + s] = float("inf")  # not itself
+        out[s:s + chunk] = d2.topk(k, dim=1, largest=False).values.mean(1)
+    return out
 
 
 def knn_scale(points: Tensor, radius: Tensor) -> Tensor:
