@@ -488,3 +488,14 @@ def test_knn_scale_matches_brute_force():
     assert torch.allclose(s, ref.sqrt()[..., None].expand(-1, -1, 3), rtol=1e-4)
     s.sum().backward()
     assert pts.grad is None and radius.grad is not None  # distances are detached
+
+
+def test_inference_entry_point(tmp_path):
+    from idol_core.errors import IdolError
+    from idol_core.model.inference import predict_attributes
+    with pytest.raises(IdolError, match="no trained weights"):
+        predict_attributes("tiny", np.zeros((896, 640, 3)), np.zeros((4, 2)))
+    path = save_checkpoint(IdolNet(C.paper_shaped_config()), tmp_path / "n.safetensors")
+    a = predict_attributes(str(path), np.random.rand(896, 640, 3), np.random.rand(30, 2))
+    assert a.offsets.shape == a.colors.shape == a.rotation_aa.shape == (30, 3) and a.offsets.dtype == np.float32
+    assert a.model_name == "paper_shaped:n.safetensors"

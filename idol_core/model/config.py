@@ -16,8 +16,10 @@ import typing
 from dataclasses import dataclass, field
 from typing import Any, Optional
 
+from ..errors import IdolError
 
-class ConfigError(ValueError):
+
+class ConfigError(IdolError, ValueError):
     """An invalid or unreadable network config (one-line message)."""
 
 

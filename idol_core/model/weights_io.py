@@ -16,10 +16,12 @@ import torch
 import torch.nn as nn
 from torch import Tensor
 
+from ..errors import IdolError
+
 PathLike = Union[str, Path]
 
 
-class WeightsFileError(ValueError):
+class WeightsFileError(IdolError, ValueError):
     """A weights file is missing, unreadable, unsafe to load or has the wrong layout."""
 
 
