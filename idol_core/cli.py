@@ -13,6 +13,7 @@ SUBCOMMANDS: dict[str, str] = {
     "reconstruct": "idol_core.pipeline.cli_reconstruct",
     "fit": "idol_core.fit.cli_fit",
     "animate": "idol_core.pipeline.cli_animate",
+    "render": "idol_core.pipeline.cli_render",
     "demo": "idol_core.demo",
 }
 

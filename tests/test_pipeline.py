@@ -73,3 +73,33 @@ def test_unreadable_avatar_is_one_line(tmp_path):
     r = subprocess.run([sys.executable, "-m", "idol_core.cli", "animate", str(tmp_path / "a.npz"), "-o", str(tmp_path / "o")],
                        capture_output=True, text=True, cwd=ROOT)
     assert r.returncode == 2 and r.stderr.strip().startswith("error:") and not (tmp_path / "o").exists()
+
+
+def test_render_with_the_photo_camera_overlaps_the_person(recon, tmp_path):
+    fit = json.loads((recon / "smplx.json").read_text())
+    w, h = fit["image_size"]
+    cam = fit["camera"]
+    w2c = np.eye(4)
+    w2c[:3, :3], w2c[:3, 3] = cam["R"], cam["t"]
+    (f, _), (cx, cy) = cam["focal"], cam["princpt"]
+    s = 0.25
+    (tmp_path / "cam.json").write_text(json.dumps({"width": round(w * s), "height": round(h * s),
+                                                   "K": [[f * s, 0, cx * s], [0, f * s, cy * s], [0, 0, 1]],
+                                                   "world_to_camera": w2c.tolist()}))
+    out = tmp_path / "r.png"
+    assert main(["render", str(recon / "avatar.npz"), "--camera", str(tmp_path / "cam.json"), "-o", str(out)]) == 0
+    from idol_core.io.images import read_image
+
+    img = read_image(out)
+    rendered = img.alpha > 0.5
+    # the rendered person covers most of the photo's person mask (downsampled)
+    from idol_core.fit.detect import detect_person
+
+    mask = detect_person(read_image(PHOTO).rgb).mask[::4, ::4][: rendered.shape[0], : rendered.shape[1]] > 0.5
+    iou = (rendered & mask).sum() / (rendered | mask).sum()
+    print(f"\nrender vs photo mask IoU {iou:.2f}")
+    assert iou > 0.6
+    (tmp_path / "bad.json").write_text('{"width": 10}')
+    r = subprocess.run([sys.executable, "-m", "idol_core.cli", "render", str(recon / "avatar.npz"), "--camera",
+                        str(tmp_path / "bad.json"), "-o", str(tmp_path / "x.png")], capture_output=True, text=True, cwd=ROOT)
+    assert r.returncode == 2 and "error:" in r.stderr and not (tmp_path / "x.png").exists()
