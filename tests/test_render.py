@@ -23,13 +23,17 @@ TOL = {torch.float32: dict(img=2e-5, depth=2e-4, grad=1e-4),
 
 
 def blob_scene(n: int, seed: int = 0, dtype=torch.float32, spread: float = 0.3,
-               opaque: bool = False) -> GaussianSet:
+               opaque: bool = False, offscreen: bool = False) -> GaussianSet:
     gen = torch.Generator().manual_seed(seed)
     r = lambda *s: torch.rand(*s, generator=gen, dtype=torch.float64)  # noqa: E731
     means = torch.randn(n, 3, generator=gen, dtype=torch.float64) * spread
     opac = 0.9 + 0.1 * r(n) if opaque else 0.05 + 0.9 * r(n)
-    g = GaussianSet(means, torch.randn(n, 4, generator=gen, dtype=torch.float64),
-                    0.005 + 0.06 * r(n, 3), opac, r(n, 3))
+    scales = 0.005 + 0.06 * r(n, 3)
+    if offscreen:  # big Gaussians centred outside the view: exercises the Jacobian clamp
+        means[:, 0] = (1.2 + 1.3 * r(n)) * torch.where(r(n) < 0.5, -1.0, 1.0)
+        scales = 0.1 + 0.5 * r(n, 3)
+    g = GaussianSet(means, torch.randn(n, 4, generator=gen, dtype=torch.float64), scales, opac,
+                    r(n, 3))
     return g.to(dtype=dtype)
 
 
@@ -75,12 +79,14 @@ def assert_close_grads(ga, gb, dtype):
     (300, 64, 48, {"antialias": True}),
     (300, 64, 48, {"fov_quirk": True}),
     (500, 40, 32, {"opaque": True}),  # many layers: early stop and the 0.99 clamp
+    (80, 48, 40, {"offscreen": True, "antialias": True}),
 ])
 @pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
 def test_fast_matches_reference(n, w, h, opts, dtype):
     opts = dict(opts)
-    opaque = opts.pop("opaque", False)
-    g = with_grad(blob_scene(n, seed=n, dtype=dtype, spread=0.15 if opaque else 0.3, opaque=opaque))
+    opaque, off = opts.pop("opaque", False), opts.pop("offscreen", False)
+    g = with_grad(blob_scene(n, seed=n, dtype=dtype, spread=0.15 if opaque else 0.3,
+                             opaque=opaque, offscreen=off))
     c = cam(w, h)
     ref, gr = loss_grads(g, c, "reference", **opts)
     fast, gf = loss_grads(g, c, "fast", **opts)
@@ -102,6 +108,19 @@ def test_camera_batch_matches_reference():
         assert (fast.image[i] - r.image).abs().max() <= 2e-5
     _, gr = loss_grads(g, cams, "reference")
     assert_close_grads(gf, gr, torch.float32)
+
+
+def test_camera_pose_gradient_matches_reference():
+    g = blob_scene(150, seed=8, dtype=torch.float64)
+    grads = {}
+    for backend in ("reference", "fast"):
+        c = cam(40, 32)
+        c.world_to_camera = c.world_to_camera.clone().requires_grad_(True)
+        out = render(g, c, backend=backend)
+        (out.image[..., 0].sum() + out.depth.sum()).backward()
+        grads[backend] = c.world_to_camera.grad
+    assert grads["fast"].abs().max() > 0
+    assert torch.allclose(grads["fast"], grads["reference"], rtol=1e-8, atol=1e-8)
 
 
 @pytest.mark.parametrize("backend", ["baseline", "torch"])

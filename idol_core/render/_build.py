@@ -24,10 +24,10 @@ import warnings
 from pathlib import Path
 from typing import Optional
 
-SOURCE = Path(__file__).with_name("csrc") / "rasterize.cpp"
+SOURCES = [Path(__file__).with_name("csrc") / n for n in ("rasterize.cpp", "project.cpp")]
 FLAGS = ["-O3", "-std=c++17", "-shared", "-fPIC", "-pthread", "-fno-math-errno",
          "-ffp-contract=off"]
-ABI = 1
+ABI = 2
 
 _lock = threading.Lock()
 _state: dict = {}
@@ -53,7 +53,7 @@ def _compile(cxx: str, out: Path) -> None:
     fd, tmp = tempfile.mkstemp(suffix=".so", dir=out.parent)
     os.close(fd)
     try:
-        cmd = [cxx, *FLAGS, str(SOURCE), "-o", tmp]
+        cmd = [cxx, *FLAGS, *map(str, SOURCES), "-o", tmp]
         res = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
         if res.returncode != 0:
             raise RuntimeError(f"{' '.join(cmd)} failed:\n{res.stderr[-2000:]}")
@@ -71,18 +71,23 @@ def _declare(lib: ctypes.CDLL) -> None:
     for suf in ("f32", "f64"):
         fwd, bwd = getattr(lib, f"idol_raster_fwd_{suf}"), getattr(lib, f"idol_raster_bwd_{suf}")
         fwd.restype = bwd.restype = None
-        fwd.argtypes = [i, i] + [p] * 10 + [i]
-        bwd.argtypes = [i, i, i] + [p] * 15 + [i]
+        fwd.argtypes = [i, i] + [p] * 14 + [i]
+        bwd.argtypes = [i, i, i] + [p] * 20 + [i]
+        pf, pb = getattr(lib, f"idol_project_fwd_{suf}"), getattr(lib, f"idol_project_bwd_{suf}")
+        pf.restype = pb.restype = None
+        pf.argtypes = [i] + [p] * 5 + [i] + [p] * 5 + [i]
+        pb.argtypes = [i] + [p] * 5 + [i] + [p] * 9 + [i]
 
 
 def _load() -> ctypes.CDLL:
-    if not SOURCE.exists():
-        raise FileNotFoundError(f"kernel source missing: {SOURCE}")
+    missing = [str(s) for s in SOURCES if not s.exists()]
+    if missing:
+        raise FileNotFoundError(f"kernel source missing: {missing}")
     cxx = find_compiler()
     if cxx is None:
         raise RuntimeError("no C++ compiler found (set IDOL_CXX or CXX)")
     ver = subprocess.run([cxx, "--version"], capture_output=True, text=True, timeout=60).stdout
-    key = hashlib.sha256(b"\0".join([SOURCE.read_bytes(), cxx.encode(), ver.encode(),
+    key = hashlib.sha256(b"\0".join([*(s.read_bytes() for s in SOURCES), cxx.encode(), ver.encode(),
                                      " ".join(FLAGS).encode(), platform.machine().encode(),
                                      sys.platform.encode()])).hexdigest()[:16]
     so = cache_dir() / f"idol_rasterize_{key}.so"

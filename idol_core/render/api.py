@@ -45,6 +45,12 @@ def render_one(g: GaussianSet, cam: Camera, bg: Tensor, antialias: bool, fov_qui
     if backend == "reference":
         from .reference import render_reference
         return render_reference(g, cam, bg, antialias, fov_quirk)
+    if backend == "fast":
+        from .fast_cpu import render_fast
+        out = render_fast(g, cam, bg, antialias, fov_quirk)
+        if out is not None:
+            return out
+        backend = "torch"  # no kernel (warned once) or not a CPU float tensor
     proj = project(g, cam, antialias, fov_quirk)
     if backend == "gsplat":
         from .gsplat_backend import rasterize_gsplat
@@ -52,12 +58,9 @@ def render_one(g: GaussianSet, cam: Camera, bg: Tensor, antialias: bool, fov_qui
     elif backend == "baseline":
         from .baseline import render_pairs
         feat, t = render_pairs(proj, _feats(proj), W, H)
-    elif backend == "torch":
+    else:  # "torch"
         from .baseline import render_pairs_banded
         feat, t = render_pairs_banded(proj, _feats(proj), W, H)
-    else:
-        from .fast_cpu import rasterize
-        feat, t = rasterize(proj, _feats(proj), W, H)
     return _compose(feat, t, bg)
 
 

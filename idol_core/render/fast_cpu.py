@@ -1,84 +1,147 @@
-"""Fast CPU path: torch projection (autograd) + C++ tile rasterizer with a hand-written
-backward (custom autograd.Function). Falls back to the banded pair-list rasterizer in pure
-torch when the kernel cannot be built (see _build.py)."""
+"""Fast CPU path: C++ projection + tile rasterizer, each a custom autograd.Function with a
+hand-written backward (csrc/). Almost no torch ops run per call, so it stays fast when
+the cores are oversubscribed (torch's intra-op threads are not, measured).
+
+- Camera pose needing a gradient: the torch projection (projection.py) is used instead,
+  followed by the same C++ rasterizer.
+- No compiler / build failure: the banded pure-torch pair list (baseline.py), one warning.
+"""
 from __future__ import annotations
+
+from typing import Optional
 
 import torch
 from torch import Tensor
 
 from . import _build
-from .baseline import render_pairs_banded
-from .projection import TILE, Projected
+from .projection import TILE, gaussian_colors, jacobian_focals, project
+from .types import Camera, GaussianSet, RenderOutput
 
 
 def _ptr(t: Tensor) -> int:
     return t.data_ptr()
 
 
-class _RasterizeTiles(torch.autograd.Function):
-    """(means2d [N,2], conics [N,3], opacities [N], feats [N,4]) -> feat [H,W,4], T [H,W]."""
+def _suffix(dt: torch.dtype) -> str:
+    return "f32" if dt == torch.float32 else "f64"
+
+
+def camera_params(cam: Camera, fov_quirk: bool) -> Tensor:
+    """float64 [24]: R (9), t (3), fx, fy, cx, cy, jfx, jfy, limx, limy, near, far, W, H."""
+    w2c = cam.world_to_camera.detach().cpu().double()
+    k = cam.K.detach().cpu().double()
+    jfx, jfy, tanx, tany = jacobian_focals(cam, fov_quirk)
+    tail = [k[0, 0], k[1, 1], k[0, 2], k[1, 2], jfx, jfy, 1.3 * tanx, 1.3 * tany,
+            cam.near, cam.far, cam.width, cam.height]
+    return torch.cat([w2c[:3, :3].reshape(-1), w2c[:3, 3],
+                      torch.tensor([float(v) for v in tail], dtype=torch.float64)])
+
+
+class _Project(torch.autograd.Function):
+    """(means [N,3], quats [N,4], scales [N,3], opacities [N]) ->
+    means2d [N,2], conics [N,3], opacities' [N], depths [N]; rects [N,4] int32 (no grad)."""
 
     @staticmethod
-    def forward(ctx, means2d, conics, opacities, feats, rects, offsets, tile_gauss, width, height):
-        lib = _build.kernel()
+    def forward(ctx, means, quats, scales, opacities, cam, antialias):
+        dt, n = means.dtype, means.shape[0]
+        ins = [x.detach().contiguous() for x in (means, quats, scales, opacities)]
+        m2d, con = torch.empty(n, 2, dtype=dt), torch.empty(n, 3, dtype=dt)
+        op, dep = torch.empty(n, dtype=dt), torch.empty(n, dtype=dt)
+        rects = torch.empty(n, 4, dtype=torch.int32)
+        getattr(_build.kernel(), f"idol_project_fwd_{_suffix(dt)}")(
+            n, *map(_ptr, ins), _ptr(cam), int(antialias), _ptr(m2d), _ptr(con), _ptr(op),
+            _ptr(dep), _ptr(rects), torch.get_num_threads())
+        ctx.save_for_backward(*ins, cam, rects)
+        ctx.antialias = antialias
+        ctx.mark_non_differentiable(rects)
+        return m2d, con, op, dep, rects
+
+    @staticmethod
+    def backward(ctx, g_m2d, g_con, g_op, g_dep, _g_rects):
+        m, q, s, o, cam, rects = ctx.saved_tensors
+        dt, n = m.dtype, m.shape[0]
+        gs_in = [torch.zeros(shape, dtype=dt) if g is None else g.to(dt).contiguous()
+                 for g, shape in ((g_m2d, (n, 2)), (g_con, (n, 3)), (g_op, (n,)), (g_dep, (n,)))]
+        gm, gq, gs, go = (torch.empty_like(x) for x in (m, q, s, o))
+        getattr(_build.kernel(), f"idol_project_bwd_{_suffix(dt)}")(
+            n, _ptr(m), _ptr(q), _ptr(s), _ptr(o), _ptr(cam), int(ctx.antialias), _ptr(rects),
+            *map(_ptr, gs_in), _ptr(gm), _ptr(gq), _ptr(gs), _ptr(go), torch.get_num_threads())
+        return gm, gq, gs, go, None, None
+
+
+class _Rasterize(torch.autograd.Function):
+    """(means2d [N,2], conics [N,3], opacities [N], colors [N,3], depths [N]) ->
+    image [H,W,3] (background composited), alpha [H,W], depth [H,W]."""
+
+    @staticmethod
+    def forward(ctx, means2d, conics, opacities, colors, depths, rects, offsets, ids, bg, width,
+                height):
         dt = means2d.dtype
-        suf = "f32" if dt == torch.float32 else "f64"
-        ins = [x.detach().contiguous() for x in (means2d, conics, opacities, feats)]
-        out_f = torch.empty(height, width, 4, dtype=dt)
-        out_t = torch.empty(height, width, dtype=dt)
-        out_l = torch.empty(height, width, dtype=torch.int32)
-        getattr(lib, f"idol_raster_fwd_{suf}")(
-            width, height, _ptr(offsets), _ptr(tile_gauss), *map(_ptr, ins), _ptr(rects),
-            _ptr(out_f), _ptr(out_t), _ptr(out_l), torch.get_num_threads())
-        ctx.save_for_backward(*ins, rects, offsets, tile_gauss, out_t, out_l)
+        ins = [x.detach().to(dt).contiguous() for x in (means2d, conics, opacities, colors, depths)]
+        img = torch.empty(height, width, 3, dtype=dt)
+        alpha, depth, t_final = (torch.empty(height, width, dtype=dt) for _ in range(3))
+        last = torch.empty(height, width, dtype=torch.int32)
+        getattr(_build.kernel(), f"idol_raster_fwd_{_suffix(dt)}")(
+            width, height, _ptr(offsets), _ptr(ids), *map(_ptr, ins), _ptr(rects), _ptr(bg),
+            _ptr(img), _ptr(alpha), _ptr(depth), _ptr(t_final), _ptr(last), torch.get_num_threads())
+        ctx.save_for_backward(*ins, rects, offsets, ids, bg, depth, t_final, last)
         ctx.size = (width, height)
-        return out_f, out_t
+        return img, alpha, depth
 
     @staticmethod
-    def backward(ctx, g_feat, g_t):
-        lib = _build.kernel()
-        m, c, o, f, rects, offsets, tile_gauss, out_t, out_l = ctx.saved_tensors
-        width, height = ctx.size
-        dt = m.dtype
-        suf = "f32" if dt == torch.float32 else "f64"
-        g_feat = torch.zeros(height, width, 4, dtype=dt) if g_feat is None else g_feat.to(dt).contiguous()
-        g_t = torch.zeros(height, width, dtype=dt) if g_t is None else g_t.to(dt).contiguous()
-        n = m.shape[0]
-        gm, gc = torch.empty(n, 2, dtype=dt), torch.empty(n, 3, dtype=dt)
-        go, gf = torch.empty(n, dtype=dt), torch.empty(n, 4, dtype=dt)
-        getattr(lib, f"idol_raster_bwd_{suf}")(
-            width, height, n, _ptr(offsets), _ptr(tile_gauss), _ptr(m), _ptr(c), _ptr(o), _ptr(f),
-            _ptr(rects), _ptr(out_t), _ptr(out_l), _ptr(g_feat), _ptr(g_t),
-            _ptr(gm), _ptr(gc), _ptr(go), _ptr(gf), torch.get_num_threads())
-        return gm, gc, go, gf, None, None, None, None, None
+    def backward(ctx, g_img, g_alpha, g_depth):
+        m, c, o, col, dep, rects, offsets, ids, bg, depth, t_final, last = ctx.saved_tensors
+        (width, height), dt, n = ctx.size, m.dtype, m.shape[0]
+        gs_in = [torch.zeros(shape, dtype=dt) if g is None else g.to(dt).contiguous()
+                 for g, shape in ((g_img, (height, width, 3)), (g_alpha, (height, width)),
+                                  (g_depth, (height, width)))]
+        outs = [torch.empty_like(x) for x in (m, c, o, col, dep)]
+        getattr(_build.kernel(), f"idol_raster_bwd_{_suffix(dt)}")(
+            width, height, n, _ptr(offsets), _ptr(ids), _ptr(m), _ptr(c), _ptr(o), _ptr(col),
+            _ptr(dep), _ptr(rects), _ptr(bg), _ptr(depth), _ptr(t_final), _ptr(last),
+            *map(_ptr, gs_in), *map(_ptr, outs), torch.get_num_threads())
+        return (*outs, None, None, None, None, None, None)
 
 
-def _bin(proj: Projected, width: int, height: int, lib) -> tuple[Tensor, Tensor]:
+def _bin(rects: Tensor, depths: Tensor, width: int, height: int) -> tuple[Tensor, Tensor]:
     """Depth-ordered per-tile Gaussian lists: offsets [ntiles+1] int32, ids [M] int32."""
     ntiles = ((width + TILE - 1) // TILE) * ((height + TILE - 1) // TILE)
-    r = proj.rects.long()
+    r = rects.long()
     ok = (r[:, 0] <= r[:, 2]) & (r[:, 1] <= r[:, 3])
     per = ((r[:, 2] // TILE - r[:, 0] // TILE + 1) * (r[:, 3] // TILE - r[:, 1] // TILE + 1)) * ok
     m = int(per.sum())
     if m >= 2 ** 31:
         raise MemoryError(f"{m} tile entries exceed the int32 index range")
-    z = torch.where(ok, proj.depths.detach(), torch.full_like(proj.depths, float("inf")))
-    order = torch.argsort(z, stable=True).to(torch.int32).contiguous()
+    z = torch.where(ok, depths.detach(), torch.full_like(depths, float("inf")))
+    order = torch.argsort(z, stable=True).to(torch.int32)
     offsets = torch.empty(ntiles + 1, dtype=torch.int32)
     ids = torch.empty(max(m, 1), dtype=torch.int32)
-    got = lib.idol_raster_bin(len(order), width, height, _ptr(order), _ptr(proj.rects),
-                              _ptr(offsets), _ptr(ids), m)
+    got = _build.kernel().idol_raster_bin(len(order), width, height, _ptr(order), _ptr(rects),
+                                          _ptr(offsets), _ptr(ids), m)
     if got != m:
         raise RuntimeError(f"tile binning mismatch ({got} != {m})")
     return offsets, ids
 
 
-def rasterize(proj: Projected, feats: Tensor, width: int, height: int) -> tuple[Tensor, Tensor]:
-    """feats [N, 4] -> (sum_i w_i feats_i [H, W, 4], transmittance [H, W])."""
-    lib = _build.kernel() if proj.means2d.device.type == "cpu" else None
-    if lib is None or proj.means2d.dtype not in (torch.float32, torch.float64):
-        return render_pairs_banded(proj, feats, width, height)
-    rects = proj.rects.contiguous()
-    offsets, ids = _bin(proj, width, height, lib)
-    return _RasterizeTiles.apply(proj.means2d, proj.conics, proj.opacities, feats.to(proj.means2d),
-                                 rects, offsets, ids, width, height)
+def _usable(g: GaussianSet) -> bool:
+    return g.device.type == "cpu" and g.dtype in (torch.float32, torch.float64)
+
+
+def render_fast(g: GaussianSet, cam: Camera, bg: Tensor, antialias: bool = False,
+                fov_quirk: bool = False) -> Optional[RenderOutput]:
+    """One camera on the C++ path; None when the kernel is unavailable (caller falls back)."""
+    if not _usable(g) or _build.kernel() is None:
+        return None
+    W, H = cam.width, cam.height
+    if cam.world_to_camera.requires_grad or cam.K.requires_grad:
+        p = project(g, cam, antialias, fov_quirk)  # torch: gradients reach the camera
+        m2d, con, op, dep, rects = p.means2d, p.conics, p.opacities, p.depths, p.rects.contiguous()
+    else:
+        m2d, con, op, dep, rects = _Project.apply(g.means, g.quats, g.scales, g.opacities,
+                                                  camera_params(cam, fov_quirk), antialias)
+    colors = gaussian_colors(g, cam)
+    offsets, ids = _bin(rects, dep, W, H)
+    img, alpha, depth = _Rasterize.apply(m2d, con, op, colors, dep, rects, offsets, ids,
+                                         bg.detach().to(g.dtype).contiguous(), W, H)
+    return RenderOutput(img, alpha, depth)
+

@@ -4,10 +4,11 @@
 // Semantics match idol_core/render/reference.py (graphdeco): for each pixel, Gaussians in
 // depth order; a pair counts if q = d^T conic d <= 9 and alpha = min(0.99, o exp(-q/2))
 // >= 1/255; the pixel stops before the Gaussian that would bring T below 1e-4.
-// Channels: F = 4 (rgb + camera z), composited with weights w_i = alpha_i T_i.
+// Channels: F = 4 (rgb + camera z), composited with weights w_i = alpha_i T_i; outputs
+// image = rgb + T bg, alpha = 1 - T, depth = z-sum / alpha (0 where alpha <= 1e-6).
 //
 // Layout: Gaussian g has means2d[2g..], conics[3g..] = (a, b, c) of [[a, b], [b, c]],
-// opac[g], feat[4g..], rects[4g..] = inclusive pixel box (x0, y0, x1, y1).
+// opac[g], colors[3g..], depth[g], rects[4g..] = inclusive pixel box (x0, y0, x1, y1).
 // Binning: tile_gauss[tile_offsets[t] .. tile_offsets[t+1]) lists the Gaussians touching
 // tile t, in depth order (a counting sort over the depth-sorted Gaussians).
 // Threads: std::thread over tiles (no OpenMP runtime to clash with torch's).
@@ -42,19 +43,79 @@ void parallel_for(int n, int nthreads, Fn fn) {  // fn(item, thread_id); dynamic
   for (auto& th : pool) th.join();
 }
 
+// ---- 16-byte SIMD lanes via GCC/Clang vector extensions (SSE2 / NEON, no intrinsics) ----
 template <typename T>
-struct Pair {  // one Gaussian at one pixel
-  T q, G, alpha;
+struct Simd;
+template <>
+struct Simd<float> {
+  typedef float V __attribute__((vector_size(16)));
+  typedef int32_t M __attribute__((vector_size(16)));  // lane masks: -1 true, 0 false
+  typedef int32_t I;
+  static constexpr int W = 4;
+  // Cephes expf: |r| <= ln2/2 polynomial, 2^n in the exponent bits (~1 ulp, x in [-87, 88]).
+  static inline V exp(V x) {
+    x = sel(x < -87.0f, V{} - 87.0f, x);
+    x = sel(x > 88.0f, V{} + 88.0f, x);
+    const V t = x * 1.44269504088896341f;
+    const M n = __builtin_convertvector(t + sel(t < 0.0f, V{} - 0.5f, V{} + 0.5f), M);
+    const V nf = __builtin_convertvector(n, V);
+    const V r = (x - nf * 0.693359375f) + nf * 2.12194440e-4f;
+    V p = V{} + 1.9875691500e-4f;
+    p = p * r + 1.3981999507e-3f;
+    p = p * r + 8.3334519073e-3f;
+    p = p * r + 4.1665795894e-2f;
+    p = p * r + 1.6666665459e-1f;
+    p = p * r + 5.0000001201e-1f;
+    p = p * r * r + r + 1.0f;
+    return p * (V)((n + 127) << 23);
+  }
+  static inline V sel(M m, V a, V b) { return (V)((m & (M)a) | (~m & (M)b)); }
+};
+template <>
+struct Simd<double> {
+  typedef double V __attribute__((vector_size(16)));
+  typedef int64_t M __attribute__((vector_size(16)));
+  typedef int64_t I;
+  static constexpr int W = 2;
+  static inline V exp(V x) { return V{std::exp(x[0]), std::exp(x[1])}; }
+  static inline V sel(M m, V a, V b) { return (V)((m & (M)a) | (~m & (M)b)); }
 };
 
-template <typename T>
-inline bool eval_pair(T dx, T dy, T a, T b, T c, T o, Pair<T>& p) {
-  p.q = a * dx * dx + T(2) * b * dx * dy + c * dy * dy;
-  if (!(p.q <= T(9))) return false;
-  p.G = std::exp(T(-0.5) * p.q);
-  const T oa = o * p.G;
-  p.alpha = oa < T(0.99) ? oa : T(0.99);
-  return p.alpha >= T(1.0 / 255.0);
+template <typename V, typename T>
+inline V vload(const T* p) {
+  V v;
+  std::memcpy(&v, p, sizeof(V));
+  return v;
+}
+template <typename V, typename T>
+inline void vstore(T* p, V v) {
+  std::memcpy(p, &v, sizeof(V));
+}
+
+template <typename M>
+inline bool any(M m) {
+  uint64_t u[2];
+  std::memcpy(u, &m, sizeof(u));
+  return (u[0] | u[1]) != 0;
+}
+
+// Conservative q bound of a Gaussian: pairs need q <= 9 and o exp(-q/2) >= 1/255.
+inline double q_bound(double o) {
+  return std::min(9.0, 2.0 * std::log(std::max(o * 255.0, 1.0))) * (1 + 1e-4) + 1e-4;
+}
+
+// Narrow tile columns [lx0, lx1] to the chord of the ellipse q <= qm on the row at offset
+// dy (pixel centre minus mean). xoff = mean_x - 0.5 - tile_x0. False if the row misses.
+inline bool row_span(double a, double b, double c, double dy, double qm, double xoff, int& lx0,
+                     int& lx1) {
+  if (!(a > 0)) return lx0 <= lx1;
+  const double bb = b * dy, disc = bb * bb - a * (c * dy * dy - qm);
+  if (disc < 0) return false;
+  const double sq = std::sqrt(disc);
+  const double lo = xoff + (-bb - sq) / a - 1e-3, hi = xoff + (-bb + sq) / a + 1e-3;
+  if (lo > lx0) lx0 = (int)std::ceil(std::min(lo, 1e9));
+  if (hi < lx1) lx1 = (int)std::floor(std::max(hi, -1e9));
+  return lx0 <= lx1;
 }
 
 struct Box {  // a Gaussian's pixel box clipped to a tile, in tile-local coordinates
@@ -69,136 +130,227 @@ inline bool clip(const int32_t* r, int tx0, int ty0, int tw, int th, Box& b) {
   return b.x0 <= b.x1 && b.y0 <= b.y1;
 }
 
+// W pixels of one row against one Gaussian. Forward and backward use this same code, so
+// they make identical skip decisions. by = 2 b dy, cy = c dy^2, dx = pixel x - mean x.
+template <typename T>
+struct Lanes {
+  using S = Simd<T>;
+  typename S::V q, G, oa, alpha;
+  typename S::M hit, unclamped;  // hit: q <= 9, alpha >= 1/255, inside the box
+  inline Lanes(T a, T by, T cy, T o, typename S::V dx, typename S::M inbox) {
+    q = (a * dx + by) * dx + cy;
+    G = S::exp(T(-0.5) * q);
+    oa = o * G;
+    unclamped = oa < T(0.99);
+    alpha = S::sel(unclamped, oa, typename S::V{} + T(0.99));
+    hit = inbox & (q <= T(9)) & (alpha >= T(1.0 / 255.0));
+  }
+};
+
+template <typename T>
+struct LaneConst {  // lane index vectors {0, 1, ...}
+  typename Simd<T>::V f;
+  typename Simd<T>::M i;
+  LaneConst() {
+    for (int l = 0; l < Simd<T>::W; ++l) {
+      f[l] = T(l);
+      i[l] = l;
+    }
+  }
+};
+
+constexpr double ALPHA_EPS = 1e-6;  // depth is normalised only where alpha > this
+
+// Tile state is structure-of-arrays over the 16 x 16 pixels; each row is processed in
+// SIMD lanes with masks (branch-free), the per-pixel early stop kept as a lane mask.
 template <typename T>
 void forward(int W, int H, const int32_t* offs, const int32_t* list, const T* mean, const T* con,
-             const T* opac, const T* feat, const int32_t* rects, T* out_feat, T* out_T,
-             int32_t* out_last, int nthreads) {
+             const T* opac, const T* col, const T* dep, const int32_t* rects, const T* bg,
+             T* out_img, T* out_alpha, T* out_depth, T* out_T, int32_t* out_last, int nthreads) {
+  using S = Simd<T>;
+  using V = typename S::V;
+  using M = typename S::M;
+  using I = typename S::I;
+  constexpr int LW = S::W;
   const int ntx = (W + TILE - 1) / TILE, nty = (H + TILE - 1) / TILE;
+  const LaneConst<T> lane;
   parallel_for(ntx * nty, nthreads, [&](int tile, int) {
     const int tx0 = (tile % ntx) * TILE, ty0 = (tile / ntx) * TILE;
     const int tw = std::min(TILE, W - tx0), th = std::min(TILE, H - ty0);
-    T Tt[NPIX], acc[NPIX * F];
-    int32_t last[NPIX];
-    bool done[NPIX];
-    std::fill(Tt, Tt + NPIX, T(1));
-    std::fill(acc, acc + NPIX * F, T(0));
-    std::fill(last, last + NPIX, 0);
-    std::fill(done, done + NPIX, false);
-    int ndone = 0;
-    const int npix = tw * th, begin = offs[tile], end = offs[tile + 1];
-    for (int k = begin; k < end && ndone < npix; ++k) {
+    alignas(64) T Tt[NPIX], acc[F][NPIX];
+    alignas(64) I alive[NPIX], last[NPIX];  // alive: -1 until the pixel stops
+    int row_alive[TILE];
+    for (int p = 0; p < NPIX; ++p) {
+      Tt[p] = T(1);
+      for (int ch = 0; ch < F; ++ch) acc[ch][p] = T(0);
+      last[p] = 0;
+      alive[p] = -1;
+    }
+    for (int ly = 0; ly < TILE; ++ly) row_alive[ly] = ly < th ? tw : 0;
+    int n_alive = tw * th;
+    const int begin = offs[tile], end = offs[tile + 1];
+    for (int k = begin; k < end && n_alive > 0; ++k) {
       const int g = list[k];
       Box bx;
       if (!clip(rects + 4 * g, tx0, ty0, tw, th, bx)) continue;
-      const T mx = mean[2 * g], my = mean[2 * g + 1];
       const T a = con[3 * g], b = con[3 * g + 1], c = con[3 * g + 2], o = opac[g];
-      const T* f = feat + F * g;
+      const T f[F] = {col[3 * g], col[3 * g + 1], col[3 * g + 2], dep[g]};
+      const T dx0 = T(tx0) + T(0.5) - mean[2 * g];
+      const I kk = k - begin + 1;
+      const double qm = q_bound(o), xoff = double(mean[2 * g]) - 0.5 - tx0;
       for (int ly = bx.y0; ly <= bx.y1; ++ly) {
-        const T dy = T(ty0 + ly) + T(0.5) - my;
-        for (int lx = bx.x0; lx <= bx.x1; ++lx) {
+        if (row_alive[ly] == 0) continue;
+        const T dy = T(ty0 + ly) + T(0.5) - mean[2 * g + 1];
+        int x0 = bx.x0, x1 = bx.x1;
+        if (!row_span(a, b, c, dy, qm, xoff, x0, x1)) continue;
+        const T by = T(2) * b * dy, cy = c * dy * dy;
+        M nterm = M{};
+        for (int lx = x0 / LW * LW; lx <= x1; lx += LW) {
           const int p = ly * TILE + lx;
-          if (done[p]) continue;
-          Pair<T> pr;
-          if (!eval_pair(T(tx0 + lx) + T(0.5) - mx, dy, a, b, c, o, pr)) continue;
-          const T tn = Tt[p] * (T(1) - pr.alpha);
-          if (tn < T(1e-4)) {
-            done[p] = true;
-            ++ndone;
-            continue;
-          }
-          const T w = pr.alpha * Tt[p];
-          for (int ch = 0; ch < F; ++ch) acc[p * F + ch] += w * f[ch];
-          Tt[p] = tn;
-          last[p] = k - begin + 1;
+          const M live = vload<M>(alive + p);
+          if (!any(live)) continue;
+          const M li = lane.i + lx;
+          const Lanes<T> e(a, by, cy, o, lane.f + (dx0 + T(lx)), (li >= x0) & (li <= x1));
+          const M ok = e.hit & live;
+          const V tcur = vload<V>(Tt + p), tn = tcur * (T(1) - e.alpha);
+          const M term = ok & (tn < T(1e-4));  // stop before this Gaussian
+          const M use = ok & ~term;
+          const V w = S::sel(use, e.alpha * tcur, V{});
+          for (int ch = 0; ch < F; ++ch) vstore(acc[ch] + p, vload<V>(acc[ch] + p) + w * f[ch]);
+          vstore(Tt + p, S::sel(use, tn, tcur));
+          vstore(last + p, (use & kk) | (~use & vload<M>(last + p)));
+          vstore(alive + p, live & ~term);
+          nterm -= term;
         }
+        int nt = 0;
+        for (int l = 0; l < LW; ++l) nt += (int)nterm[l];
+        row_alive[ly] -= nt;
+        n_alive -= nt;
       }
     }
     for (int ly = 0; ly < th; ++ly)
       for (int lx = 0; lx < tw; ++lx) {
         const int p = ly * TILE + lx, o = (ty0 + ly) * W + tx0 + lx;
-        out_T[o] = Tt[p];
-        out_last[o] = last[p];
-        for (int ch = 0; ch < F; ++ch) out_feat[o * F + ch] = acc[p * F + ch];
+        const T t = Tt[p], al = T(1) - t;
+        out_T[o] = t;
+        out_last[o] = (int32_t)last[p];
+        out_alpha[o] = al;
+        for (int ch = 0; ch < 3; ++ch) out_img[o * 3 + ch] = acc[ch][p] + t * bg[ch];
+        out_depth[o] = al > T(ALPHA_EPS) ? acc[3][p] / al : T(0);
       }
   });
 }
 
 // Back to front per pixel: T_i = T_{i+1} / (1 - alpha_i), S = sum_{k>i} f_k w_k, and
 // dL/dalpha_i = sum_ch gF (f_i T_i - S / (1 - alpha_i)) - gT T_final / (1 - alpha_i).
+// Per-Gaussian sums are kept per lane (acc[slot]) and reduced once per tile entry.
 template <typename T>
 void backward(int W, int H, int N, const int32_t* offs, const int32_t* list, const T* mean,
-              const T* con, const T* opac, const T* feat, const int32_t* rects, const T* out_T,
-              const int32_t* out_last, const T* g_feat, const T* g_T, T* g_mean, T* g_con,
-              T* g_opac, T* g_featn, int nthreads) {
+              const T* con, const T* opac, const T* col, const T* dep, const int32_t* rects,
+              const T* bg, const T* out_depth, const T* out_T, const int32_t* out_last,
+              const T* g_img, const T* g_alpha, const T* g_depth, T* g_mean, T* g_con,
+              T* g_opac, T* g_col, T* g_dep, int nthreads) {
+  using S = Simd<T>;
+  using V = typename S::V;
+  using M = typename S::M;
+  using I = typename S::I;
+  constexpr int LW = S::W;
   const int ntx = (W + TILE - 1) / TILE, nty = (H + TILE - 1) / TILE, ntiles = ntx * nty;
   nthreads = std::max(1, std::min(nthreads, ntiles));
   std::vector<T> buf((size_t)nthreads * N * NG, T(0));  // per-thread gradient buffers
+  const LaneConst<T> lane;
   // Static interleaved tile assignment: the summation order is deterministic.
   parallel_for(nthreads, nthreads, [&](int tid, int) {
     T* gb = buf.data() + (size_t)tid * N * NG;
     for (int tile = tid; tile < ntiles; tile += nthreads) {
       const int tx0 = (tile % ntx) * TILE, ty0 = (tile / ntx) * TILE;
       const int tw = std::min(TILE, W - tx0), th = std::min(TILE, H - ty0);
-      T Tt[NPIX], Tf[NPIX], S[NPIX * F], gF[NPIX * F], gT[NPIX];
-      int32_t last[NPIX];
-      int maxlast = 0;
-      for (int p = 0; p < NPIX; ++p) last[p] = 0;
+      alignas(64) T Tt[NPIX], Tf[NPIX], gT[NPIX], Sb[F][NPIX], gF[F][NPIX];
+      alignas(64) I last[NPIX];
+      int maxlast = 0, row_last[TILE];
+      for (int p = 0; p < NPIX; ++p) {
+        Tt[p] = Tf[p] = T(1);
+        gT[p] = T(0);
+        last[p] = 0;
+        for (int ch = 0; ch < F; ++ch) Sb[ch][p] = gF[ch][p] = T(0);
+      }
+      for (int ly = 0; ly < TILE; ++ly) row_last[ly] = 0;
       for (int ly = 0; ly < th; ++ly)
         for (int lx = 0; lx < tw; ++lx) {
           const int p = ly * TILE + lx, o = (ty0 + ly) * W + tx0 + lx;
-          Tt[p] = Tf[p] = out_T[o];
+          const T t = out_T[o], al = T(1) - t;
+          Tt[p] = Tf[p] = t;
           last[p] = out_last[o];
-          gT[p] = g_T[o];
-          maxlast = std::max(maxlast, last[p]);
-          for (int ch = 0; ch < F; ++ch) {
-            gF[p * F + ch] = g_feat[o * F + ch];
-            S[p * F + ch] = T(0);
+          maxlast = std::max(maxlast, (int)last[p]);
+          row_last[ly] = std::max(row_last[ly], (int)last[p]);
+          // Chain through image = F_rgb + T bg, alpha = 1 - T, depth = F_z / (1 - T).
+          T gt = -g_alpha[o];
+          for (int ch = 0; ch < 3; ++ch) {
+            gF[ch][p] = g_img[o * 3 + ch];
+            gt += g_img[o * 3 + ch] * bg[ch];
           }
+          if (al > T(ALPHA_EPS)) {
+            gF[3][p] = g_depth[o] / al;
+            gt += g_depth[o] * out_depth[o] / al;
+          }
+          gT[p] = gt;
         }
       const int begin = offs[tile];
       for (int k = maxlast - 1; k >= 0; --k) {
         const int g = list[begin + k];
         Box bx;
         if (!clip(rects + 4 * g, tx0, ty0, tw, th, bx)) continue;
-        const T mx = mean[2 * g], my = mean[2 * g + 1];
         const T a = con[3 * g], b = con[3 * g + 1], c = con[3 * g + 2], o = opac[g];
-        const T* f = feat + F * g;
-        T gm[2] = {0, 0}, gc[3] = {0, 0, 0}, go = 0, gf[F] = {0, 0, 0, 0};
+        const T f[F] = {col[3 * g], col[3 * g + 1], col[3 * g + 2], dep[g]};
+        const T dx0 = T(tx0) + T(0.5) - mean[2 * g];
+        const double qm = q_bound(o), xoff = double(mean[2 * g]) - 0.5 - tx0;
+        V acc[NG];
+        for (int j = 0; j < NG; ++j) acc[j] = V{};
+        bool touched = false;
         for (int ly = bx.y0; ly <= bx.y1; ++ly) {
-          const T dy = T(ty0 + ly) + T(0.5) - my;
-          for (int lx = bx.x0; lx <= bx.x1; ++lx) {
+          if (k >= row_last[ly]) continue;
+          const T dy = T(ty0 + ly) + T(0.5) - mean[2 * g + 1];
+          int x0 = bx.x0, x1 = bx.x1;
+          if (!row_span(a, b, c, dy, qm, xoff, x0, x1)) continue;
+          touched = true;
+          const T by = T(2) * b * dy, cy = c * dy * dy;
+          for (int lx = x0 / LW * LW; lx <= x1; lx += LW) {
             const int p = ly * TILE + lx;
-            if (k >= last[p]) continue;
-            const T dx = T(tx0 + lx) + T(0.5) - mx;
-            Pair<T> pr;
-            if (!eval_pair(dx, dy, a, b, c, o, pr)) continue;
-            const T om = T(1) - pr.alpha, ti = Tt[p] / om, w = pr.alpha * ti;
-            T dl_da = -gT[p] * Tf[p] / om;
+            const M before = vload<M>(last + p) > (I)k;  // pixels that reached entry k
+            if (!any(before)) continue;
+            const M li = lane.i + lx;
+            const V dx = lane.f + (dx0 + T(lx));
+            const Lanes<T> e(a, by, cy, o, dx, (li >= x0) & (li <= x1));
+            const M ok = e.hit & before;
+            const V tcur = vload<V>(Tt + p), inv_om = T(1) / (T(1) - e.alpha);
+            const V ti = tcur * inv_om, w = e.alpha * ti;
+            V dl_da = -vload<V>(gT + p) * vload<V>(Tf + p) * inv_om;
+            const V wm = S::sel(ok, w, V{});
             for (int ch = 0; ch < F; ++ch) {
-              dl_da += gF[p * F + ch] * (f[ch] * ti - S[p * F + ch] / om);
-              S[p * F + ch] += f[ch] * w;
-              gf[ch] += w * gF[p * F + ch];
+              const V gfc = vload<V>(gF[ch] + p), sc = vload<V>(Sb[ch] + p);
+              dl_da += gfc * (f[ch] * ti - sc * inv_om);
+              vstore(Sb[ch] + p, sc + wm * f[ch]);
+              acc[6 + ch] += wm * gfc;
             }
-            Tt[p] = ti;
-            if (o * pr.G < T(0.99)) {  // alpha not clamped: d alpha/d(o, G) = (G, o)
-              go += dl_da * pr.G;
-              const T gq = dl_da * o * T(-0.5) * pr.G;
-              gc[0] += gq * dx * dx;
-              gc[1] += gq * T(2) * dx * dy;
-              gc[2] += gq * dy * dy;
-              gm[0] -= gq * T(2) * (a * dx + b * dy);
-              gm[1] -= gq * T(2) * (b * dx + c * dy);
-            }
+            vstore(Tt + p, S::sel(ok, ti, tcur));
+            // alpha not clamped at 0.99: d alpha / d(o, G) = (G, o); dG/dq = -G/2
+            const V gal = S::sel(ok & e.unclamped, dl_da, V{});
+            acc[5] += gal * e.G;
+            const V gq = gal * (o * T(-0.5)) * e.G;
+            acc[2] += gq * dx * dx;
+            acc[3] += gq * T(2) * dx * dy;
+            acc[4] += gq * (dy * dy);
+            acc[0] -= gq * T(2) * (a * dx + b * dy);
+            acc[1] -= gq * T(2) * (b * dx + c * dy);
           }
         }
+        if (!touched) continue;
         T* dst = gb + (size_t)g * NG;
-        dst[0] += gm[0];
-        dst[1] += gm[1];
-        dst[2] += gc[0];
-        dst[3] += gc[1];
-        dst[4] += gc[2];
-        dst[5] += go;
-        for (int ch = 0; ch < F; ++ch) dst[6 + ch] += gf[ch];
+        for (int j = 0; j < NG; ++j) {
+          T sum = T(0);
+          for (int l = 0; l < LW; ++l) sum += acc[j][l];
+          dst[j] += sum;
+        }
       }
     }
   });
@@ -212,7 +364,8 @@ void backward(int W, int H, int N, const int32_t* offs, const int32_t* list, con
       g_mean[2 * g + 1] = s[1];
       for (int j = 0; j < 3; ++j) g_con[3 * g + j] = s[2 + j];
       g_opac[g] = s[5];
-      for (int ch = 0; ch < F; ++ch) g_featn[F * g + ch] = s[6 + ch];
+      for (int ch = 0; ch < 3; ++ch) g_col[3 * g + ch] = s[6 + ch];
+      g_dep[g] = s[9];
     }
   });
 }
@@ -221,7 +374,7 @@ void backward(int W, int H, int N, const int32_t* offs, const int32_t* list, con
 
 extern "C" {
 
-int idol_raster_abi() { return 1; }
+int idol_raster_abi() { return 2; }
 
 // Counting sort of the depth-ordered Gaussians (order[0..N)) into 16x16 tiles.
 // tile_offsets has ntiles + 1 entries; returns the number of entries written.
@@ -248,17 +401,19 @@ int64_t idol_raster_bin(int N, int W, int H, const int32_t* order, const int32_t
   return tile_offsets[ntiles];
 }
 
-#define IDOL_EXPORT(T, SUF)                                                                        \
-  void idol_raster_fwd_##SUF(int W, int H, const int32_t* offs, const int32_t* list, const T* m,   \
-                             const T* c, const T* o, const T* f, const int32_t* r, T* of, T* ot,   \
-                             int32_t* ol, int nt) {                                                \
-    forward<T>(W, H, offs, list, m, c, o, f, r, of, ot, ol, nt);                                   \
-  }                                                                                                \
-  void idol_raster_bwd_##SUF(int W, int H, int N, const int32_t* offs, const int32_t* list,       \
-                             const T* m, const T* c, const T* o, const T* f, const int32_t* r,     \
-                             const T* ot, const int32_t* ol, const T* gf, const T* gt, T* gm,      \
-                             T* gc, T* go, T* gfn, int nt) {                                       \
-    backward<T>(W, H, N, offs, list, m, c, o, f, r, ot, ol, gf, gt, gm, gc, go, gfn, nt);         \
+#define IDOL_EXPORT(T, SUF)                                                                       \
+  void idol_raster_fwd_##SUF(int W, int H, const int32_t* offs, const int32_t* list, const T* m,  \
+                             const T* c, const T* o, const T* col, const T* dep, const int32_t* r, \
+                             const T* bg, T* img, T* al, T* de, T* ot, int32_t* ol, int nt) {      \
+    forward<T>(W, H, offs, list, m, c, o, col, dep, r, bg, img, al, de, ot, ol, nt);              \
+  }                                                                                               \
+  void idol_raster_bwd_##SUF(int W, int H, int N, const int32_t* offs, const int32_t* list,      \
+                             const T* m, const T* c, const T* o, const T* col, const T* dep,      \
+                             const int32_t* r, const T* bg, const T* de, const T* ot,             \
+                             const int32_t* ol, const T* gi, const T* ga, const T* gd, T* gm,     \
+                             T* gc, T* go, T* gcol, T* gdep, int nt) {                            \
+    backward<T>(W, H, N, offs, list, m, c, o, col, dep, r, bg, de, ot, ol, gi, ga, gd, gm, gc, go, \
+                gcol, gdep, nt);                                                                  \
   }
 
 IDOL_EXPORT(float, f32)
