@@ -1,0 +1,417 @@
+"""The avatar in the Blender scene (idol_blender.scene): objects, bones, groups, attributes;
+posing checked in numbers against idol_core's AvatarDeformer; save/reopen without idol_core.
+
+The body is synthetic (a UV'd cylinder per bone on a T-pose SMPL-X skeleton, blended weights,
+a shape space), so the test needs no model files; the avatar comes from idol_core's own
+build_avatar (UV sampling, computed skinning weights, random offsets/rotations)."""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import textwrap
+
+import bpy
+import numpy as np
+import pytest
+import torch
+
+from conftest import ROOT, blender_env
+from idol_core import conventions as C
+from idol_core.avatar.build import build_avatar
+from idol_core.avatar.deform import AvatarDeformer
+from idol_core.body import BodyModel, joints as J
+from idol_core.body.model import BodyModelData
+from idol_core.body.sampling import sample_surface_by_uv
+from idol_core.rotations import matrix_to_quat
+from idol_blender.scene import build_avatar_objects, pose_bones_to_smplx, shaped_rest, smplx_pose_to_pose_bones
+from idol_blender.scene import layout as L
+from idol_blender.scene import nodes, splats as S
+
+# ---------------------------------------------------------------------------- synthetic body
+
+_SKELETON = {  # SMPL-X frame (y up, facing +z, +x = the body's left); right side mirrored
+    "pelvis": (0, 0.95, 0), "left_hip": (0.09, 0.87, 0), "spine1": (0, 1.05, 0), "left_knee": (0.1, 0.5, 0.01),
+    "spine2": (0, 1.18, 0), "left_ankle": (0.1, 0.09, -0.02), "spine3": (0, 1.26, 0), "left_foot": (0.1, 0.03, 0.12),
+    "neck": (0, 1.45, 0), "left_collar": (0.07, 1.38, 0), "head": (0, 1.56, 0.02), "left_shoulder": (0.18, 1.39, 0),
+    "left_elbow": (0.45, 1.39, -0.01), "left_wrist": (0.7, 1.39, 0), "jaw": (0, 1.53, 0.07), "left_eye_smplhf": (0.03, 1.6, 0.09),
+}
+
+
+def synthetic_joints() -> np.ndarray:
+    out = np.zeros((J.NUM_JOINTS, 3))
+    for j, name in enumerate(J.JOINT_NAMES):
+        key = name.replace("right_", "left_")
+        if key in _SKELETON:
+            x, y, z = _SKELETON[key]
+            out[j] = (-x if name.startswith("right_") else x, y, z)
+    for side, s in (("left", 1.0), ("right", -1.0)):
+        wrist = out[J.JOINT_INDEX[f"{side}_wrist"]]
+        for finger, dz in (("index", 0.03), ("middle", 0.01), ("ring", -0.01), ("pinky", -0.03), ("thumb", 0.05)):
+            base = wrist + (np.array([0.035 * s, -0.015, 0.045]) if finger == "thumb" else np.array([0.08 * s, 0, dz]))
+            for k in (1, 2, 3):
+                out[J.JOINT_INDEX[f"{side}_{finger}{k}"]] = base + np.array([0.028 * s * (k - 1), 0, 0])
+    return out
+
+
+def _radius(name: str) -> float:
+    table = (("index", 0.009), ("middle", 0.009), ("ring", 0.009), ("pinky", 0.009), ("thumb", 0.009), ("eye", 0.012),
+             ("jaw", 0.03), ("head", 0.09), ("wrist", 0.03), ("elbow", 0.045), ("shoulder", 0.045), ("collar", 0.045),
+             ("knee", 0.06), ("hip", 0.06), ("ankle", 0.04), ("foot", 0.04))
+    return next((r for key, r in table if key in name), 0.12)
+
+
+def synthetic_body(rings: int = 6, segs: int = 10, num_betas: int = 10) -> BodyModelData:
+    """A cylinder per bone (joint -> its child), weights blended with the parent near the joint,
+    joints regressed exactly from the first ring, shape space = size, width and small shifts."""
+    joints = synthetic_joints()
+    verts, faces, uvs, faces_uv, weights, regress = [], [], [], [], [], []
+    tile = int(np.ceil(np.sqrt(J.NUM_JOINTS)))
+    tails = L.bone_tails(joints)  # any sensible "towards the child" end works
+    for j, name in enumerate(J.JOINT_NAMES):
+        a, b = joints[j], tails[j]
+        axis = (b - a) / np.linalg.norm(b - a)
+        ref = np.array([0, 0, 1.0]) if abs(axis[2]) < 0.9 else np.array([1.0, 0, 0])
+        u = np.cross(axis, ref)
+        u /= np.linalg.norm(u)
+        v = np.cross(axis, u)
+        v0, t0, r = len(verts), len(uvs), _radius(name)
+        for i in range(rings):
+            t = i / (rings - 1)
+            for k in range(segs):
+                ang = 2 * np.pi * k / segs
+                verts.append(a + (b - a) * t + r * (np.cos(ang) * u + np.sin(ang) * v))
+                w, p = np.zeros(J.NUM_JOINTS), J.PARENTS[j]
+                wp = 0.5 * (1 - t / 0.3) if (t < 0.3 and p >= 0) else 0.0
+                w[j] = 1 - wp
+                if wp:
+                    w[p] = wp
+                weights.append(w)
+        regress.append(range(v0, v0 + segs))
+        tu, tv = (j % tile) / tile, (j // tile) / tile
+        uvs += [(tu + 0.9 / tile * k / segs, tv + 0.9 / tile * i / (rings - 1)) for i in range(rings) for k in range(segs + 1)]
+        for i in range(rings - 1):
+            for k in range(segs):
+                q = [v0 + i * segs + k, v0 + i * segs + (k + 1) % segs, v0 + (i + 1) * segs + (k + 1) % segs, v0 + (i + 1) * segs + k]
+                qu = [t0 + i * (segs + 1) + k, t0 + i * (segs + 1) + k + 1, t0 + (i + 1) * (segs + 1) + k + 1, t0 + (i + 1) * (segs + 1) + k]
+                faces += [[q[0], q[1], q[2]], [q[0], q[2], q[3]]]
+                faces_uv += [[qu[0], qu[1], qu[2]], [qu[0], qu[2], qu[3]]]
+    verts = np.array(verts)
+    jreg = np.zeros((J.NUM_JOINTS, len(verts)))
+    for j, rows in enumerate(regress):
+        jreg[j, list(rows)] = 1.0 / len(rows)
+    shapedirs = np.zeros((len(verts), 3, num_betas))
+    shapedirs[:, :, 0] = 0.04 * verts
+    shapedirs[:, 0, 1] = 0.03 * (verts[:, 0] - verts[:, 0].mean())
+    shapedirs[:, :, 2:] = np.random.default_rng(0).normal(0, 0.002, (3, num_betas - 2))[None]
+    return BodyModelData(name="synthetic", v_template=verts, faces=np.array(faces), shapedirs=shapedirs, j_regressor=jreg,
+                         lbs_weights=np.array(weights), uv=np.array(uvs), faces_uv=np.array(faces_uv))
+
+
+def synthetic_avatar(body: BodyModelData, n: int, seed: int = 0, colors=None):
+    rng = np.random.default_rng(seed)
+    s = sample_surface_by_uv(body, n, seed=seed)
+    return build_avatar(body, s, colors=s.uv[:, [0, 1, 0]] if colors is None else np.broadcast_to(colors, (len(s), 3)),
+                        betas=np.linspace(-1.5, 1.5, body.num_betas), offsets=rng.normal(0, 0.004, (len(s), 3)),
+                        rotation_aa=rng.normal(0, 1.0, (len(s), 3)), opacities=rng.uniform(0.2, 1.0, len(s)))
+
+
+# ---------------------------------------------------------------------------- helpers
+
+def evaluated_instances(obj) -> dict[str, np.ndarray]:
+    """The GN display's instances (splats mode): positions, wxyz rotations, scales [N, ...]."""
+    dg = bpy.context.evaluated_depsgraph_get()
+    dg.update()
+    geom = obj.evaluated_get(dg).evaluated_geometry()
+    inst = geom.instances_pointcloud()
+    m = np.empty(len(inst.points) * 16, dtype=np.float32)
+    inst.attributes["instance_transform"].data.foreach_get("value", m)
+    m = m.reshape(-1, 4, 4).transpose(0, 2, 1).astype(np.float64)  # stored column-major
+    scale = np.linalg.norm(m[:, :3, :3], axis=1)
+    rot = matrix_to_quat(torch.as_tensor(m[:, :3, :3] / scale[:, None, :])).numpy()
+    return {"positions": m[:, :3, 3], "rotations": rot, "scales": scale}
+
+
+def evaluated_points(obj) -> dict[str, np.ndarray]:
+    dg = bpy.context.evaluated_depsgraph_get()
+    dg.update()
+    geom = obj.evaluated_get(dg).evaluated_geometry()
+    pc = geom.pointcloud
+    p = np.empty(len(pc.points) * 3, dtype=np.float32)
+    pc.attributes["position"].data.foreach_get("vector", p)
+    r = np.empty(len(pc.points), dtype=np.float32)
+    pc.attributes["radius"].data.foreach_get("value", r)
+    return {"positions": p.reshape(-1, 3).astype(np.float64), "radius": r.astype(np.float64)}
+
+
+def quat_angle_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Angle between wxyz rotations (float64, robust for tiny angles)."""
+    rel = C._quat_mul(a * np.array([1.0, -1.0, -1.0, -1.0]), b)
+    return np.degrees(2 * np.arctan2(np.linalg.norm(rel[:, 1:], axis=1), np.abs(rel[:, 0])))
+
+
+def posed_by_idol_core(avatar, body, pose: np.ndarray, transl: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """idol_core's posing, converted to the Blender frame: (positions [N, 3], orientations wxyz [N, 4])."""
+    d = AvatarDeformer(avatar, BodyModel(body, torch.float64), torch.float64)
+    with torch.no_grad():
+        out = d(torch.as_tensor(pose)[None], transl=torch.as_tensor(transl)[None])
+    return C.points_smplx_to_blender(out.means[0].numpy()), C.orientation_quat_smplx_to_blender(out.quats[0].numpy())
+
+
+TEST_POSE = {"pelvis": (0.1, 0.3, -0.2), "spine2": (0.3, 0.0, 0.2), "left_shoulder": (0.2, 0.1, -0.9),
+             "left_elbow": (0.0, -1.2, 0.0), "right_knee": (1.0, 0.0, 0.0), "head": (0.0, 0.5, 0.2), "left_index1": (0.0, 0.0, 0.8)}
+TEST_TRANSL = np.array([0.1, 0.2, -0.3])
+
+
+def test_pose() -> np.ndarray:
+    pose = np.zeros((J.NUM_JOINTS, 3))
+    for name, aa in TEST_POSE.items():
+        pose[J.JOINT_INDEX[name]] = aa
+    return pose
+
+
+test_pose.__test__ = False  # a helper, not a test
+
+
+@pytest.fixture(scope="module")
+def body():
+    return synthetic_body()
+
+
+@pytest.fixture(scope="module")
+def avatar(body):
+    return synthetic_avatar(body, 3000)
+
+
+@pytest.fixture
+def built(factory_scene, avatar, body):
+    return build_avatar_objects(avatar, "test", body=body, points_mode=False)
+
+
+# ---------------------------------------------------------------------------- tests
+
+def test_objects_bones_and_groups(built, avatar, body):
+    rig, sp = built
+    assert (rig.name, sp.name, rig.type, sp.type) == ("test_rig", "test_splats", 'ARMATURE', 'MESH')
+    bones = rig.data.bones
+    assert len(bones) == J.NUM_JOINTS and {b.name for b in bones} == set(J.JOINT_NAMES)
+    for j, name in enumerate(J.JOINT_NAMES):
+        parent = bones[name].parent
+        assert (parent.name if parent else None) == (J.JOINT_NAMES[J.PARENTS[j]] if J.PARENTS[j] >= 0 else None)
+    # Rest pose = the shaped T-pose: heads at the shaped rest joints.
+    rest = shaped_rest(avatar, body)
+    heads = np.array([bones[n].head_local for n in J.JOINT_NAMES])
+    np.testing.assert_allclose(heads, C.points_smplx_to_blender(rest.joints), atol=1e-6)
+    assert np.abs(rest.joints - avatar.rest_joints).max() > 1e-3, "the shape must move the joints"
+    # Vertex groups: the 55 joints, in order, holding the avatar's weights.
+    assert [g.name for g in sp.vertex_groups] == list(J.JOINT_NAMES)
+    n = avatar.num_gaussians
+    assert len(sp.data.vertices) == n + L.NUM_PROBE_VERTS and S.num_gaussians(sp) == n
+    dense = avatar.dense_weights()
+    for i in (0, 1, n // 2, n - 1):
+        got = np.zeros(J.NUM_JOINTS)
+        for g in sp.data.vertices[i].groups:
+            got[g.group] = g.weight
+        np.testing.assert_allclose(got, dense[i], atol=1e-6)
+    probe = sp.data.vertices[n + 3 * 20 + 1]
+    assert [(g.group, g.weight) for g in probe.groups] == [(20, 1.0)]
+    assert [m.type for m in sp.modifiers] == ['ARMATURE', 'NODES']
+    assert sp.modifiers[0].object == rig and sp.parent == rig
+    assert sp.modifiers[1].node_group.name == nodes.GROUP_NAME
+
+
+def test_attributes_and_rest_display(built, avatar, body):
+    _, sp = built
+    mesh = sp.data
+    kinds = {a.name: (a.data_type, a.domain) for a in mesh.attributes}
+    assert kinds[L.ATTR_COLOR] == ('FLOAT_COLOR', 'POINT')
+    assert kinds[L.ATTR_SCALE] == ('FLOAT_VECTOR', 'POINT')
+    assert kinds[L.ATTR_ROTATION] == ('QUATERNION', 'POINT')
+    assert kinds[L.ATTR_OPACITY] == ('FLOAT', 'POINT')
+    assert mesh.color_attributes.active_color_name == L.ATTR_COLOR
+    n = avatar.num_gaussians
+    np.testing.assert_allclose(S.read_attribute(mesh, L.ATTR_OPACITY, 1, n), avatar.opacities, atol=1e-6)
+    np.testing.assert_allclose(S.read_attribute(mesh, L.ATTR_SCALE, 3, n), avatar.scales, rtol=1e-6)
+    from idol_core.io.images import srgb_to_linear
+    np.testing.assert_allclose(S.read_attribute(mesh, L.ATTR_COLOR, 4, n)[:, :3], srgb_to_linear(avatar.colors), atol=1e-6)
+    # At rest the display shows the shaped canonical Gaussians, converted to Blender.
+    got = evaluated_instances(sp)
+    rest = shaped_rest(avatar, body)
+    assert len(got["positions"]) == n
+    np.testing.assert_allclose(got["positions"], C.points_smplx_to_blender(rest.means), atol=1e-6)
+    assert quat_angle_deg(got["rotations"], C.orientation_quat_smplx_to_blender(avatar.quats)).max() < 0.01
+    np.testing.assert_allclose(got["scales"], avatar.scales, rtol=1e-5)
+
+
+def test_pose_matches_avatar_deformer(built, avatar, body):
+    rig, sp = built
+    pose = test_pose()
+    smplx_pose_to_pose_bones(rig, pose, TEST_TRANSL)
+    want_p, want_q = posed_by_idol_core(avatar, body, pose, TEST_TRANSL)
+    got = evaluated_instances(sp)
+    moved = np.linalg.norm(want_p - C.points_smplx_to_blender(shaped_rest(avatar, body).means), axis=1)
+    assert np.median(moved) > 0.1  # the pose really moves things
+    pos_err = np.linalg.norm(got["positions"] - want_p, axis=1) * 1000  # mm
+    rot_err = quat_angle_deg(got["rotations"], want_q)
+    single = avatar.weight_val.max(1) >= 0.99
+    print(f"\nBlender vs idol_core ({avatar.num_gaussians} Gaussians): position max {pos_err.max():.4f} mm; "
+          f"rotation max {rot_err[single].max():.4f} deg (single dominant weight, {single.sum()}), "
+          f"all: max {rot_err.max():.3f} mean {rot_err.mean():.3f} p99 {np.percentile(rot_err, 99):.3f} deg")
+    assert pos_err.max() < 1.0
+    assert rot_err[single].max() < 1.0
+    assert rot_err.max() < 5.0 and rot_err.mean() < 0.5  # blended: Gram-Schmidt vs idol_core's Shepperd
+    np.testing.assert_allclose(got["scales"], avatar.scales, rtol=1e-5)
+    # The fast points mode shows the same positions, radius = mean scale.
+    nodes.set_points_mode(sp, True)
+    pts = evaluated_points(sp)
+    assert np.linalg.norm(pts["positions"] - want_p, axis=1).max() < 1e-3
+    np.testing.assert_allclose(pts["radius"], avatar.scales.mean(1), rtol=1e-5)
+
+
+def test_pose_roundtrip(built):
+    rig, _ = built
+    rng = np.random.default_rng(3)
+    pose = rng.normal(0, 0.6, (J.NUM_JOINTS, 3))
+    transl = rng.normal(size=3)
+    smplx_pose_to_pose_bones(rig, pose, transl)
+    back, back_t = pose_bones_to_smplx(rig)
+    from idol_core.rotations import axis_angle_to_matrix
+    np.testing.assert_allclose(axis_angle_to_matrix(torch.as_tensor(back)).numpy(),
+                               axis_angle_to_matrix(torch.as_tensor(pose)).numpy(), atol=1e-5)
+    np.testing.assert_allclose(back_t, transl, atol=1e-5)
+    smplx_pose_to_pose_bones(rig, np.zeros((J.NUM_JOINTS, 3)), keyframe=1)
+    assert rig.animation_data and rig.animation_data.action is not None
+
+
+_REOPEN_SCRIPT = """
+import importlib.abc, json, sys
+class Block(importlib.abc.MetaPathFinder):
+    def find_spec(self, name, path=None, target=None):
+        if name.split(".")[0] in ("idol_core", "idol_blender", "torch"):
+            raise ImportError("blocked: " + name)
+sys.meta_path.insert(0, Block())
+sys.path = [p for p in sys.path if p not in ("", {root!r})]
+import bpy, numpy as np
+bpy.ops.wm.open_mainfile(filepath={blend!r})
+sp, rig = bpy.data.objects["test_splats"], bpy.data.objects["test_rig"]
+def instances():
+    dg = bpy.context.evaluated_depsgraph_get(); dg.update()
+    geom = sp.evaluated_get(dg).evaluated_geometry()
+    inst = geom.instances_pointcloud()
+    m = np.empty(len(inst.points) * 16, dtype=np.float32)
+    inst.attributes["instance_transform"].data.foreach_get("value", m)
+    return m.reshape(-1, 4, 4).transpose(0, 2, 1).tolist()
+posed = instances()
+for pb in rig.pose.bones:
+    pb.rotation_quaternion = (1, 0, 0, 0); pb.location = (0, 0, 0)
+rest = instances()
+mods = [m.name for m in sys.modules if m.split(".")[0] in ("idol_core", "idol_blender")]
+json.dump({{"posed": posed, "rest": rest, "modules": mods, "drivers": [o.name for o in bpy.data.objects if o.animation_data and o.animation_data.drivers]}}, open({out!r}, "w"))
+"""
+
+
+def test_save_reopen_without_idol_core(built, avatar, body, tmp_path):
+    """A fresh Blender (no add-on, idol_core/idol_blender/torch not importable) opens the file,
+    shows the saved pose, and re-poses the splats live."""
+    rig, sp = built
+    pose = test_pose()
+    smplx_pose_to_pose_bones(rig, pose, TEST_TRANSL)
+    want = evaluated_instances(sp)
+    blend, out = tmp_path / "avatar.blend", tmp_path / "out.json"
+    bpy.ops.wm.save_as_mainfile(filepath=str(blend), copy=True)
+    script = _REOPEN_SCRIPT.format(root=str(ROOT), blend=str(blend), out=str(out))
+    r = subprocess.run([sys.executable, "-c", textwrap.dedent(script)], cwd=tmp_path, env=blender_env(tmp_path / "user"),
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-3000:]
+    res = json.loads(out.read_text())
+    assert res["modules"] == [] and res["drivers"] == []
+    posed, rest = np.array(res["posed"]), np.array(res["rest"])
+    np.testing.assert_allclose(posed[:, :3, 3], want["positions"], atol=1e-6)
+    scale = np.linalg.norm(posed[:, :3, :3], axis=1)
+    rot = matrix_to_quat(torch.as_tensor(posed[:, :3, :3] / scale[:, None, :])).numpy()
+    assert quat_angle_deg(rot, want["rotations"]).max() < 0.01
+    np.testing.assert_allclose(rest[:, :3, 3], C.points_smplx_to_blender(shaped_rest(avatar, body).means), atol=1e-6)
+
+
+def test_failed_build_leaves_scene_untouched(factory_scene, avatar, body, monkeypatch):
+    from idol_blender.scene import build as B
+
+    before = {k: set(getattr(bpy.data, k).keys()) for k in ("objects", "meshes", "armatures")}
+
+    def boom(*a, **k):
+        raise RuntimeError("simulated failure")
+
+    monkeypatch.setattr(B, "add_display_modifier", boom)
+    with pytest.raises(RuntimeError, match="simulated"):
+        build_avatar_objects(avatar, "broken", body=body)
+    assert {k: set(getattr(bpy.data, k).keys()) for k in before} == before
+
+
+def test_second_avatar_gets_unique_names_and_shares_display(built, avatar, body):
+    rig2, sp2 = build_avatar_objects(avatar, "test", body=body)
+    assert (rig2.name, sp2.name) == ("test_rig.001", "test_splats.001")
+    assert sp2.modifiers[0].object == rig2
+    assert [g.name for g in bpy.data.node_groups].count(nodes.GROUP_NAME) == 1
+    assert [m.name for m in bpy.data.materials].count(nodes.MATERIAL_NAME) == 1
+
+
+def test_sync_rotation_weights_from_groups(built, avatar):
+    _, sp = built
+    n = avatar.num_gaussians
+    for name in L.ATTR_WEIGHT_VALUE:
+        S._set_attribute(sp.data, name, 'FLOAT', np.zeros(n + L.NUM_PROBE_VERTS))
+    S.sync_rotation_weights(sp)
+    idx, val = S.top_k(avatar.weight_idx, avatar.weight_val)
+    got_v = np.stack([S.read_attribute(sp.data, a, 1, n) for a in L.ATTR_WEIGHT_VALUE], 1)
+    got_j = np.stack([S.read_attribute(sp.data, a, 1, n) for a in L.ATTR_WEIGHT_JOINT], 1)
+    dense_want, dense_got = np.zeros((n, J.NUM_JOINTS)), np.zeros((n, J.NUM_JOINTS))
+    rows = np.repeat(np.arange(n), L.ROTATION_WEIGHTS)
+    np.add.at(dense_want, (rows, idx.ravel()), val.ravel())
+    np.add.at(dense_got, (rows, got_j.astype(int).ravel()), got_v.ravel())
+    np.testing.assert_allclose(dense_got, dense_want, atol=1e-6)
+
+
+def test_cycles_render_shows_the_avatar_colour(factory_scene, body, tmp_path):
+    """The material reads the colour attribute (instancer / point cloud): an avatar of one sRGB
+    colour renders that colour, scene-linear in the EXR, in both display modes."""
+    av = synthetic_avatar(body, 1500, colors=(0.8, 0.4, 0.2))
+    av.opacities[:] = 1.0
+    rig, sp = build_avatar_objects(av, "render", body=body)
+    nodes.set_display_input(sp, "Splat Size", 2.0)
+    scene = bpy.context.scene
+    cam = bpy.data.objects.new("cam", bpy.data.cameras.new("cam"))
+    scene.collection.objects.link(cam)
+    cam.location, cam.rotation_euler = (0.0, -1.2, 1.3), (np.radians(90), 0.0, 0.0)
+    scene.camera = cam
+    scene.render.engine = 'CYCLES'
+    scene.cycles.samples, scene.cycles.device = 4, 'CPU'
+    scene.render.resolution_x = scene.render.resolution_y = 40
+    scene.render.film_transparent = True
+    scene.view_settings.view_transform = 'Standard'
+    scene.render.image_settings.file_format = 'OPEN_EXR'  # linear: no display encoding in the way
+    from idol_core.io.images import srgb_to_linear
+    want = srgb_to_linear(np.array([0.8, 0.4, 0.2]))
+    for mode in (False, True):
+        nodes.set_points_mode(sp, mode)
+        scene.render.filepath = str(tmp_path / f"render_{mode}.exr")
+        bpy.ops.render.render(write_still=True)
+        img = bpy.data.images.load(scene.render.filepath)
+        px = np.array(img.pixels[:]).reshape(40, 40, 4)
+        bpy.data.images.remove(img)
+        solid = px[..., 3] > 0.999
+        assert solid.sum() > 20, f"points mode {mode}: nothing rendered"
+        np.testing.assert_allclose(np.median(px[solid][:, :3], axis=0), want, rtol=0.05, atol=0.005)
+
+
+def test_addon_enable_disable_with_avatar_in_scene(addon, avatar, body):
+    """The scene package registers nothing: the add-on still enables/disables cleanly around a
+    built avatar, and the avatar keeps evaluating after the add-on is gone."""
+    import addon_utils
+
+    from conftest import ADDON, _raise
+    rig, sp = build_avatar_objects(avatar, "reg", body=body)
+    addon_utils.disable(ADDON, default_set=True, handle_error=_raise)
+    addon_utils.enable(ADDON, default_set=True, handle_error=_raise)
+    addon_utils.disable(ADDON, default_set=True, handle_error=_raise)
+    assert len(evaluated_instances(sp)["positions"]) == avatar.num_gaussians
+    addon_utils.enable(ADDON, default_set=True, handle_error=_raise)  # the fixture disables it again

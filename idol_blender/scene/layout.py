@@ -1,0 +1,87 @@
+"""The data layout of an avatar's Blender objects, shared by the builders, the display node
+tree and readers (exporters, tests). bpy-free: plain constants and numpy.
+
+`<name>_splats` mesh, vertices in this order (no edges, no faces):
+  0 .. N-1                 one vertex per Gaussian, at its canonical (shaped T-pose) centre
+  N + 3j + (0, 1, 2)       the frame probe of joint j: its rest head, head + PROBE_EPS * x,
+                           head + PROBE_EPS * y (Blender world axes), weight 1 in joint j only
+The probes ride the Armature modifier with everything else; the display node tree reads
+their deformed edges as each joint's skinning rotation and blends them with the Gaussian's
+own top-K weights (attributes idol_j*, idol_w*), so Gaussians turn with the bones without
+baking anything.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from idol_core.body import joints as J
+
+# Point-domain attributes of the splat mesh (the probe vertices carry neutral values).
+ATTR_COLOR = "color"  # FLOAT_COLOR RGBA, scene-linear (the avatar's sRGB colours converted)
+ATTR_SCALE = "scale"  # FLOAT_VECTOR, linear standard deviations, metres
+ATTR_ROTATION = "rotation"  # QUATERNION, canonical orientation (local axes -> Blender world)
+ATTR_OPACITY = "opacity"  # FLOAT in [0, 1]
+ROTATION_WEIGHTS = 8  # top-K weights the display blends rotations with
+ATTR_WEIGHT_JOINT = tuple(f"idol_j{k}" for k in range(ROTATION_WEIGHTS))  # INT joint index
+ATTR_WEIGHT_VALUE = tuple(f"idol_w{k}" for k in range(ROTATION_WEIGHTS))  # FLOAT weight
+
+# What the display geometry (instances / points) carries for the material: own names, so a
+# shader lookup can never fall back to Object.color ("color") or other built-in names.
+DISPLAY_COLOR = "idol_display_color"
+DISPLAY_OPACITY = "idol_display_opacity"
+
+PROBE_EPS = 0.05  # metres between a probe's head vertex and its axis vertices
+PROBE_VERTS_PER_JOINT = 3
+NUM_PROBE_VERTS = PROBE_VERTS_PER_JOINT * J.NUM_JOINTS
+
+# ID properties written on the objects / mesh (plain ints and strings, readable without idol_core).
+PROP_NUM_GAUSSIANS = "idol_num_gaussians"  # on the splat mesh data
+PROP_AVATAR = "idol_avatar"  # base name, on both objects
+PROP_LAYOUT_VERSION = "idol_layout_version"
+LAYOUT_VERSION = 1
+
+# Bones: the child a bone points at when a joint has several.
+PRIMARY_CHILD = {
+    "pelvis": "spine1", "spine3": "neck", "left_wrist": "left_middle1", "right_wrist": "right_middle1",
+}
+LEAF_LENGTH = (0.6, 0.01, 0.15)  # leaf bones: fraction of the parent's length, clamped to [min, max] m
+
+
+def probe_vertices(heads: np.ndarray) -> np.ndarray:
+    """[J, 3] Blender-frame rest heads -> [3J, 3] probe vertices in the layout above."""
+    heads = np.asarray(heads, dtype=np.float64)
+    assert heads.shape == (J.NUM_JOINTS, 3)
+    off = np.array([[0.0, 0.0, 0.0], [PROBE_EPS, 0.0, 0.0], [0.0, PROBE_EPS, 0.0]])
+    return (heads[:, None, :] + off[None]).reshape(-1, 3)
+
+
+def bone_tails(heads: np.ndarray) -> np.ndarray:
+    """[J, 3] Blender-frame heads -> [J, 3] tails: each bone points at its (primary) child;
+    leaves (and the head) continue their parent's direction at LEAF_LENGTH. Display only:
+    the pose conversion reads each bone's actual rest matrix."""
+    heads = np.asarray(heads, dtype=np.float64)
+    tails = np.zeros_like(heads)
+    up = np.array([0.0, 0.0, 1.0])
+    for j, name in enumerate(J.JOINT_NAMES):
+        kids = J.children(j)
+        child = J.JOINT_INDEX[PRIMARY_CHILD[name]] if name in PRIMARY_CHILD else (kids[0] if len(kids) == 1 else None)
+        if child is not None and np.linalg.norm(heads[child] - heads[j]) > 1e-4:
+            tails[j] = heads[child]
+            continue
+        p = J.PARENTS[j]
+        d = heads[j] - heads[p] if p >= 0 else up
+        n = np.linalg.norm(d)
+        frac, lo, hi = LEAF_LENGTH
+        if n < 1e-4:
+            d, n = up, 0.05 / frac
+        tails[j] = heads[j] + d / n * float(np.clip(frac * n, lo, hi))
+    return tails
+
+
+def roll_reference(direction: np.ndarray) -> np.ndarray:
+    """The vector a bone's Z axis is rolled towards: the character's front (-y in Blender),
+    or up (+z) for bones that point mostly forward/backward (feet, eyes, jaw)."""
+    d = np.asarray(direction, dtype=np.float64)
+    d = d / max(np.linalg.norm(d), 1e-12)
+    front = np.array([0.0, -1.0, 0.0])
+    return front if abs(d @ front) < 0.7 else np.array([0.0, 0.0, 1.0])

@@ -1,0 +1,224 @@
+"""The splat display: a Geometry Nodes group and a material, shared by all avatars of a file.
+
+Group "IDOL Splats" (modifier inputs: Points Mode, Splat Size, Sphere Detail, Realize), after the
+Armature modifier:
+  N = point count - probe vertices; Gaussians are the points with index < N (layout.py).
+  Joint rotation axes: the deformed probe edges (x and y) of each joint.
+  Gaussian rotation = Axes to Rotation(sum_k w_k x_{j_k}, sum_k w_k y_{j_k}) (linear blend of the
+    skinning matrices' first two columns, Gram-Schmidt), applied to the canonical `rotation`.
+  Splats: an ico sphere instanced per Gaussian, scaled by `scale` * Splat Size, rotated.
+  Points Mode: Mesh to Points, radius = mean(scale) * Splat Size (no rotation work at all).
+Material "IDOL Splat": emission of the display colour (the `color` attribute, carried to the
+instances / points as idol_display_color), alpha = opacity; viewport (Workbench) colour from the object colour / the active colour attribute.
+Only built-in nodes, no drivers, no Python: it evaluates in any Blender 4.2+ without the add-on.
+"""
+from __future__ import annotations
+
+import bpy
+
+from . import layout as L
+
+GROUP_NAME = "IDOL Splats"
+MATERIAL_NAME = "IDOL Splat"
+VERSION = 1  # bump when the group/material change; older files keep their own copy
+
+
+class _Builder:
+    def __init__(self, tree) -> None:
+        self.tree = tree
+        self.x = 0
+
+    def node(self, kind: str, inputs: dict | None = None, **props):
+        n = self.tree.nodes.new(kind)
+        for k, v in props.items():
+            setattr(n, k, v)
+        for key, value in (inputs or {}).items():
+            sock = _input(n, key)
+            if isinstance(value, bpy.types.NodeSocket):
+                self.tree.links.new(value, sock)
+            else:
+                sock.default_value = value
+        self.x += 40
+        n.location = (self.x, 0)
+        return n
+
+
+def _input(node, key):
+    """An input socket by index or by name/identifier, the enabled one first (Compare,
+    Math and friends have several sockets of one name)."""
+    if isinstance(key, int):
+        return node.inputs[key]
+    for s in node.inputs:
+        if s.enabled and (s.identifier == key or s.name == key):
+            return s
+    return node.inputs[key]
+
+
+def _socket(tree, name: str, in_out: str, kind: str, default=None, lo=None, hi=None, description: str = ""):
+    s = tree.interface.new_socket(name, in_out=in_out, socket_type=kind, description=description)
+    if default is not None:
+        s.default_value = default
+    if lo is not None:
+        s.min_value, s.max_value = lo, hi
+    return s
+
+
+def _math(b: _Builder, op: str, a, c=None, vector: bool = False):
+    kind = 'ShaderNodeVectorMath' if vector else 'ShaderNodeMath'
+    inputs = {0: a} if c is None else {0: a, 1: c}
+    if vector and op == 'SCALE':
+        inputs = {0: a, "Scale": c}
+    n = b.node(kind, inputs, operation=op)
+    return n.outputs["Value"] if vector and op in ('DOT_PRODUCT', 'LENGTH', 'DISTANCE') else n.outputs[0]
+
+
+def _named(b: _Builder, name: str, data_type: str):
+    return b.node('GeometryNodeInputNamedAttribute', {"Name": name}, data_type=data_type).outputs["Attribute"]
+
+
+def build_group(rotation_weights: int = L.ROTATION_WEIGHTS) -> bpy.types.NodeTree:
+    tree = bpy.data.node_groups.new(GROUP_NAME, 'GeometryNodeTree')
+    tree["idol_version"] = VERSION
+    _socket(tree, "Geometry", 'INPUT', 'NodeSocketGeometry')
+    _socket(tree, "Points Mode", 'INPUT', 'NodeSocketBool', False,
+            description="Draw each Gaussian as a point (fast, for big counts) instead of an oriented ellipsoid")
+    _socket(tree, "Splat Size", 'INPUT', 'NodeSocketFloat', 1.0, 0.0, 10.0,
+            description="Ellipsoid radii / point radius in standard deviations")
+    _socket(tree, "Sphere Detail", 'INPUT', 'NodeSocketInt', 1, 1, 4,
+            description="Ico sphere subdivisions of each splat")
+    _socket(tree, "Realize", 'INPUT', 'NodeSocketBool', False,
+            description="Splats as one real mesh (for Workbench's Attribute colour and mesh export; slow at big counts)")
+    _socket(tree, "Geometry", 'OUTPUT', 'NodeSocketGeometry')
+    b = _Builder(tree)
+    gi = b.node('NodeGroupInput')
+    go = b.node('NodeGroupOutput')
+    geo = gi.outputs["Geometry"]
+    material = ensure_material()
+
+    count = b.node('GeometryNodeAttributeDomainSize', {"Geometry": geo}, component='MESH').outputs["Point Count"]
+    n_gauss = _math(b, 'SUBTRACT', count, float(L.NUM_PROBE_VERTS))
+    index = b.node('GeometryNodeInputIndex').outputs[0]
+    is_splat = b.node('FunctionNodeCompare', {"A_INT": index, "B_INT": n_gauss}, data_type='INT', operation='LESS_THAN').outputs[0]
+
+    # The probes alone (3 vertices per joint) and each joint's deformed x / y axis.
+    probes = b.node('GeometryNodeDeleteGeometry', {"Geometry": geo, "Selection": is_splat}, domain='POINT').outputs[0]
+    pos = b.node('GeometryNodeInputPosition').outputs[0]
+    axes = []
+    for k in (1, 2):
+        nxt = _math(b, 'ADD', index, float(k))
+        at = b.node('GeometryNodeSampleIndex', {"Geometry": probes, "Value": pos, "Index": nxt},
+                    data_type='FLOAT_VECTOR', domain='POINT').outputs[0]
+        axes.append(_math(b, 'SUBTRACT', at, pos, vector=True))
+
+    # Blend the joints' axes with the Gaussian's top-K weights.
+    blended = [None, None]
+    for k in range(rotation_weights):
+        joint = _named(b, L.ATTR_WEIGHT_JOINT[k], 'INT')
+        weight = _named(b, L.ATTR_WEIGHT_VALUE[k], 'FLOAT')
+        first = _math(b, 'MULTIPLY', joint, float(L.PROBE_VERTS_PER_JOINT))
+        for a in (0, 1):
+            s = b.node('GeometryNodeSampleIndex', {"Geometry": probes, "Value": axes[a], "Index": first},
+                       data_type='FLOAT_VECTOR', domain='POINT').outputs[0]
+            term = _math(b, 'SCALE', s, weight, vector=True)
+            blended[a] = term if blended[a] is None else _math(b, 'ADD', blended[a], term, vector=True)
+    skin_rot = None if not rotation_weights else b.node('FunctionNodeAxesToRotation', {"Primary Axis": blended[0], "Secondary Axis": blended[1]},
+                      primary_axis='X', secondary_axis='Y').outputs[0]
+    canonical = _named(b, L.ATTR_ROTATION, 'QUATERNION')
+    if not rotation_weights:  # (profiling only) no skinning rotation
+        skin_rot = b.node('FunctionNodeInputRotation').outputs[0]
+    posed = b.node('FunctionNodeRotateRotation', {"Rotation": canonical, "Rotate By": skin_rot},
+                   rotation_space='GLOBAL').outputs[0]
+
+    # Fresh points, one per Gaussian, carrying only what the display needs (propagating the
+    # mesh's 55 vertex groups and weight attributes to 200K instances would cost more than the rest).
+    size = gi.outputs["Splat Size"]
+    scale = _math(b, 'SCALE', _named(b, L.ATTR_SCALE, 'FLOAT_VECTOR'), size, vector=True)
+    radius = _math(b, 'DOT_PRODUCT', scale, (1 / 3, 1 / 3, 1 / 3), vector=True)
+
+    def gather(value, data_type: str):
+        return b.node('GeometryNodeSampleIndex', {"Geometry": geo, "Value": value, "Index": index},
+                      data_type=data_type, domain='POINT').outputs[0]
+
+    pts = b.node('GeometryNodePoints', {"Count": n_gauss, "Position": gather(pos, 'FLOAT_VECTOR'),
+                                        "Radius": gather(radius, 'FLOAT')}).outputs[0]
+    for src, name, kind in ((L.ATTR_COLOR, L.DISPLAY_COLOR, 'FLOAT_COLOR'), (L.ATTR_OPACITY, L.DISPLAY_OPACITY, 'FLOAT')):
+        pts = b.node('GeometryNodeStoreNamedAttribute', {"Geometry": pts, "Name": name, "Value": gather(_named(b, src, kind), kind)},
+                     data_type=kind, domain='POINT').outputs[0]
+
+    sphere = b.node('GeometryNodeMeshIcoSphere', {"Radius": 1.0, "Subdivisions": gi.outputs["Sphere Detail"]}).outputs["Mesh"]
+    sphere = b.node('GeometryNodeSetMaterial', {"Geometry": sphere, "Material": material}).outputs[0]
+    splats = b.node('GeometryNodeInstanceOnPoints', {"Points": pts, "Instance": sphere, "Rotation": gather(posed, 'QUATERNION'),
+                                                      "Scale": gather(scale, 'FLOAT_VECTOR')}).outputs[0]
+    real = b.node('GeometryNodeRealizeInstances', {"Geometry": splats}).outputs[0]
+    splats = b.node('GeometryNodeSwitch', {"Switch": gi.outputs["Realize"], "False": splats, "True": real},
+                    input_type='GEOMETRY').outputs[0]
+    points = b.node('GeometryNodeSetMaterial', {"Geometry": pts, "Material": material}).outputs[0]
+    out = b.node('GeometryNodeSwitch', {"Switch": gi.outputs["Points Mode"], "False": splats, "True": points},
+                 input_type='GEOMETRY').outputs[0]
+    tree.links.new(out, go.inputs["Geometry"])
+    return tree
+
+
+def ensure_group() -> bpy.types.NodeTree:
+    tree = bpy.data.node_groups.get(GROUP_NAME)
+    if tree is not None and tree.bl_idname == 'GeometryNodeTree' and tree.get("idol_version") == VERSION:
+        return tree
+    return build_group()
+
+
+def ensure_material() -> bpy.types.Material:
+    mat = bpy.data.materials.get(MATERIAL_NAME)
+    if mat is not None and mat.get("idol_version") == VERSION:
+        return mat
+    mat = bpy.data.materials.new(MATERIAL_NAME)
+    mat["idol_version"] = VERSION
+    if bpy.app.version < (5, 0, 0):
+        mat.use_nodes = True  # always on (and deprecated) from 5.0
+    nt = mat.node_tree
+    nt.nodes.clear()
+    b = _Builder(nt)
+
+    def attr(name: str, kind: str):
+        return b.node('ShaderNodeAttribute', attribute_type=kind, attribute_name=name)
+
+    # Instances (splats) carry the attributes on the instancer, points on the geometry; the other
+    # lookup finds nothing (zero), so the sum is the one that exists.
+    color = b.node('ShaderNodeMix', {"A": attr(L.DISPLAY_COLOR, 'INSTANCER').outputs["Color"],
+                                     "B": attr(L.DISPLAY_COLOR, 'GEOMETRY').outputs["Color"], "Factor": 1.0},
+                   data_type='RGBA', blend_type='ADD').outputs["Result"]
+    opacity = _math(b, 'ADD', attr(L.DISPLAY_OPACITY, 'INSTANCER').outputs["Fac"], attr(L.DISPLAY_OPACITY, 'GEOMETRY').outputs["Fac"])
+    emission = b.node('ShaderNodeEmission', {"Color": color, "Strength": 1.0}).outputs[0]
+    clear = b.node('ShaderNodeBsdfTransparent').outputs[0]
+    shader = b.node('ShaderNodeMixShader', {0: opacity, 1: clear, 2: emission}).outputs[0]
+    out = b.node('ShaderNodeOutputMaterial')
+    nt.links.new(shader, out.inputs["Surface"])
+    mat.diffuse_color = (0.8, 0.7, 0.6, 1.0)
+    return mat
+
+
+def add_display_modifier(obj, points_mode: bool = False) -> bpy.types.Modifier:
+    mod = obj.modifiers.new("IDOL Splats", 'NODES')
+    mod.node_group = ensure_group()
+    set_points_mode(obj, points_mode, mod)
+    return mod
+
+
+def _input_id(tree, name: str) -> str:
+    for item in tree.interface.items_tree:
+        if getattr(item, "in_out", None) == 'INPUT' and item.name == name:
+            return item.identifier
+    raise KeyError(name)
+
+
+def set_points_mode(obj, on: bool, mod=None) -> None:
+    mod = mod or obj.modifiers["IDOL Splats"]
+    mod[_input_id(mod.node_group, "Points Mode")] = bool(on)
+    obj.update_tag()
+
+
+
+def set_display_input(obj, name: str, value) -> None:
+    """Set a modifier input of the splat display by its name ("Splat Size", "Realize", ...)."""
+    mod = obj.modifiers["IDOL Splats"]
+    mod[_input_id(mod.node_group, name)] = value
+    obj.update_tag()
