@@ -150,3 +150,135 @@ def test_detection_upper_body_and_blank():
     assert det.upper_body_only and det.truncated
     with pytest.raises(DetectionError, match="no person"):
         detect_person(np.full((240, 320, 3), 0.7, np.float32), name="blank")
+
+
+# ---------------------------------------------------------------- the fit
+
+@pytest.fixture(scope="module")
+def free_body():
+    from idol_core.body import load_body
+
+    try:
+        return load_body("free")
+    except FileNotFoundError:
+        pytest.skip("free body asset not built")
+
+
+def test_vertex_landmarks_on_the_free_body(free_body):
+    from idol_core.body import joints as J
+    from idol_core.fit.landmarks import vertex_landmarks
+
+    v = free_body.v_template
+    jt = free_body.j_regressor @ v
+    lm = {k: v[i] for k, i in vertex_landmarks(free_body).items()}
+    head = jt[J.JOINT_INDEX["head"]]
+    assert lm["nose"][2] > head[2] + 0.08 and abs(lm["nose"][0]) < 0.01
+    assert lm["left_eye"][0] > 0.015 > -0.015 > lm["right_eye"][0] and lm["left_eye"][1] > lm["nose"][1]
+    assert lm["left_ear"][0] > 0.06 and lm["right_ear"][0] < -0.06
+    for s in ("left", "right"):
+        ankle = jt[J.JOINT_INDEX[f"{s}_ankle"]]
+        assert lm[f"{s}_heel"][2] < ankle[2] < lm[f"{s}_foot_index"][2]
+        assert lm[f"{s}_heel"][1] < ankle[1]
+
+
+@pytest.fixture(scope="module")
+def synthetic_fit(free_body):
+    from idol_core.fit.api import fit_image
+    from idol_core.fit.synthetic import make_case
+
+    case = make_case(free_body, seed=3, width=480, height=640, with_hands=True)
+    return case, fit_image(case.image, free_body, detection=case.detection)
+
+
+def test_fit_recovers_synthetic_pose_and_shape(free_body, synthetic_fit):
+    from idol_core.fit.synthetic import mpjpe_mm
+
+    case, res = synthetic_fit
+    assert mpjpe_mm(free_body, res.params, case.joints) < 70.0
+    assert mpjpe_mm(free_body, res.params, case.joints, procrustes=True) < 45.0
+    assert res.metrics["mask_iou"] > 0.88 and res.metrics["reproj_px"] < 6.0
+    assert abs(res.camera["focal"][0] / case.k[0, 0] - 1.0) < 0.5
+    # shape beyond overall size: the fitted rest body is close to the truth once scale is removed
+    from idol_core.body.model import BodyModel
+    import torch
+
+    m = BodyModel(free_body)
+    rest = lambda b: m.rest_shape(torch.as_tensor(np.asarray(b, np.float32))[None])[0][0].numpy()  # noqa: E731
+    a, b = rest(res.params["betas"]), rest(case.params["betas"])
+    a, b = a - a.mean(0), b - b.mean(0)
+    a *= np.sqrt((b ** 2).sum() / (a ** 2).sum())
+    zero = rest(np.zeros(1)) - rest(np.zeros(1)).mean(0)
+    zero *= np.sqrt((b ** 2).sum() / (zero ** 2).sum())
+    assert np.linalg.norm(a - b, axis=1).mean() < np.linalg.norm(zero - b, axis=1).mean()
+    assert not res.upper_body_only and res.timings["fit"] < 30
+
+
+def test_fit_json_roundtrip_and_keys(tmp_path, synthetic_fit):
+    from idol_core.fit import load_fit_json, save_fit_json
+
+    _, res = synthetic_fit
+    p = save_fit_json(res, tmp_path / "fit.json")
+    d = json.loads(p.read_text())
+    idol_keys = {"root_pose", "body_pose", "jaw_pose", "leye_pose", "reye_pose", "lhand_pose", "rhand_pose",
+                 "expr", "trans", "betas", "camera"}
+    assert idol_keys <= set(d) and {"body_model", "warnings", "upper_body_only", "image_size"} <= set(d)
+    assert set(d["camera"]) == {"R", "t", "focal", "princpt"}
+    assert d["body_model"] == {"name": "free", "num_betas": len(res.params["betas"])}
+    assert len(d["body_pose"]) == 63 and len(d["lhand_pose"]) == 45 and len(d["expr"]) == 10
+    back = load_fit_json(p)
+    for k, v in res.params.items():
+        assert np.allclose(back[k], v)
+    assert np.allclose(back["camera"]["R"], res.camera["R"]) and np.allclose(back["camera"]["focal"], res.camera["focal"])
+    d["body_pose"] = d["body_pose"][:60]
+    (tmp_path / "bad.json").write_text(json.dumps(d))
+    with pytest.raises(FitFileError, match="body_pose"):
+        load_fit_json(tmp_path / "bad.json")
+    (tmp_path / "bad2.json").write_text("{not json")
+    with pytest.raises(FitFileError):
+        load_fit_json(tmp_path / "bad2.json")
+
+
+def test_cli_fit_upper_body_photo(tmp_path, free_body, capsys):
+    from idol_core.fit.cli_fit import main
+
+    out = tmp_path / "astro.json"
+    rc = main([str(ASTRONAUT), "-o", str(out), "--preview", str(tmp_path / "p.png"), "--crop", str(tmp_path / "c.png")])
+    assert rc == 0, capsys.readouterr().err
+    d = json.loads(out.read_text())
+    assert d["upper_body_only"] is True and any("upper body" in w for w in d["warnings"])
+    assert d["image_size"] == [512, 512] and d["metrics"]["mask_iou"] > 0.6
+    crop = read_image(tmp_path / "c.png")
+    assert crop.rgb.shape == (896, 640, 3) and np.allclose(crop.rgb[5, 5], 1.0, atol=0.02)
+    assert read_image(tmp_path / "p.png").rgb.shape[2] == 3
+
+
+def test_cli_fit_errors(tmp_path, capsys):
+    from idol_core.fit.cli_fit import main
+
+    (tmp_path / "x.jpg").write_text("garbage")
+    assert main([str(tmp_path / "x.jpg"), "-o", str(tmp_path / "o.json")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and err.count("\n") == 1
+    write_image(tmp_path / "blank.png", np.full((200, 150, 3), 0.3, np.float32))
+    assert main([str(tmp_path / "blank.png"), "-o", str(tmp_path / "o.json")]) == 2
+    assert "no person" in capsys.readouterr().err
+    assert main([str(ASTRONAUT), "-o", str(tmp_path / "o.json"), "--body", "smplx"]) == 2
+    assert "smplx-dir" in capsys.readouterr().err
+    assert not (tmp_path / "o.json").exists()
+
+
+def test_fit_runs_on_a_user_smplx_file(tmp_path):
+    """The same pipeline on an SMPL-X file (synthetic random arrays: checks plumbing, not quality)."""
+    from synthetic_smplx import write_synthetic_smplx
+
+    from idol_core.body import load_body
+    from idol_core.fit import FitConfig, fit_image, load_fit_json, save_fit_json
+    from idol_core.fit.synthetic import make_case
+
+    write_synthetic_smplx(tmp_path / "smplx")
+    body = load_body("smplx", tmp_path / "smplx")
+    case = make_case(body, seed=0, width=240, height=320)
+    res = fit_image(case.image, body, FitConfig(iters=(5, 5, 5)), detection=case.detection)
+    back = load_fit_json(save_fit_json(res, tmp_path / "f.json"))
+    assert back["body_model"]["name"] == body.name and len(back["betas"]) == min(10, body.num_betas)
+    assert np.isfinite(back["body_pose"]).all()

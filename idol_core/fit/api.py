@@ -171,7 +171,8 @@ def preview_image(res: FitResult, body: BodyModelData, photo: np.ndarray, max_si
     cam = verts @ res.camera["R"].T + res.camera["t"]
     kp3 = model_keypoints(body, verts, joints) @ res.camera["R"].T + res.camera["t"]
     fitted = render.project(kp3, res.intrinsics)[res.keypoints[:, 2] > 0.5]
-    return render.render_overlay(photo, cam, body.faces, res.intrinsics, res.keypoints, fitted, max_side=max_side)
+    return render.render_overlay(photo, cam, body.faces, res.intrinsics, res.keypoints, fitted, max_side=max_side,
+                                 mask=res.mask)
 
 
 def _camera_json(r: np.ndarray, t: np.ndarray, k: np.ndarray) -> dict:

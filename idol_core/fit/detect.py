@@ -10,6 +10,10 @@ visible knees/ankles the detection is flagged `upper_body_only`.
 """
 from __future__ import annotations
 
+import contextlib
+import os
+import sys
+import tempfile
 import threading
 from dataclasses import dataclass, field
 
@@ -38,6 +42,31 @@ class Detection:
     warnings: list[str] = field(default_factory=list)
 
 
+@contextlib.contextmanager
+def _quiet_native_stderr():
+    """Mediapipe's C++ side logs warnings on every graph start straight to fd 2; hide them
+    (they are replayed if mediapipe raises)."""
+    try:
+        fd = sys.stderr.fileno()
+    except (AttributeError, OSError, ValueError):
+        yield
+        return
+    sys.stderr.flush()
+    saved = os.dup(fd)
+    with tempfile.TemporaryFile() as tmp:
+        os.dup2(tmp.fileno(), fd)
+        try:
+            yield
+        except BaseException:
+            os.dup2(saved, fd)
+            tmp.seek(0)
+            sys.stderr.write(tmp.read().decode(errors="replace"))
+            raise
+        finally:
+            os.dup2(saved, fd)
+            os.close(saved)
+
+
 def _solver(kind: str):
     """Cached mediapipe solver (kind: 'pose' or 'hands'); callers hold _LOCK."""
     if kind not in _SOLVERS:
@@ -64,7 +93,7 @@ def _resize(img: np.ndarray, scale: float) -> np.ndarray:
 
 
 def _run_pose(work_u8: np.ndarray):
-    with _LOCK:
+    with _LOCK, _quiet_native_stderr():
         res = _solver("pose").process(work_u8)
     if res.pose_landmarks is None:
         return None
@@ -135,7 +164,7 @@ def _detect_hand(photo_u8: np.ndarray, kp: np.ndarray, side: str) -> np.ndarray 
     m_cv[:, 2] = m[:, :2] @ [0.5, 0.5] + m[:, 2] - 0.5
     crop = cv2.warpAffine(photo_u8, m_cv, (res_px, res_px), flags=cv2.INTER_AREA if k < 1 else cv2.INTER_LINEAR,
                           borderMode=cv2.BORDER_REPLICATE)
-    with _LOCK:
+    with _LOCK, _quiet_native_stderr():
         res = _solver("hands").process(crop)
     if not res.multi_hand_landmarks:
         return None

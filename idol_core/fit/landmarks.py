@@ -85,12 +85,15 @@ def _near(v: np.ndarray, cand: np.ndarray, target: np.ndarray) -> int:
     return int(pool[np.argmin(np.linalg.norm(v[pool] - target, axis=1))])
 
 
-def _front(v: np.ndarray, cand: np.ndarray, x: float, y: float, radius: float) -> int:
-    """The most forward (+z) candidate vertex within `radius` of (x, y) in the frontal plane."""
-    sel = cand[np.hypot(v[cand, 0] - x, v[cand, 1] - y) < radius] if cand.size else cand
+def _front(v: np.ndarray, cand: np.ndarray, x: float, y: float, z_min: float) -> int:
+    """The surface point seen from the front at (x, y): among candidates in front of z_min,
+    the one nearest (x, y) in the frontal plane (ties broken towards +z)."""
+    sel = cand[v[cand, 2] > z_min] if cand.size else cand
     if sel.size == 0:
-        return _near(v, cand, np.array([x, y, v[cand, 2].max() if cand.size else 0.0]))
-    return int(sel[np.argmax(v[sel, 2])])
+        return _near(v, cand, np.array([x, y, z_min]))
+    d = np.hypot(v[sel, 0] - x, v[sel, 1] - y)
+    close = sel[d < d.min() + 0.003]
+    return int(close[np.argmax(v[close, 2])])
 
 
 def vertex_landmarks(body: BodyModelData) -> dict[str, int]:
@@ -117,10 +120,11 @@ def vertex_landmarks(body: BodyModelData) -> dict[str, int]:
         eye = jt[ji[f"{s}_eye_smplhf"]]
         ok = abs(eye[0] - hj[0]) > 0.01 and 0.0 < eye[1] - nose[1] < 0.08
         ex, ey = (eye[0], eye[1]) if ok else (hj[0] + sign * 0.032, nose[1] + 0.035)
-        out[f"{s}_eye"] = _front(v, head, ex, ey, 0.012)
-        out[f"{s}_eye_inner"] = _front(v, head, ex - sign * 0.014, ey, 0.01)
-        out[f"{s}_eye_outer"] = _front(v, head, ex + sign * 0.016, ey, 0.01)
-        out[f"mouth_{s}"] = _front(v, head, hj[0] + sign * 0.024, nose[1] - 0.04, 0.01)
+        zf = hj[2] + 0.03  # the face is in front of this
+        out[f"{s}_eye"] = _front(v, head, ex, ey, zf)
+        out[f"{s}_eye_inner"] = _front(v, head, ex - sign * 0.014, ey, zf)
+        out[f"{s}_eye_outer"] = _front(v, head, ex + sign * 0.016, ey, zf)
+        out[f"mouth_{s}"] = _front(v, head, hj[0] + sign * 0.024, nose[1] - 0.04, zf)
         band = head[(np.abs(v[head, 1] - (ey - 0.015)) < 0.02) & (np.abs(v[head, 2] - hj[2]) < 0.05)] if head.size else head
         if band.size:
             out[f"{s}_ear"] = int(band[np.argmax(sign * v[band, 0])])

@@ -3,8 +3,8 @@
 Optimised: shape (the body's first `num_betas` components), global orientation, body pose,
 hand poses (when hands were detected), translation and the focal length (within a
 full-frame-equivalent range). Losses: Geman-McClure keypoint reprojection weighted by
-confidence, bone directions from mediapipe's metric landmarks, a soft (splatted)
-silhouette against the mask, pose prior with joint limits, shape prior, focal prior.
+confidence, bone directions from mediapipe's metric landmarks, a chamfer silhouette
+term against the mask (silhouette.py), pose prior with joint limits, shape prior, focal prior.
 Stages: camera + global orientation, then pose, then shape + silhouette + hands.
 
 Camera: OpenCV, fixed at the world origin, level, looking along world -z (the SMPL-X body
@@ -25,6 +25,7 @@ from ..body import joints as J
 from ..body.model import BodyModelData
 from ..rotations import axis_angle_to_matrix
 from . import render
+from .silhouette import SilhouetteTarget
 from .landmarks import MP_BONES, MP_HAND_NAMES, MP_POSE_INDEX, MP_POSE_NAMES, POSE_TARGETS, correspondence, hand_targets
 
 CAM_R = np.diag([1.0, -1.0, -1.0])  # world -> camera rotation of the fitting camera
@@ -36,23 +37,25 @@ LHAND, RHAND = J.POSE_GROUP["left_hand_pose"], J.POSE_GROUP["right_hand_pose"]
 @dataclass
 class FitConfig:
     num_betas: int = 10  # shape components fitted (at most the body's)
-    iters: tuple[int, int, int] = (40, 70, 70)  # camera+global, pose, shape+silhouette+hands
-    lr: float = 0.04
+    iters: tuple[int, int, int] = (30, 50, 50)  # camera+global, pose, shape+silhouette+hands
+    lr: float = 0.05
     focal_mm: float | None = None  # fixed full-frame-equivalent focal; None: estimate in range
     focal_mm_range: tuple[float, float] = (35.0, 80.0)
     focal_mm_prior: float = 50.0
     gm_sigma: tuple[float, float, float] = (0.2, 0.1, 0.05)  # Geman-McClure scale, fraction of person size
     w_kp: float = 1.0
     w_hand: float = 0.5
-    w_bone3d: float = 0.3
-    w_sil: float = 0.6
+    w_bone3d: float = 3.0
+    w_sil: float = 1.5
+    w_cover: float = 0.5  # mask-coverage half of the silhouette term (masks include clothes and hair)
+    sil_sigma: float = 0.05  # Geman-McClure scale of silhouette distances, fraction of person size
     w_pose: float = 0.02
     w_limits: float = 5.0
     w_shape: float = 0.01
     w_hand_prior: float = 0.01
     w_focal: float = 0.5
-    sil_grid: int = 112  # long side of the silhouette grid (cells)
-    sil_points: int = 5000  # surface samples splatted for the soft silhouette
+    sil_grid: int = 256  # long side of the mask distance-transform grid (cells)
+    sil_points: int = 3000  # body surface samples projected for the silhouette term
     seed: int = 0
 
 
@@ -79,8 +82,12 @@ class SmplifyOutput:
     timings: dict[str, float]
 
 
-def _pose_weights() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Per-joint, per-axis L2 weights [J, 3] and joint limits lo/hi [J, 3] (radians)."""
+def _pose_weights() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Prior mean [J, 3] (arms ~50 degrees down: people rarely hold a T-pose), per-joint,
+    per-axis L2 weights [J, 3] and joint limits lo/hi [J, 3] (radians)."""
+    mean = np.zeros((J.NUM_JOINTS, 3))
+    mean[J.JOINT_INDEX["left_shoulder"], 2] = -0.9
+    mean[J.JOINT_INDEX["right_shoulder"], 2] = 0.9
     w = np.ones((J.NUM_JOINTS, 3))
     lo = np.full((J.NUM_JOINTS, 3), -np.inf)
     hi = np.full((J.NUM_JOINTS, 3), np.inf)
@@ -106,7 +113,7 @@ def _pose_weights() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         _ = sign
     for n in ("spine1", "spine2", "spine3"):
         w[ix[n]] = 3.0
-    return w, lo, hi
+    return mean, w, lo, hi
 
 
 def _levels() -> tuple[list[list[int]], list[Tensor], Tensor]:
@@ -154,7 +161,7 @@ class FitBody:
     """The arrays of one body model that the optimiser needs, as torch tensors: rest joints
     and their shape directions, landmark vertices, silhouette surface samples."""
 
-    def __init__(self, body: BodyModelData, num_betas: int = 10, sil_points: int = 5000, seed: int = 0):
+    def __init__(self, body: BodyModelData, num_betas: int = 10, sil_points: int = 3000, seed: int = 0):
         t = lambda a: torch.as_tensor(np.asarray(a), dtype=torch.float32)  # noqa: E731
         self.data = body
         s = min(num_betas, body.num_betas)
@@ -172,7 +179,7 @@ class FitBody:
         vidx = sorted({int(i) for c in [self.pose_corr, *self.hand_corr.values()] for i in c.index[c.is_vertex]})
         self.lm_vertex = np.array(vidx, dtype=np.int64)
         self.lm_rest, self.lm_dirs, self.lm_w = t(v[vidx]), t(sd[vidx]), t(body.lbs_weights[vidx])
-        # Area-uniform surface samples for the soft silhouette.
+        # Area-uniform surface samples for the silhouette term.
         rng = np.random.default_rng(seed)
         tri = v[body.faces]
         area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
@@ -183,8 +190,8 @@ class FitBody:
         mix = lambda a: np.einsum("nk,nk...->n...", b, a[fv])  # noqa: E731
         self.sil_rest, self.sil_dirs = t(mix(v)), t(mix(sd))
         self.sil_w = t(mix(np.asarray(body.lbs_weights, np.float64)))
-        pw, lo, hi = _pose_weights()
-        self.pose_w, self.pose_lo, self.pose_hi = t(pw), t(lo), t(hi)
+        mean, pw, lo, hi = _pose_weights()
+        self.pose_mean, self.pose_w, self.pose_lo, self.pose_hi = t(mean), t(pw), t(lo), t(hi)
 
     def lm_row(self, vertex_ids: np.ndarray) -> np.ndarray:
         return np.searchsorted(self.lm_vertex, vertex_ids)
@@ -305,23 +312,6 @@ def _initial_trans(fb: FitBody, obs: Observation, f: float, cx: float, cy: float
     return CAM_R.T @ p_cam - anchor3, yaw
 
 
-def _silhouette_grid(obs: Observation, grid: int):
-    """Mask ROI (inside the image), its grid-resampled mask and the px -> grid mapping."""
-    import cv2
-
-    w, h = obs.image_size
-    m = np.asarray(obs.mask, np.float32)
-    ys, xs = np.nonzero(m > 0.5)
-    x0, x1, y0, y1 = xs.min(), xs.max() + 1, ys.min(), ys.max() + 1
-    pad = 0.15 * max(x1 - x0, y1 - y0)
-    x0, y0 = max(0, int(x0 - pad)), max(0, int(y0 - pad))
-    x1, y1 = min(w, int(x1 + pad)), min(h, int(y1 + pad))
-    g = grid / max(x1 - x0, y1 - y0)
-    gw, gh = max(4, round((x1 - x0) * g)), max(4, round((y1 - y0) * g))
-    small = cv2.resize(m[y0:y1, x0:x1], (gw, gh), interpolation=cv2.INTER_AREA)
-    return torch.tensor(small), (x0, y0), torch.tensor([gw / (x1 - x0), gh / (y1 - y0)]), (gh, gw)
-
-
 def fit_smplify(body: BodyModelData | FitBody, obs: Observation, config: FitConfig | None = None,
                 focal_px: float | None = None) -> SmplifyOutput:
     """Fit `body` to `obs`. focal_px fixes the focal (pixels); otherwise config decides."""
@@ -347,7 +337,7 @@ def _fit(body: BodyModelData | FitBody, obs: Observation, cfg: FitConfig, focal_
     trans0, yaw = _initial_trans(fb, obs, f_prior, cx, cy)
 
     go = torch.tensor([0.0, yaw, 0.0], requires_grad=True)
-    body_pose = torch.zeros(BODY.num_joints, 3, requires_grad=True)
+    body_pose = fb.pose_mean[BODY.joints].clone().requires_grad_(True)
     hands = fb.hands_mean.clone().requires_grad_(True)  # [30, 3] absolute hand rotations
     z_betas = torch.zeros(fb.num_betas, requires_grad=True)
     trans = torch.tensor(trans0, dtype=torch.float32, requires_grad=True)
@@ -371,9 +361,7 @@ def _fit(body: BodyModelData | FitBody, obs: Observation, cfg: FitConfig, focal_
     bone_d = torch.tensor(np.array([b[2] for b in bones]).reshape(-1, 3), dtype=torch.float32)
     bone_c = torch.tensor([b[3] for b in bones], dtype=torch.float32)
 
-    sil_mask, sil_off, sil_scale, sil_hw = _silhouette_grid(obs, cfg.sil_grid)
-    sil_area = sil_mask.sum().clamp_min(1.0)
-    kernel, tau = None, 1.0
+    sil_target = SilhouetteTarget(obs.mask, cfg.sil_grid) if cfg.w_sil > 0 else None
     legs = [J.JOINT_INDEX[f"{s}_{n}"] - 1 for s in ("left", "right") for n in ("hip", "knee", "ankle", "foot")]
     torso_names = {"left_shoulder", "right_shoulder", "left_hip", "right_hip"}
     stage1_w = torch.tensor([1.0 if n in torso_names else 0.2 if POSE_TARGETS[n].kind == "vertex" else 0.0
@@ -387,27 +375,17 @@ def _fit(body: BodyModelData | FitBody, obs: Observation, cfg: FitConfig, focal_
     timings: dict[str, float] = {"setup": time.perf_counter() - t0}
 
     def run_stage(stage: int, params: list[Tensor], iters: int):
-        nonlocal kernel, tau
         if iters <= 0:
             return
         ts = time.perf_counter()
         opt = _Adam(params)
         sigma = cfg.gm_sigma[stage]
-        if stage == 2:
-            with torch.no_grad():
-                joints, _, _ = fb.forward(z_betas * fb.beta_scale, full_pose(), trans)
-                depth = float(world_to_cam(joints)[:, 2].mean())
-                f = float(f_prior * torch.exp(log_f))
-                px_per_m = f / max(depth, 0.1) * float(sil_scale.mean())
-                spacing = math.sqrt(fb.surface_area / fb.sil_rest.shape[0]) * px_per_m
-                kernel = render.gaussian_kernel1d(max(0.7, 0.9 * spacing))
-                tau = 0.5 * fb.sil_rest.shape[0] / fb.surface_area / px_per_m ** 2
         for it in range(iters):
             for p_ in params:
                 p_.grad = None
             betas = z_betas * fb.beta_scale
             pose = full_pose()
-            joints, lm, sil = fb.forward(betas, pose, trans, silhouette=stage == 2 and cfg.w_sil > 0)
+            joints, lm, sil = fb.forward(betas, pose, trans, silhouette=stage == 2 and sil_target is not None)
             f = f_prior * torch.exp(log_f)
             pts = world_to_cam(tg.points(joints, lm))
             uv = render.project_t(pts, f, f, cx, cy)
@@ -418,17 +396,18 @@ def _fit(body: BodyModelData | FitBody, obs: Observation, cfg: FitConfig, focal_
             terms = {"kp": e_kp}
             if stage >= 1:
                 jp = pose[1:BODY.joints.stop]
-                e_pose = cfg.w_pose * (fb.pose_w[1:BODY.joints.stop] * jp ** 2).sum()
+                e_pose = cfg.w_pose * (fb.pose_w[1:BODY.joints.stop] * (jp - fb.pose_mean[1:BODY.joints.stop]) ** 2).sum()
                 lim = torch.relu(fb.pose_lo - pose) + torch.relu(pose - fb.pose_hi)
                 e_lim = cfg.w_limits * (lim ** 2).sum() * 100
                 if obs.upper_body_only:
-                    e_pose = e_pose + 1.0 * (jp[legs] ** 2).sum()
+                    e_pose = e_pose + 1.0 * ((jp - fb.pose_mean[1:BODY.joints.stop])[legs] ** 2).sum()
                 terms.update(pose=e_pose, limits=e_lim)
                 loss = loss + e_pose + e_lim
                 if len(bones) and cfg.w_bone3d > 0:
                     d = world_to_cam(joints[bone_b] - joints[bone_a])
-                    cos = (d * bone_d).sum(-1) / d.norm(dim=-1).clamp_min(1e-6)
-                    e_b = cfg.w_bone3d * (bone_c * (1 - cos)).sum() / bone_c.sum() * (1.0 if stage == 1 else 0.5) * 10
+                    # only the depth part of each bone direction: x, y are the 2-D keypoints' job
+                    dz = d[:, 2] / d.norm(dim=-1).clamp_min(1e-6)
+                    e_b = cfg.w_bone3d * (bone_c * (dz - bone_d[:, 2]) ** 2).sum() / bone_c.sum() * (1.0 if stage == 1 else 0.5) * 10
                     terms["bone3d"] = e_b
                     loss = loss + e_b
             if stage == 2:
@@ -438,9 +417,10 @@ def _fit(body: BodyModelData | FitBody, obs: Observation, cfg: FitConfig, focal_
                 terms.update(shape=e_shape, hand_prior=e_hand)
                 loss = loss + e_shape + e_hand
                 if sil is not None:
-                    g = (render.project_t(world_to_cam(sil), f, f, cx, cy) - torch.tensor(sil_off)) * sil_scale
-                    s = render.soft_silhouette(g, sil_hw[0], sil_hw[1], kernel, tau)
-                    e_sil = cfg.w_sil * ((s - sil_mask) ** 2).sum() / sil_area * 10
+                    outside, cover = sil_target.distances(render.project_t(world_to_cam(sil), f, f, cx, cy))
+                    o2, c2 = (outside / person_px) ** 2, (cover / person_px) ** 2
+                    sg = cfg.sil_sigma
+                    e_sil = cfg.w_sil * (_gm(o2, sg).mean() + cfg.w_cover * _gm(c2, sg).mean()) / 1e-4
                     terms["sil"] = e_sil
                     loss = loss + e_sil
             if fit_focal:

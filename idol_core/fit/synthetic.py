@@ -87,10 +87,19 @@ def make_case(body: BodyModelData, seed: int = 0, width: int = 720, height: int 
     return SyntheticCase(params=params, detection=det, image=image, k=k, joints=joints, mask=mask)
 
 
-def mpjpe_mm(body: BodyModelData, fitted: dict, truth_joints: np.ndarray, joints: int = 22) -> float:
-    """Mean joint position error (mm) over the first `joints` SMPL-X joints (body, no hands),
-    after aligning the pelvis."""
+def mpjpe_mm(body: BodyModelData, fitted: dict, truth_joints: np.ndarray, joints: int = 22,
+             procrustes: bool = False) -> float:
+    """Mean joint position error (mm) over the first `joints` SMPL-X joints (the body, no hands)
+    after aligning the pelvis, or (procrustes=True) after the best similarity transform."""
     _, fj = body_vertices(body, fitted)
     a = fj[:joints] - fj[:1]
     b = truth_joints[:joints] - truth_joints[:1]
+    if procrustes:
+        a, b = a - a.mean(0), b - b.mean(0)
+        u, s, vt = np.linalg.svd(a.T @ b)
+        d = np.sign(np.linalg.det(u @ vt))
+        s[-1] *= d
+        u[:, -1] *= d
+        r = u @ vt  # rotation taking a onto b: a @ r
+        a = (s.sum() / (a ** 2).sum()) * a @ r
     return float(np.linalg.norm(a - b, axis=1).mean() * 1000.0)

@@ -1,0 +1,119 @@
+"""Benchmark for `idol fit` (not a test). Prints a table:
+
+(a) synthetic renders with known parameters (random A-pose-like poses and shapes, exact
+    silhouette + projected landmarks with noise as the "detection"): MPJPE (mm, pelvis-aligned,
+    22 body joints) and silhouette IoU. Targets: IoU >= 0.9, MPJPE <= 60 mm.
+(b) the real photos in examples/photos: keypoint reprojection error (px) and IoU of the
+    rendered fitted body vs the mediapipe mask. Target IoU >= 0.8 for full-body photos.
+(c) seconds per photo (warm: mediapipe and torch already loaded), target <= 3 s; CPU seconds too.
+
+    python benchmarks/fit_bench.py [--body free|smplx --smplx-dir DIR] [--cases 10] [--previews docs/images]
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from idol_core.body import load_body  # noqa: E402
+from idol_core.fit import render  # noqa: E402
+from idol_core.fit.api import body_vertices, fit_image, preview_image  # noqa: E402
+from idol_core.fit.smplify import CAM_R, FitBody, FitConfig  # noqa: E402
+from idol_core.fit.synthetic import make_case, mpjpe_mm  # noqa: E402
+from idol_core.io.images import read_image, write_image  # noqa: E402
+
+PHOTOS = ROOT / "examples" / "photos"
+FULL_BODY = {"pose2sim_cam01_frame000.jpg": True, "opencv_messi5.jpg": True, "skimage_astronaut.png": False}
+
+
+def synthetic(body, cfg: FitConfig, n: int, with_hands: bool) -> list[dict]:
+    fb = FitBody(body, cfg.num_betas, cfg.sil_points, cfg.seed)
+    rows = []
+    for seed in range(n):
+        case = make_case(body, seed=100 + seed, with_hands=with_hands)
+        t, c = time.perf_counter(), time.process_time()
+        res = fit_image(case.image, body, cfg, detection=case.detection, make_crop=False, evaluate=False, fit_body=fb)
+        wall, cpu = time.perf_counter() - t, time.process_time() - c
+        verts, _ = body_vertices(body, res.params)
+        cam = verts @ CAM_R.T
+        w, h = res.image_size
+        sil = render.rasterize_silhouette(render.project(cam, res.intrinsics), body.faces, w, h, cam[:, 2])
+        rows.append({"mpjpe": mpjpe_mm(body, res.params, case.joints),
+                     "pa_mpjpe": mpjpe_mm(body, res.params, case.joints, procrustes=True), "iou": render.iou(sil, case.mask),
+                     "focal_err": abs(res.camera["focal"][0] / case.k[0, 0] - 1.0), "wall": wall, "cpu": cpu})
+    return rows
+
+
+def photos(body, cfg: FitConfig, previews: Path | None) -> list[dict]:
+    fb = FitBody(body, cfg.num_betas, cfg.sil_points, cfg.seed)
+    rows = []
+    for p in sorted(PHOTOS.glob("*")):
+        if p.suffix.lower() not in (".jpg", ".png"):
+            continue
+        im = read_image(p)
+        fit_image(im, body, cfg, fit_body=fb, make_crop=False, evaluate=False)  # warm-up (first-call costs)
+        t, c = time.perf_counter(), time.process_time()
+        res = fit_image(im, body, cfg, fit_body=fb, make_crop=True, evaluate=False)
+        wall, cpu = time.perf_counter() - t, time.process_time() - c
+        from idol_core.fit.api import evaluate_fit
+
+        m = evaluate_fit(res, body)
+        rows.append({"photo": p.name, "full_body": FULL_BODY.get(p.name, True), "reproj": m["reproj_px"],
+                     "reproj_rel": m["reproj_px"] / max(res.image_size), "iou": m["mask_iou"], "wall": wall, "cpu": cpu,
+                     "detect": res.timings["detect"], "fit": res.timings["fit"], "warnings": res.warnings})
+        if previews is not None:
+            stem = p.stem.split("_")[0] if not p.stem.startswith("pose2sim") else "pose2sim"
+            write_image(previews / f"fit_{stem}.png", preview_image(res, body, im.rgb, max_side=640))
+    return rows
+
+
+def _print_synthetic(syn: list[dict]) -> None:
+    col = lambda k: np.array([r[k] for r in syn])  # noqa: E731
+    mp, pa, iou = col("mpjpe"), col("pa_mpjpe"), col("iou")
+    print(f"\n(a) synthetic, {len(syn)} cases           mean  median   worst   target")
+    print(f"    MPJPE (mm, pelvis-aligned)   {mp.mean():6.1f}  {np.median(mp):6.1f}  {mp.max():6.1f}   <= 60")
+    print(f"    PA-MPJPE (mm, Procrustes)    {pa.mean():6.1f}  {np.median(pa):6.1f}  {pa.max():6.1f}")
+    print(f"    silhouette IoU               {iou.mean():6.3f}  {np.median(iou):6.3f}  {iou.min():6.3f}   >= 0.9")
+    print(f"    focal error (relative)       {col('focal_err').mean():6.3f}")
+    print(f"    fit seconds (wall / CPU)     {col('wall').mean():6.2f} / {col('cpu').mean():.2f}")
+
+
+def _print_photos(rows: list[dict]) -> None:
+    print("\n(b, c) real photos               reproj px (% of long side)  mask IoU  target   wall s  CPU s  (detect + fit)")
+    for r in rows:
+        tgt = ">= 0.8" if r["full_body"] else "(upper)"
+        print(f"    {r['photo']:30s} {r['reproj']:6.1f} ({100 * r['reproj_rel']:4.2f} %)        {r['iou']:.3f}  {tgt:7s} "
+              f"{r['wall']:6.2f} {r['cpu']:6.2f}  ({r['detect']:.2f} + {r['fit']:.2f})")
+        for w in r["warnings"]:
+            print(f"        warning: {w}")
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--body", default="free", choices=("free", "smplx"))
+    ap.add_argument("--smplx-dir")
+    ap.add_argument("--cases", type=int, default=10)
+    ap.add_argument("--hands", action="store_true", help="synthetic cases include hand keypoints")
+    ap.add_argument("--previews", type=Path, help="write fit_<photo>.png previews here")
+    ap.add_argument("--skip-photos", action="store_true")
+    args = ap.parse_args(argv)
+    body = load_body(args.body, args.smplx_dir)
+    cfg = FitConfig()
+    print(f"body: {body.name} ({body.num_vertices} vertices, {body.num_betas} shape components, {cfg.num_betas} fitted)")
+    if args.cases > 0:
+        _print_synthetic(synthetic(body, cfg, args.cases, args.hands))
+    if not args.skip_photos:
+        if args.previews:
+            args.previews.mkdir(parents=True, exist_ok=True)
+        _print_photos(photos(body, cfg, args.previews))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
