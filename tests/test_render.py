@@ -123,6 +123,25 @@ def test_camera_pose_gradient_matches_reference():
     assert torch.allclose(grads["fast"], grads["reference"], rtol=1e-8, atol=1e-8)
 
 
+def test_image_only_loss_gradients_match_reference():
+    """alpha/depth unused: their incoming gradients are None (null pointers in C++)."""
+    g = with_grad(blob_scene(200, seed=12))
+    grads = []
+    for backend in ("reference", "fast"):
+        out = render(g, cam(), backend=backend, antialias=True)
+        grads.append(torch.autograd.grad((out.image ** 2).sum(), [getattr(g, p) for p in PARAMS]))
+    assert_close_grads(grads[1], grads[0], torch.float32)
+
+
+def test_low_precision_inputs_render_in_float32():
+    g = blob_scene(100, seed=13).to(dtype=torch.bfloat16)
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        out = render(g, cam())
+    assert out.image.dtype == torch.float32
+    ref = render(g.to(dtype=torch.float32), cam(), backend="reference")
+    assert (out.image - ref.image).abs().max() < 2e-5
+
+
 @pytest.mark.parametrize("backend", ["baseline", "torch"])
 def test_pair_list_paths_match_reference(backend):
     g = with_grad(blob_scene(300, seed=5))

@@ -20,14 +20,16 @@ import subprocess
 import sys
 import tempfile
 import threading
+import time
 import warnings
 from pathlib import Path
 from typing import Optional
 
 SOURCES = [Path(__file__).with_name("csrc") / n for n in ("rasterize.cpp", "project.cpp")]
+HEADERS = [Path(__file__).with_name("csrc") / "parallel.h"]
 FLAGS = ["-O3", "-std=c++17", "-shared", "-fPIC", "-pthread", "-fno-math-errno",
          "-ffp-contract=off"]
-ABI = 2
+ABI = 3
 
 _lock = threading.Lock()
 _state: dict = {}
@@ -66,8 +68,8 @@ def _compile(cxx: str, out: Path) -> None:
 def _declare(lib: ctypes.CDLL) -> None:
     p, i, i64 = ctypes.c_void_p, ctypes.c_int, ctypes.c_int64
     lib.idol_raster_abi.restype = i
-    lib.idol_raster_bin.restype = i64
-    lib.idol_raster_bin.argtypes = [i, i, i, p, p, p, p, i64]
+    lib.idol_raster_bin_count.restype = i64
+    lib.idol_raster_bin_count.argtypes = [i, i, i, p]
     for suf in ("f32", "f64"):
         fwd, bwd = getattr(lib, f"idol_raster_fwd_{suf}"), getattr(lib, f"idol_raster_bwd_{suf}")
         fwd.restype = bwd.restype = None
@@ -77,22 +79,29 @@ def _declare(lib: ctypes.CDLL) -> None:
         pf.restype = pb.restype = None
         pf.argtypes = [i] + [p] * 5 + [i] + [p] * 5 + [i]
         pb.argtypes = [i] + [p] * 5 + [i] + [p] * 9 + [i]
+        bn, nf = getattr(lib, f"idol_raster_bin_{suf}"), getattr(lib, f"idol_count_nonfinite_{suf}")
+        bn.restype = nf.restype = i64
+        bn.argtypes = [i, i, i, p, p, p, p, i64]
+        nf.argtypes = [p, i64]
 
 
 def _load() -> ctypes.CDLL:
-    missing = [str(s) for s in SOURCES if not s.exists()]
+    missing = [str(s) for s in SOURCES + HEADERS if not s.exists()]
     if missing:
         raise FileNotFoundError(f"kernel source missing: {missing}")
     cxx = find_compiler()
     if cxx is None:
         raise RuntimeError("no C++ compiler found (set IDOL_CXX or CXX)")
     ver = subprocess.run([cxx, "--version"], capture_output=True, text=True, timeout=60).stdout
-    key = hashlib.sha256(b"\0".join([*(s.read_bytes() for s in SOURCES), cxx.encode(), ver.encode(),
+    key = hashlib.sha256(b"\0".join([*(s.read_bytes() for s in SOURCES + HEADERS), cxx.encode(), ver.encode(),
                                      " ".join(FLAGS).encode(), platform.machine().encode(),
                                      sys.platform.encode()])).hexdigest()[:16]
     so = cache_dir() / f"idol_rasterize_{key}.so"
     if not so.exists():
         _compile(cxx, so)
+        for old in so.parent.glob("idol_rasterize_*.so"):  # stale builds of older sources
+            if old != so and time.time() - old.stat().st_mtime > 3600:
+                old.unlink(missing_ok=True)
     lib = ctypes.CDLL(str(so))
     _declare(lib)
     if lib.idol_raster_abi() != ABI:

@@ -1,6 +1,7 @@
 """Public functional API: render(gaussians, camera or cameras) -> RenderOutput."""
 from __future__ import annotations
 
+import contextlib
 from typing import Sequence, Union
 
 import torch
@@ -81,13 +82,14 @@ def render(gaussians: GaussianSet, cameras: Union[Camera, Sequence[Camera]],
         (C++ tiles, pure-torch fallback), "torch" (banded pair list), "baseline" (plain
         pair list), "reference" (dense, tests only), "gsplat" (CUDA).
     Returns RenderOutput: image [H,W,3], alpha [H,W], depth [H,W] for one camera, or
-        [C,H,W,3], [C,H,W], [C,H,W] for a sequence. Differentiable w.r.t. the Gaussians.
+        [C,H,W,3], [C,H,W], [C,H,W] for a sequence, in the Gaussians' dtype (float32 for
+        half/bfloat16 inputs; autocast is disabled inside). Differentiable w.r.t. the
+        Gaussians (and the camera pose when world_to_camera requires grad).
     Raises ValueError on bad shapes, NaN/Inf inputs or mismatched camera sizes.
     """
     if not isinstance(gaussians, GaussianSet):
         raise TypeError(f"gaussians must be a GaussianSet, got {type(gaussians).__name__}")
     gaussians.validate()
-    gaussians.check_finite()
     single = isinstance(cameras, Camera)
     cams = [cameras] if single else list(cameras)
     if not cams or not all(isinstance(c, Camera) for c in cams):
@@ -101,8 +103,17 @@ def render(gaussians: GaussianSet, cameras: Union[Camera, Sequence[Camera]],
         raise ValueError(f"background must have shape [3], got {tuple(bg.shape)}")
     if not bool(torch.isfinite(bg).all()):
         raise ValueError("background contains non-finite values (NaN/Inf)")
+    if gaussians.dtype not in (torch.float32, torch.float64):  # half / bfloat16: float32 maths
+        gaussians, bg = gaussians.to(dtype=torch.float32), bg.float()
     be = _resolve(backend, gaussians)
-    outs = [render_one(gaussians, c, bg, antialias, fov_quirk, be) for c in cams]
+    from . import fast_cpu
+    if be == "fast" and fast_cpu.kernel_usable(gaussians):
+        fast_cpu.check_finite(gaussians)
+    else:
+        gaussians.check_finite()
+    dev = gaussians.device.type
+    with torch.autocast(dev, enabled=False) if dev in ("cpu", "cuda") else contextlib.nullcontext():
+        outs = [render_one(gaussians, c, bg, antialias, fov_quirk, be) for c in cams]
     if single:
         return outs[0]
     return RenderOutput(torch.stack([o.image for o in outs]), torch.stack([o.alpha for o in outs]),

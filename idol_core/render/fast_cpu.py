@@ -59,13 +59,12 @@ class _Project(torch.autograd.Function):
     @staticmethod
     def backward(ctx, g_m2d, g_con, g_op, g_dep, _g_rects):
         m, q, s, o, cam, rects = ctx.saved_tensors
-        dt, n = m.dtype, m.shape[0]
-        gs_in = [torch.zeros(shape, dtype=dt) if g is None else g.to(dt).contiguous()
-                 for g, shape in ((g_m2d, (n, 2)), (g_con, (n, 3)), (g_op, (n,)), (g_dep, (n,)))]
+        gs_in = [_opt_ptr(g, m.dtype) for g in (g_m2d, g_con, g_op, g_dep)]
         gm, gq, gs, go = (torch.empty_like(x) for x in (m, q, s, o))
-        getattr(_build.kernel(), f"idol_project_bwd_{_suffix(dt)}")(
-            n, _ptr(m), _ptr(q), _ptr(s), _ptr(o), _ptr(cam), int(ctx.antialias), _ptr(rects),
-            *map(_ptr, gs_in), _ptr(gm), _ptr(gq), _ptr(gs), _ptr(go), torch.get_num_threads())
+        getattr(_build.kernel(), f"idol_project_bwd_{_suffix(m.dtype)}")(
+            m.shape[0], _ptr(m), _ptr(q), _ptr(s), _ptr(o), _ptr(cam), int(ctx.antialias),
+            _ptr(rects), *[p for _, p in gs_in], _ptr(gm), _ptr(gq), _ptr(gs), _ptr(go),
+            torch.get_num_threads())
         return gm, gq, gs, go, None, None
 
 
@@ -92,35 +91,56 @@ class _Rasterize(torch.autograd.Function):
     def backward(ctx, g_img, g_alpha, g_depth):
         m, c, o, col, dep, rects, offsets, ids, bg, depth, t_final, last = ctx.saved_tensors
         (width, height), dt, n = ctx.size, m.dtype, m.shape[0]
-        gs_in = [torch.zeros(shape, dtype=dt) if g is None else g.to(dt).contiguous()
-                 for g, shape in ((g_img, (height, width, 3)), (g_alpha, (height, width)),
-                                  (g_depth, (height, width)))]
+        gs_in = [_opt_ptr(g, dt) for g in (g_img, g_alpha, g_depth)]  # None -> null = zeros
         outs = [torch.empty_like(x) for x in (m, c, o, col, dep)]
         getattr(_build.kernel(), f"idol_raster_bwd_{_suffix(dt)}")(
             width, height, n, _ptr(offsets), _ptr(ids), _ptr(m), _ptr(c), _ptr(o), _ptr(col),
             _ptr(dep), _ptr(rects), _ptr(bg), _ptr(depth), _ptr(t_final), _ptr(last),
-            *map(_ptr, gs_in), *map(_ptr, outs), torch.get_num_threads())
+            *[p for _, p in gs_in], *map(_ptr, outs), torch.get_num_threads())
         return (*outs, None, None, None, None, None, None)
+
+
+def _opt_ptr(g: Optional[Tensor], dt: torch.dtype) -> tuple[Optional[Tensor], Optional[int]]:
+    """(tensor kept alive, pointer or None) for an optional incoming gradient."""
+    if g is None:
+        return None, None
+    g = g.to(dt).contiguous()
+    return g, _ptr(g)
 
 
 def _bin(rects: Tensor, depths: Tensor, width: int, height: int) -> tuple[Tensor, Tensor]:
     """Depth-ordered per-tile Gaussian lists: offsets [ntiles+1] int32, ids [M] int32."""
+    lib, n = _build.kernel(), rects.shape[0]
     ntiles = ((width + TILE - 1) // TILE) * ((height + TILE - 1) // TILE)
-    r = rects.long()
-    ok = (r[:, 0] <= r[:, 2]) & (r[:, 1] <= r[:, 3])
-    per = ((r[:, 2] // TILE - r[:, 0] // TILE + 1) * (r[:, 3] // TILE - r[:, 1] // TILE + 1)) * ok
-    m = int(per.sum())
+    m = lib.idol_raster_bin_count(n, width, height, _ptr(rects))
     if m >= 2 ** 31:
         raise MemoryError(f"{m} tile entries exceed the int32 index range")
-    z = torch.where(ok, depths.detach(), torch.full_like(depths, float("inf")))
-    order = torch.argsort(z, stable=True).to(torch.int32)
     offsets = torch.empty(ntiles + 1, dtype=torch.int32)
     ids = torch.empty(max(m, 1), dtype=torch.int32)
-    got = _build.kernel().idol_raster_bin(len(order), width, height, _ptr(order), _ptr(rects),
-                                          _ptr(offsets), _ptr(ids), m)
+    dep = depths.detach().contiguous()
+    got = getattr(lib, f"idol_raster_bin_{_suffix(dep.dtype)}")(
+        n, width, height, _ptr(dep), _ptr(rects), _ptr(offsets), _ptr(ids), m)
     if got != m:
         raise RuntimeError(f"tile binning mismatch ({got} != {m})")
     return offsets, ids
+
+
+def kernel_usable(g: GaussianSet) -> bool:
+    """True when render_fast will take the C++ path for these Gaussians."""
+    return _usable(g) and _build.kernel() is not None
+
+
+def check_finite(g: GaussianSet) -> None:
+    """GaussianSet.check_finite in one C++ pass per tensor (no torch ops: see module doc)."""
+    fn = getattr(_build.kernel(), f"idol_count_nonfinite_{_suffix(g.dtype)}")
+    for name in ("means", "quats", "scales", "opacities", "colors", "sh"):
+        t = getattr(g, name)
+        if t is None or t.numel() == 0:
+            continue
+        t = t.detach().contiguous()
+        bad = fn(_ptr(t), t.numel())
+        if bad:
+            raise ValueError(f"GaussianSet.{name} contains {bad} non-finite value(s) (NaN/Inf)")
 
 
 def _usable(g: GaussianSet) -> bool:

@@ -6,28 +6,21 @@
 //   o' = o sqrt(max(2.5e-5, det0 / det)) if antialias, conic = (c, -b, a) / det
 // cam[] layout: R (9, row-major), t (3), fx, fy, cx, cy, jfx, jfy, limx, limy, near, far, W, H.
 #include <algorithm>
-#include <atomic>
 #include <cmath>
 #include <cstdint>
-#include <thread>
-#include <vector>
+
+#include "parallel.h"
 
 namespace {
 
 constexpr double DIL = 0.3, AA_MIN = 0.000025, MAX_SCALE = 1e3, Q_MAX = 9.0;
 
+constexpr int CHUNK = 2048;
+
 template <typename Fn>
-void parallel_chunks(int n, int nthreads, Fn fn) {  // fn(begin, end) over chunks of 2048
-  const int chunk = 2048, nchunks = (n + chunk - 1) / chunk;
-  nthreads = std::max(1, std::min(nthreads, nchunks));
-  std::atomic<int> next(0);
-  auto work = [&] {
-    for (int i; (i = next.fetch_add(1)) < nchunks;) fn(i * chunk, std::min(n, (i + 1) * chunk));
-  };
-  if (nthreads == 1) return work();
-  std::vector<std::thread> pool;
-  for (int t = 0; t < nthreads; ++t) pool.emplace_back(work);
-  for (auto& th : pool) th.join();
+void parallel_chunks(int n, int nthreads, Fn fn) {  // fn(begin, end) over chunks of CHUNK
+  idol::parallel_for((n + CHUNK - 1) / CHUNK, nthreads,
+                     [&](int i) { fn(i * CHUNK, std::min(n, (i + 1) * CHUNK)); });
 }
 
 struct Fwd {  // everything the backward needs, recomputed per Gaussian
@@ -156,8 +149,11 @@ void project_bwd(int N, const T* means, const T* quats, const T* scales, const T
       forward_one(g, means, quats, scales, opac, cam, aa != 0, f);
       const double* R = cam;
       const double z = f.z, fx = cam[12], fy = cam[13], jfx = cam[16], jfy = cam[17];
-      const double gu = g_m2d[2 * g], gv = g_m2d[2 * g + 1], gop = g_op[g];
-      const double gca = g_con[3 * g], gcb = g_con[3 * g + 1], gcc = g_con[3 * g + 2];
+      // A null gradient pointer means zeros.
+      const double gu = g_m2d ? g_m2d[2 * g] : 0.0, gv = g_m2d ? g_m2d[2 * g + 1] : 0.0;
+      const double gop = g_op ? g_op[g] : 0.0;
+      const double gca = g_con ? g_con[3 * g] : 0.0, gcb = g_con ? g_con[3 * g + 1] : 0.0;
+      const double gcc = g_con ? g_con[3 * g + 2] : 0.0;
       // conic = (c, -b, a) / det;  o' = o * sq(det0 / det)
       const double inv = 1.0 / f.det;
       double g_det = -(gca * f.c - gcb * f.b + gcc * f.a) * inv * inv;
@@ -206,7 +202,7 @@ void project_bwd(int N, const T* means, const T* quats, const T* scales, const T
       for (int i = 0; i < 2; ++i)
         for (int k = 0; k < 3; ++k)
           gJ[3 * i + k] = gM[3 * i] * R[3 * k] + gM[3 * i + 1] * R[3 * k + 1] + gM[3 * i + 2] * R[3 * k + 2];
-      double gx = 0, gy = 0, gz = (double)g_dep[g];
+      double gx = 0, gy = 0, gz = g_dep ? (double)g_dep[g] : 0.0;
       gz += -gJ[0] * jfx / (z * z) + gJ[2] * jfx * f.txz / (z * z) - gJ[4] * jfy / (z * z) +
             gJ[5] * jfy * f.tyz / (z * z);
       const double gtx = -gJ[2] * jfx / z * f.clx, gty = -gJ[5] * jfy / z * f.cly;

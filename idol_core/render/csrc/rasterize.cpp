@@ -11,14 +11,14 @@
 // opac[g], colors[3g..], depth[g], rects[4g..] = inclusive pixel box (x0, y0, x1, y1).
 // Binning: tile_gauss[tile_offsets[t] .. tile_offsets[t+1]) lists the Gaussians touching
 // tile t, in depth order (a counting sort over the depth-sorted Gaussians).
-// Threads: std::thread over tiles (no OpenMP runtime to clash with torch's).
+// Threads: std::thread over tiles (parallel.h; no OpenMP runtime to clash with torch's).
 #include <algorithm>
-#include <atomic>
 #include <cmath>
 #include <cstdint>
 #include <cstring>
-#include <thread>
 #include <vector>
+
+#include "parallel.h"
 
 namespace {
 
@@ -27,21 +27,7 @@ constexpr int NPIX = TILE * TILE;
 constexpr int F = 4;
 constexpr int NG = 10;  // per-Gaussian gradient slots: mean 2, conic 3, opacity 1, feat 4
 
-template <typename Fn>
-void parallel_for(int n, int nthreads, Fn fn) {  // fn(item, thread_id); dynamic schedule
-  nthreads = std::max(1, std::min(nthreads, n));
-  if (nthreads == 1) {
-    for (int i = 0; i < n; ++i) fn(i, 0);
-    return;
-  }
-  std::atomic<int> next(0);
-  std::vector<std::thread> pool;
-  for (int t = 0; t < nthreads; ++t)
-    pool.emplace_back([&, t] {
-      for (int i; (i = next.fetch_add(1)) < n;) fn(i, t);
-    });
-  for (auto& th : pool) th.join();
-}
+using idol::parallel_for;
 
 // ---- 16-byte SIMD lanes via GCC/Clang vector extensions (SSE2 / NEON, no intrinsics) ----
 template <typename T>
@@ -174,7 +160,7 @@ void forward(int W, int H, const int32_t* offs, const int32_t* list, const T* me
   constexpr int LW = S::W;
   const int ntx = (W + TILE - 1) / TILE, nty = (H + TILE - 1) / TILE;
   const LaneConst<T> lane;
-  parallel_for(ntx * nty, nthreads, [&](int tile, int) {
+  parallel_for(ntx * nty, nthreads, [&](int tile) {
     const int tx0 = (tile % ntx) * TILE, ty0 = (tile / ntx) * TILE;
     const int tw = std::min(TILE, W - tx0), th = std::min(TILE, H - ty0);
     alignas(64) T Tt[NPIX], acc[F][NPIX];
@@ -256,13 +242,18 @@ void backward(int W, int H, int N, const int32_t* offs, const int32_t* list, con
   using I = typename S::I;
   constexpr int LW = S::W;
   const int ntx = (W + TILE - 1) / TILE, nty = (H + TILE - 1) / TILE, ntiles = ntx * nty;
+  // Tiles go to `slots` (tile % slots), each with its own gradient buffer, summed in slot
+  // order at the end: deterministic whichever thread runs a slot; threads take slots
+  // dynamically. Slots are capped so the buffers stay below ~256 MB.
   nthreads = std::max(1, std::min(nthreads, ntiles));
-  std::vector<T> buf((size_t)nthreads * N * NG, T(0));  // per-thread gradient buffers
+  const size_t per_slot = (size_t)std::max(N, 1) * NG * sizeof(T);
+  const int slots = (int)std::max<size_t>(1, std::min<size_t>(
+      std::min(4 * nthreads, ntiles), ((size_t)256 << 20) / per_slot));
+  std::vector<T> buf((size_t)slots * N * NG, T(0));
   const LaneConst<T> lane;
-  // Static interleaved tile assignment: the summation order is deterministic.
-  parallel_for(nthreads, nthreads, [&](int tid, int) {
-    T* gb = buf.data() + (size_t)tid * N * NG;
-    for (int tile = tid; tile < ntiles; tile += nthreads) {
+  parallel_for(slots, nthreads, [&](int slot) {
+    T* gb = buf.data() + (size_t)slot * N * NG;
+    for (int tile = slot; tile < ntiles; tile += slots) {
       const int tx0 = (tile % ntx) * TILE, ty0 = (tile / ntx) * TILE;
       const int tw = std::min(TILE, W - tx0), th = std::min(TILE, H - ty0);
       alignas(64) T Tt[NPIX], Tf[NPIX], gT[NPIX], Sb[F][NPIX], gF[F][NPIX];
@@ -284,12 +275,13 @@ void backward(int W, int H, int N, const int32_t* offs, const int32_t* list, con
           maxlast = std::max(maxlast, (int)last[p]);
           row_last[ly] = std::max(row_last[ly], (int)last[p]);
           // Chain through image = F_rgb + T bg, alpha = 1 - T, depth = F_z / (1 - T).
-          T gt = -g_alpha[o];
-          for (int ch = 0; ch < 3; ++ch) {
+          // A null gradient pointer means zeros.
+          T gt = g_alpha ? -g_alpha[o] : T(0);
+          for (int ch = 0; g_img && ch < 3; ++ch) {
             gF[ch][p] = g_img[o * 3 + ch];
             gt += g_img[o * 3 + ch] * bg[ch];
           }
-          if (al > T(ALPHA_EPS)) {
+          if (g_depth && al > T(ALPHA_EPS)) {
             gF[3][p] = g_depth[o] / al;
             gt += g_depth[o] * out_depth[o] / al;
           }
@@ -354,11 +346,12 @@ void backward(int W, int H, int N, const int32_t* offs, const int32_t* list, con
       }
     }
   });
-  parallel_for(nthreads, nthreads, [&](int tid, int) {  // reduce the thread buffers
-    const int g0 = (int)((int64_t)N * tid / nthreads), g1 = (int)((int64_t)N * (tid + 1) / nthreads);
+  const int nchunks = (N + 4095) / 4096;
+  parallel_for(nchunks, nthreads, [&](int ci) {  // reduce the slot buffers
+    const int g0 = ci * 4096, g1 = std::min(N, g0 + 4096);
     for (int g = g0; g < g1; ++g) {
       T s[NG] = {0};
-      for (int t = 0; t < nthreads; ++t)
+      for (int t = 0; t < slots; ++t)
         for (int j = 0; j < NG; ++j) s[j] += buf[((size_t)t * N + g) * NG + j];
       g_mean[2 * g] = s[0];
       g_mean[2 * g + 1] = s[1];
@@ -374,34 +367,69 @@ void backward(int W, int H, int N, const int32_t* offs, const int32_t* list, con
 
 extern "C" {
 
-int idol_raster_abi() { return 2; }
+int idol_raster_abi() { return 3; }
 
-// Counting sort of the depth-ordered Gaussians (order[0..N)) into 16x16 tiles.
-// tile_offsets has ntiles + 1 entries; returns the number of entries written.
-int64_t idol_raster_bin(int N, int W, int H, const int32_t* order, const int32_t* rects,
-                        int32_t* tile_offsets, int32_t* tile_gauss, int64_t capacity) {
+// Number of tile entries the boxes produce (to size the id buffer).
+int64_t idol_raster_bin_count(int N, int W, int H, const int32_t* rects) {
+  (void)H;
+  int64_t m = 0;
+  for (int g = 0; g < N; ++g) {
+    const int32_t* r = rects + 4 * g;
+    if (r[0] > r[2] || r[1] > r[3]) continue;
+    m += (int64_t)(r[2] / TILE - r[0] / TILE + 1) * (r[3] / TILE - r[1] / TILE + 1);
+  }
+  (void)W;
+  return m;
+}
+
+}  // extern "C"
+
+namespace {
+// Depth sort (stable: ties by index) of the visible Gaussians, then a counting sort into
+// 16x16 tiles: tile_gauss[tile_offsets[t] .. tile_offsets[t+1]) is tile t in depth order.
+template <typename T>
+int64_t bin(int N, int W, int H, const T* depth, const int32_t* rects, int32_t* tile_offsets,
+            int32_t* tile_gauss, int64_t capacity) {
   const int ntx = (W + TILE - 1) / TILE, nty = (H + TILE - 1) / TILE, ntiles = ntx * nty;
+  std::vector<int32_t> order;
+  order.reserve(N);
   std::vector<int64_t> count(ntiles + 1, 0);
   for (int g = 0; g < N; ++g) {
     const int32_t* r = rects + 4 * g;
     if (r[0] > r[2] || r[1] > r[3]) continue;
+    order.push_back(g);
     for (int ty = r[1] / TILE; ty <= r[3] / TILE; ++ty)
       for (int tx = r[0] / TILE; tx <= r[2] / TILE; ++tx) ++count[ty * ntx + tx + 1];
   }
   for (int t = 0; t < ntiles; ++t) count[t + 1] += count[t];
   if (count[ntiles] > capacity) return -count[ntiles];
+  std::stable_sort(order.begin(), order.end(),
+                   [depth](int32_t i, int32_t j) { return depth[i] < depth[j]; });
   for (int t = 0; t <= ntiles; ++t) tile_offsets[t] = (int32_t)count[t];
-  for (int i = 0; i < N; ++i) {
-    const int g = order[i];
+  for (const int g : order) {
     const int32_t* r = rects + 4 * g;
-    if (r[0] > r[2] || r[1] > r[3]) continue;
     for (int ty = r[1] / TILE; ty <= r[3] / TILE; ++ty)
       for (int tx = r[0] / TILE; tx <= r[2] / TILE; ++tx) tile_gauss[count[ty * ntx + tx]++] = g;
   }
   return tile_offsets[ntiles];
 }
 
+template <typename T>
+int64_t count_nonfinite(const T* x, int64_t n) {
+  int64_t bad = 0;
+  for (int64_t i = 0; i < n; ++i) bad += std::isfinite(x[i]) ? 0 : 1;
+  return bad;
+}
+}  // namespace
+
+extern "C" {
+
 #define IDOL_EXPORT(T, SUF)                                                                       \
+  int64_t idol_raster_bin_##SUF(int N, int W, int H, const T* d, const int32_t* r, int32_t* offs, \
+                                int32_t* ids, int64_t cap) {                                      \
+    return bin<T>(N, W, H, d, r, offs, ids, cap);                                                 \
+  }                                                                                               \
+  int64_t idol_count_nonfinite_##SUF(const T* x, int64_t n) { return count_nonfinite<T>(x, n); }  \
   void idol_raster_fwd_##SUF(int W, int H, const int32_t* offs, const int32_t* list, const T* m,  \
                              const T* c, const T* o, const T* col, const T* dep, const int32_t* r, \
                              const T* bg, T* img, T* al, T* de, T* ot, int32_t* ol, int nt) {      \
