@@ -8,18 +8,18 @@ reproduced in Blender (the free body has none).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import bpy
 import numpy as np
-
-from idol_core import conventions as C
-from idol_core.avatar.avatar import Avatar
-from idol_core.body import joints as J
 
 from . import layout as L
 from .nodes import add_display_modifier
 from .rig import build_rig
 from .splats import build_splat_object
+
+if TYPE_CHECKING:
+    from idol_core.avatar.avatar import Avatar
 
 
 @dataclass(frozen=True)
@@ -40,6 +40,8 @@ def shaped_rest(avatar: Avatar, body=None) -> ShapedRest:
 
     from idol_core.avatar.deform import AvatarDeformer
     from idol_core.body import BodyModel, load_body
+
+    J = L.joints()
 
     if body is None:
         if avatar.body_name != "free":
@@ -71,6 +73,7 @@ def build_avatar_objects(avatar: Avatar, name: str, collection=None, body=None,
     .001 suffix when taken. Leaves the scene untouched if it raises."""
     from idol_core.io.images import srgb_to_linear
 
+    C = L.conventions()
     collection = collection or bpy.context.collection or bpy.context.scene.collection
     rest = shaped_rest(avatar, body)
     heads = C.points_smplx_to_blender(rest.joints)

@@ -14,7 +14,20 @@ from __future__ import annotations
 
 import numpy as np
 
-from idol_core.body import joints as J
+
+def joints():
+    """idol_core's joint table, imported on first use (the add-on never imports idol_core at
+    module level: it may only become importable once the add-on has set up its paths)."""
+    from idol_core.body import joints as J
+
+    return J
+
+
+def conventions():
+    from idol_core import conventions as C
+
+    return C
+
 
 # Point-domain attributes of the splat mesh (the probe vertices carry neutral values).
 ATTR_COLOR = "color"  # FLOAT_COLOR RGBA, scene-linear (the avatar's sRGB colours converted)
@@ -32,7 +45,11 @@ DISPLAY_OPACITY = "idol_display_opacity"
 
 PROBE_EPS = 0.05  # metres between a probe's head vertex and its axis vertices
 PROBE_VERTS_PER_JOINT = 3
-NUM_PROBE_VERTS = PROBE_VERTS_PER_JOINT * J.NUM_JOINTS
+
+
+def num_probe_verts() -> int:
+    return PROBE_VERTS_PER_JOINT * joints().NUM_JOINTS
+
 
 # ID properties written on the objects / mesh (plain ints and strings, readable without idol_core).
 PROP_NUM_GAUSSIANS = "idol_num_gaussians"  # on the splat mesh data
@@ -49,6 +66,7 @@ LEAF_LENGTH = (0.6, 0.01, 0.15)  # leaf bones: fraction of the parent's length, 
 
 def probe_vertices(heads: np.ndarray) -> np.ndarray:
     """[J, 3] Blender-frame rest heads -> [3J, 3] probe vertices in the layout above."""
+    J = joints()
     heads = np.asarray(heads, dtype=np.float64)
     assert heads.shape == (J.NUM_JOINTS, 3)
     off = np.array([[0.0, 0.0, 0.0], [PROBE_EPS, 0.0, 0.0], [0.0, PROBE_EPS, 0.0]])
@@ -59,6 +77,7 @@ def bone_tails(heads: np.ndarray) -> np.ndarray:
     """[J, 3] Blender-frame heads -> [J, 3] tails: each bone points at its (primary) child;
     leaves (and the head) continue their parent's direction at LEAF_LENGTH. Display only:
     the pose conversion reads each bone's actual rest matrix."""
+    J = joints()
     heads = np.asarray(heads, dtype=np.float64)
     tails = np.zeros_like(heads)
     up = np.array([0.0, 0.0, 1.0])

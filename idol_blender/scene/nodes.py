@@ -77,6 +77,7 @@ def _named(b: _Builder, name: str, data_type: str):
 
 
 def build_group(rotation_weights: int = L.ROTATION_WEIGHTS) -> bpy.types.NodeTree:
+    assert 1 <= rotation_weights <= L.ROTATION_WEIGHTS
     tree = bpy.data.node_groups.new(GROUP_NAME, 'GeometryNodeTree')
     tree["idol_version"] = VERSION
     _socket(tree, "Geometry", 'INPUT', 'NodeSocketGeometry')
@@ -96,36 +97,40 @@ def build_group(rotation_weights: int = L.ROTATION_WEIGHTS) -> bpy.types.NodeTre
     material = ensure_material()
 
     count = b.node('GeometryNodeAttributeDomainSize', {"Geometry": geo}, component='MESH').outputs["Point Count"]
-    n_gauss = _math(b, 'SUBTRACT', count, float(L.NUM_PROBE_VERTS))
+    n_gauss = _math(b, 'SUBTRACT', count, float(L.num_probe_verts()))
     index = b.node('GeometryNodeInputIndex').outputs[0]
     is_splat = b.node('FunctionNodeCompare', {"A_INT": index, "B_INT": n_gauss}, data_type='INT', operation='LESS_THAN').outputs[0]
 
-    # The probes alone (3 vertices per joint) and each joint's deformed x / y axis.
+    # The probes alone (3 vertices per joint), each joint's deformed x / y axis stored on its head
+    # vertex, then the 55 heads alone: point j = joint j.
     probes = b.node('GeometryNodeDeleteGeometry', {"Geometry": geo, "Selection": is_splat}, domain='POINT').outputs[0]
     pos = b.node('GeometryNodeInputPosition').outputs[0]
-    axes = []
-    for k in (1, 2):
-        nxt = _math(b, 'ADD', index, float(k))
-        at = b.node('GeometryNodeSampleIndex', {"Geometry": probes, "Value": pos, "Index": nxt},
+    for k, name in ((1, "idol_axis_x"), (2, "idol_axis_y")):
+        at = b.node('GeometryNodeSampleIndex', {"Geometry": probes, "Value": pos, "Index": _math(b, 'ADD', index, float(k))},
                     data_type='FLOAT_VECTOR', domain='POINT').outputs[0]
-        axes.append(_math(b, 'SUBTRACT', at, pos, vector=True))
+        probes = b.node('GeometryNodeStoreNamedAttribute', {"Geometry": probes, "Name": name, "Value": _math(b, 'SUBTRACT', at, pos, vector=True)},
+                        data_type='FLOAT_VECTOR', domain='POINT').outputs[0]
+    not_head = _math(b, 'GREATER_THAN', _math(b, 'MODULO', index, float(L.PROBE_VERTS_PER_JOINT)), 0.5)
+    heads = b.node('GeometryNodeDeleteGeometry', {"Geometry": probes, "Selection": not_head}, domain='POINT').outputs[0]
+    axes = [_named(b, "idol_axis_x", 'FLOAT_VECTOR'), _named(b, "idol_axis_y", 'FLOAT_VECTOR')]
 
-    # Blend the joints' axes with the Gaussian's top-K weights.
+    # Blend the joints' axes with the Gaussian's top-K weights: sum_k w_k * axis[j_k].
     blended = [None, None]
     for k in range(rotation_weights):
         joint = _named(b, L.ATTR_WEIGHT_JOINT[k], 'INT')
         weight = _named(b, L.ATTR_WEIGHT_VALUE[k], 'FLOAT')
-        first = _math(b, 'MULTIPLY', joint, float(L.PROBE_VERTS_PER_JOINT))
         for a in (0, 1):
-            s = b.node('GeometryNodeSampleIndex', {"Geometry": probes, "Value": axes[a], "Index": first},
+            s = b.node('GeometryNodeSampleIndex', {"Geometry": heads, "Value": axes[a], "Index": joint},
                        data_type='FLOAT_VECTOR', domain='POINT').outputs[0]
-            term = _math(b, 'SCALE', s, weight, vector=True)
-            blended[a] = term if blended[a] is None else _math(b, 'ADD', blended[a], term, vector=True)
-    skin_rot = None if not rotation_weights else b.node('FunctionNodeAxesToRotation', {"Primary Axis": blended[0], "Secondary Axis": blended[1]},
+            if blended[a] is None:
+                blended[a] = _math(b, 'SCALE', s, weight, vector=True)
+            else:
+                blended[a] = b.node('ShaderNodeVectorMath', {0: s, 1: weight, 2: blended[a]}, operation='MULTIPLY_ADD').outputs[0]
+    # Gram-Schmidt (x first). The single most expensive node here (~16 ms CPU per 200K); the
+    # 16 gathers + 15 multiply-adds above cost about as much together.
+    skin_rot = b.node('FunctionNodeAxesToRotation', {"Primary Axis": blended[0], "Secondary Axis": blended[1]},
                       primary_axis='X', secondary_axis='Y').outputs[0]
     canonical = _named(b, L.ATTR_ROTATION, 'QUATERNION')
-    if not rotation_weights:  # (profiling only) no skinning rotation
-        skin_rot = b.node('FunctionNodeInputRotation').outputs[0]
     posed = b.node('FunctionNodeRotateRotation', {"Rotation": canonical, "Rotate By": skin_rot},
                    rotation_space='GLOBAL').outputs[0]
 

@@ -14,9 +14,7 @@ from __future__ import annotations
 import numpy as np
 from mathutils import Matrix, Quaternion
 
-from idol_core import conventions as C
-from idol_core.body import joints as J
-
+from . import layout as L
 from .rig import bone_rest_rotations, missing_bones
 
 
@@ -43,6 +41,7 @@ def smplx_pose_to_pose_bones(rig, full_pose: np.ndarray, transl: np.ndarray | No
     continuous with their previous value, for clean keyframes) and the root bone's location;
     other bones' locations and scales are reset. With keyframe=<frame> also inserts keys."""
     _check_rig(rig)
+    J, C = L.joints(), L.conventions()
     full_pose = np.asarray(full_pose, dtype=np.float64).reshape(J.NUM_JOINTS, 3)
     rest = bone_rest_rotations(rig)
     basis = C.bone_basis_from_smplx(_axis_angle_to_matrix(full_pose), rest)
@@ -65,6 +64,7 @@ def pose_bones_to_smplx(rig) -> tuple[np.ndarray, np.ndarray]:
     """The rig's current pose (any rotation mode) -> (full_pose [55, 3] axis-angle, transl [3]),
     the inverse of smplx_pose_to_pose_bones."""
     _check_rig(rig)
+    J, C = L.joints(), L.conventions()
     rest = bone_rest_rotations(rig)
     basis = np.empty((J.NUM_JOINTS, 3, 3))
     for j, name in enumerate(J.JOINT_NAMES):

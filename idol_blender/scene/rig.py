@@ -14,8 +14,6 @@ import bpy
 import numpy as np
 from mathutils import Vector
 
-from idol_core.body import joints as J
-
 from . import layout as L
 
 
@@ -50,6 +48,7 @@ def _edit_mode(obj):
 
 def build_rig(name: str, heads: np.ndarray, collection) -> bpy.types.Object:
     """Armature object `name` with data `name`; heads [55, 3] Blender-frame rest joints."""
+    J = L.joints()
     heads = np.asarray(heads, dtype=np.float64)
     assert heads.shape == (J.NUM_JOINTS, 3), heads.shape
     tails = L.bone_tails(heads)
@@ -81,6 +80,7 @@ def build_rig(name: str, heads: np.ndarray, collection) -> bpy.types.Object:
 
 def bone_rest_rotations(rig) -> np.ndarray:
     """[55, 3, 3] armature-space rest rotations (Bone.matrix_local, normalised) in SMPL-X order."""
+    J = L.joints()
     out = np.empty((J.NUM_JOINTS, 3, 3))
     bones = rig.data.bones
     for j, name in enumerate(J.JOINT_NAMES):
@@ -93,4 +93,4 @@ def bone_rest_rotations(rig) -> np.ndarray:
 
 def missing_bones(rig) -> list[str]:
     """SMPL-X joint names the armature lacks (a renamed or foreign rig)."""
-    return [n for n in J.JOINT_NAMES if n not in rig.data.bones]
+    return [n for n in L.joints().JOINT_NAMES if n not in rig.data.bones]

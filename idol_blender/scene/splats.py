@@ -11,8 +11,6 @@ import bmesh
 import bpy
 import numpy as np
 
-from idol_core.body import joints as J
-
 from . import layout as L
 
 
@@ -24,7 +22,7 @@ def _set_attribute(mesh, name: str, kind: str, values: np.ndarray, key: str = "v
 def _pad_probes(values: np.ndarray, fill) -> np.ndarray:
     """Per-Gaussian values [N, ...] followed by neutral values for the probe vertices."""
     values = np.asarray(values)
-    pad = np.broadcast_to(np.asarray(fill, dtype=values.dtype), (L.NUM_PROBE_VERTS, *values.shape[1:]))
+    pad = np.broadcast_to(np.asarray(fill, dtype=values.dtype), (L.num_probe_verts(), *values.shape[1:]))
     return np.concatenate([values, pad])
 
 
@@ -43,11 +41,12 @@ def top_k(weight_idx: np.ndarray, weight_val: np.ndarray, k: int = L.ROTATION_WE
 
 def write_rotation_weights(mesh, weight_idx: np.ndarray, weight_val: np.ndarray) -> None:
     """The top-K weights the display blends rotations with (attributes idol_j*, idol_w*)."""
+    J = L.joints()
     idx, val = top_k(weight_idx, weight_val)
     probe_j = np.repeat(np.arange(J.NUM_JOINTS), L.PROBE_VERTS_PER_JOINT)
-    probe_idx = np.zeros((L.NUM_PROBE_VERTS, L.ROTATION_WEIGHTS), dtype=np.int64)
+    probe_idx = np.zeros((L.num_probe_verts(), L.ROTATION_WEIGHTS), dtype=np.int64)
     probe_idx[:, 0] = probe_j
-    probe_val = np.zeros((L.NUM_PROBE_VERTS, L.ROTATION_WEIGHTS))
+    probe_val = np.zeros((L.num_probe_verts(), L.ROTATION_WEIGHTS))
     probe_val[:, 0] = 1.0
     idx, val = np.concatenate([idx, probe_idx]), np.concatenate([val, probe_val])
     for k in range(L.ROTATION_WEIGHTS):
@@ -56,6 +55,7 @@ def write_rotation_weights(mesh, weight_idx: np.ndarray, weight_val: np.ndarray)
 
 
 def _write_vertex_groups(obj, weight_idx: np.ndarray, weight_val: np.ndarray) -> None:
+    J = L.joints()
     for name in J.JOINT_NAMES:
         obj.vertex_groups.new(name=name)
     mesh = obj.data
@@ -70,7 +70,7 @@ def _write_vertex_groups(obj, weight_idx: np.ndarray, weight_val: np.ndarray) ->
             for g, w in zip(ids, ws):
                 if w > 0.0:
                     dv[g] = w
-        for i in range(L.NUM_PROBE_VERTS):
+        for i in range(L.num_probe_verts()):
             bm.verts[n + i][layer][i // L.PROBE_VERTS_PER_JOINT] = 1.0
         bm.to_mesh(mesh)
     finally:
@@ -115,7 +115,7 @@ def build_splat_object(
 
 def num_gaussians(obj) -> int:
     mesh = obj.data
-    return int(mesh.get(L.PROP_NUM_GAUSSIANS, len(mesh.vertices) - L.NUM_PROBE_VERTS))
+    return int(mesh.get(L.PROP_NUM_GAUSSIANS, len(mesh.vertices) - L.num_probe_verts()))
 
 
 def read_attribute(mesh, name: str, width: int, count: int | None = None) -> np.ndarray:
@@ -131,6 +131,7 @@ def read_attribute(mesh, name: str, width: int, count: int | None = None) -> np.
 def sync_rotation_weights(obj) -> None:
     """Re-derive the display's rotation weights (idol_j*, idol_w*) from the vertex groups,
     after the weights were painted or edited (positions follow the groups by themselves)."""
+    J = L.joints()
     n = num_gaussians(obj)
     joint_of_group = {g.index: J.JOINT_INDEX.get(g.name, -1) for g in obj.vertex_groups}
     idx = np.zeros((n, L.ROTATION_WEIGHTS), dtype=np.int64)
