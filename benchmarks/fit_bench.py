@@ -29,6 +29,7 @@ from idol_core.fit.synthetic import make_case, mpjpe_mm  # noqa: E402
 from idol_core.io.images import read_image, write_image  # noqa: E402
 
 PHOTOS = ROOT / "examples" / "photos"
+PREVIEW_NAMES = {"pose2sim_cam01_frame000.jpg": "pose2sim", "opencv_messi5.jpg": "messi", "skimage_astronaut.png": "astronaut"}
 FULL_BODY = {"pose2sim_cam01_frame000.jpg": True, "opencv_messi5.jpg": True, "skimage_astronaut.png": False}
 
 
@@ -68,8 +69,9 @@ def photos(body, cfg: FitConfig, previews: Path | None) -> list[dict]:
                      "reproj_rel": m["reproj_px"] / max(res.image_size), "iou": m["mask_iou"], "wall": wall, "cpu": cpu,
                      "detect": res.timings["detect"], "fit": res.timings["fit"], "warnings": res.warnings})
         if previews is not None:
-            stem = p.stem.split("_")[0] if not p.stem.startswith("pose2sim") else "pose2sim"
-            write_image(previews / f"fit_{stem}.png", preview_image(res, body, im.rgb, max_side=640))
+            pic = preview_image(res, body, im.rgb, max_side=560)
+            pic = np.round(pic * 31.0) / 31.0  # 5 bits per channel: docs PNGs stay small
+            write_image(previews / f"fit_{PREVIEW_NAMES.get(p.name, p.stem)}.png", pic)
     return rows
 
 

@@ -277,8 +277,21 @@ def test_fit_runs_on_a_user_smplx_file(tmp_path):
 
     write_synthetic_smplx(tmp_path / "smplx")
     body = load_body("smplx", tmp_path / "smplx")
-    case = make_case(body, seed=0, width=240, height=320)
-    res = fit_image(case.image, body, FitConfig(iters=(5, 5, 5)), detection=case.detection)
+    case = make_case(body, seed=0, width=120, height=160)
+    res = fit_image(case.image, body, FitConfig(iters=(5, 5, 5)), detection=case.detection, make_crop=False, evaluate=False)
     back = load_fit_json(save_fit_json(res, tmp_path / "f.json"))
     assert back["body_model"]["name"] == body.name and len(back["betas"]) == min(10, body.num_betas)
     assert np.isfinite(back["body_pose"]).all()
+
+
+def test_detection_person_cut_by_the_frame():
+    from idol_core.fit.detect import detect_person
+    from idol_core.fit.landmarks import MP_POSE_INDEX
+
+    im = read_image(POSE2SIM)
+    det = detect_person(im.rgb[:1000], name="cut")  # the feet are below the frame
+    assert det.truncated and any("outside the frame" in w for w in det.warnings)
+    assert det.num_people == 2  # the background person, no spurious finds in the tiles
+    beyond = det.keypoints[:, 1] > 1000 + 0.01 * 1080 * 1.0 + 10
+    assert beyond.any() and (det.keypoints[beyond, 2] == 0.0).all()  # out of frame: not used by the fit
+    assert det.keypoints[MP_POSE_INDEX["left_knee"], 2] > 0.5

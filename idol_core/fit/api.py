@@ -187,6 +187,8 @@ def fit_to_json(res: FitResult) -> dict:
     if res.crop is not None:
         d["crop_camera"] = _camera_json(res.camera["R"], res.camera["t"], crop_intrinsics(res.intrinsics, res.crop.affine))
         d["crop"] = {"size": [640, 896], "affine": np.asarray(res.crop.affine).tolist()}
+    if res.body_model.get("name", "").startswith("smplx"):
+        d["betas_save"] = d["betas"]  # the key IDOL's demo JSONs use for SMPL-X betas
     d["body_model"] = dict(res.body_model)
     d["image_size"] = list(res.image_size)
     d["upper_body_only"] = bool(res.upper_body_only)

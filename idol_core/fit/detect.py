@@ -24,6 +24,7 @@ from .landmarks import MP_HAND_NAMES, MP_POSE_INDEX, MP_POSE_NAMES
 
 WORK_MAX_SIDE = 1024  # mediapipe sees at most this long side
 WORK_MIN_SIDE = 384  # ... and at least this one (tiny images are upscaled)
+MIN_OTHER_AREA = 0.15  # another person counts when their mask is >= this fraction of the largest
 _LOCK = threading.Lock()
 _SOLVERS: dict[str, object] = {}
 
@@ -239,6 +240,9 @@ def detect_person(rgb: np.ndarray, alpha: np.ndarray | None = None, max_people: 
 
     assert rgb.ndim == 3 and rgb.shape[2] == 3, "rgb must be [H, W, 3]"
     h, w = rgb.shape[:2]
+    matted = alpha is not None and (alpha > 0.5).mean() > 1e-3
+    if matted:  # a cut-out: mediapipe sees it on grey, whatever the hidden pixels hold
+        rgb = rgb * alpha[..., None] + 0.5 * (1.0 - alpha[..., None])
     photo_u8 = (np.clip(rgb, 0, 1) * 255 + 0.5).astype(np.uint8)
     long_side = max(h, w)
     scale = min(1.0, WORK_MAX_SIDE / long_side) if long_side > WORK_MAX_SIDE else max(1.0, WORK_MIN_SIDE / long_side)
@@ -256,6 +260,8 @@ def detect_person(rgb: np.ndarray, alpha: np.ndarray | None = None, max_people: 
             _find_in(work, box, people, taken)
     if not people:
         raise DetectionError(f"no person found in {name}")
+    biggest = max(q["area"] for q in people)
+    people = [q for q in people if q["area"] >= MIN_OTHER_AREA * biggest]  # drop tiny false finds
     best = max(range(len(people)), key=lambda i: people[i]["score"])
     p = people[best]
     warnings: list[str] = []
@@ -265,7 +271,7 @@ def detect_person(rgb: np.ndarray, alpha: np.ndarray | None = None, max_people: 
 
     kp = p["lm"].copy()
     kp[:, :2] /= scale
-    if alpha is not None and (alpha > 0.5).mean() > 1e-3:
+    if matted:
         mask = np.clip(alpha.astype(np.float32), 0, 1)  # the user's matte beats the segmentation
     else:
         mask = np.clip(cv2.resize(p["mask"], (w, h), interpolation=cv2.INTER_LINEAR), 0, 1)

@@ -1,5 +1,5 @@
-"""Small renderers for fitting: perspective projection, exact mesh silhouettes (numpy/cv2),
-a differentiable soft silhouette (torch point splatting) and the preview overlay.
+"""Small renderers for fitting: perspective projection (numpy and torch), exact mesh
+silhouettes (cv2 polygon fill) and the preview overlay.
 
 Cameras are OpenCV (docs/CONVENTIONS.md): camera-frame points [N, 3] with +z forward,
 K = [[fx, 0, cx], [0, fy, cy], [0, 0, 1]]; pixel (0, 0) covers [0, 1]^2.
@@ -9,7 +9,6 @@ from __future__ import annotations
 import numpy as np
 import torch
 from torch import Tensor
-from torch.nn import functional as F
 
 SUBPIXEL_BITS = 4  # cv2 fixed-point precision for polygon filling
 
@@ -58,38 +57,6 @@ def iou(a: np.ndarray, b: np.ndarray) -> float:
     a, b = np.asarray(a, bool), np.asarray(b, bool)
     union = np.logical_or(a, b).sum()
     return float(np.logical_and(a, b).sum() / union) if union else 1.0
-
-
-def gaussian_kernel1d(sigma: float) -> Tensor:
-    r = max(1, int(np.ceil(2.5 * sigma)))
-    x = torch.arange(-r, r + 1, dtype=torch.float32)
-    k = torch.exp(-0.5 * (x / sigma) ** 2)
-    return k / k.sum()
-
-
-def splat_density(points: Tensor, height: int, width: int, kernel: Tensor) -> Tensor:
-    """Differentiable point density: points [N, 2] in grid pixels (our convention) are
-    bilinearly scattered onto an [H, W] grid and blurred with the separable `kernel`. -> [H, W]."""
-    x = points[:, 0] - 0.5
-    y = points[:, 1] - 0.5
-    x0 = torch.floor(x).detach()
-    y0 = torch.floor(y).detach()
-    fx, fy = x - x0, y - y0
-    grid = points.new_zeros(height * width)
-    for dx, dy, w in ((0, 0, (1 - fx) * (1 - fy)), (1, 0, fx * (1 - fy)), (0, 1, (1 - fx) * fy), (1, 1, fx * fy)):
-        xi, yi = (x0 + dx).long(), (y0 + dy).long()
-        ok = (xi >= 0) & (xi < width) & (yi >= 0) & (yi < height)
-        grid = grid.index_add(0, (yi * width + xi)[ok], w[ok])
-    g = grid.reshape(1, 1, height, width)
-    r = kernel.numel() // 2
-    g = F.conv2d(F.pad(g, (r, r, 0, 0)), kernel.reshape(1, 1, 1, -1).to(g))
-    g = F.conv2d(F.pad(g, (0, 0, r, r)), kernel.reshape(1, 1, -1, 1).to(g))
-    return g[0, 0]
-
-
-def soft_silhouette(points: Tensor, height: int, width: int, kernel: Tensor, tau: float) -> Tensor:
-    """[N, 2] grid-pixel points -> soft coverage [H, W] in [0, 1): 1 - exp(-density / tau)."""
-    return 1.0 - torch.exp(-splat_density(points, height, width, kernel) / tau)
 
 
 def _lambert(verts_cam: np.ndarray, faces: np.ndarray) -> np.ndarray:

@@ -93,7 +93,6 @@ def _pose_weights() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     hi = np.full((J.NUM_JOINTS, 3), np.inf)
     ix = J.JOINT_INDEX
     for s in ("left", "right"):
-        sign = 1.0 if s == "left" else -1.0
         for n in ("collar", "shoulder", "elbow", "wrist"):
             w[ix[f"{s}_{n}"], 0] = 4.0  # twist about the arm (x) is barely visible
         w[ix[f"{s}_collar"]] *= 4.0
@@ -110,7 +109,6 @@ def _pose_weights() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
                 j = ix[f"{s}_{f}{k}"]
                 w[j, :2] = 5.0  # fingers curl about z only
                 lo[j, 2], hi[j, 2] = (-2.0, 0.15) if s == "left" else (-0.15, 2.0)
-        _ = sign
     for n in ("spine1", "spine2", "spine3"):
         w[ix[n]] = 3.0
     return mean, w, lo, hi
@@ -249,7 +247,7 @@ class _Targets:
         for name, corr, kp in groups:
             kp = np.asarray(kp, np.float64)
             for i in range(len(kp)):
-                wt = corr.weight[i] * (1.0 if name == "pose" else 1.0)
+                wt = corr.weight[i]
                 if name == "pose" and MP_POSE_NAMES[i].split("_")[0] in hands_found and \
                         MP_POSE_NAMES[i].split("_", 1)[1] in ("index", "pinky", "thumb"):
                     wt = 0.0  # the hand detector's points replace the pose's rough hand points
