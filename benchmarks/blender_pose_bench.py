@@ -84,8 +84,8 @@ def main() -> None:
     t, c = time.perf_counter(), time.process_time()
     rig, sp = build_avatar_objects(av, "bench", body=body, points_mode=False)
     build = {"wall_s": time.perf_counter() - t, "cpu_s": time.process_time() - c}
-    dg = bpy.context.evaluated_depsgraph_get()
     t = time.perf_counter()
+    dg = bpy.context.evaluated_depsgraph_get()  # evaluates the new objects
     dg.update()
     first_eval = time.perf_counter() - t
 

@@ -107,6 +107,9 @@ def build_splat_object(
     colors = mesh.color_attributes
     colors.active_color = colors[L.ATTR_COLOR]
     colors.render_color_index = colors.active_color_index
+    hidden = np.zeros(len(verts), dtype=bool)
+    hidden[n:] = True  # the probes stay out of the way in Edit Mode
+    mesh.vertices.foreach_set("hide", hidden)
     mesh[L.PROP_NUM_GAUSSIANS] = n
     mesh[L.PROP_LAYOUT_VERSION] = L.LAYOUT_VERSION
     mesh.update()
@@ -114,8 +117,9 @@ def build_splat_object(
 
 
 def num_gaussians(obj) -> int:
-    mesh = obj.data
-    return int(mesh.get(L.PROP_NUM_GAUSSIANS, len(mesh.vertices) - L.num_probe_verts()))
+    """Gaussians = all vertices but the trailing probes (stays right after deleting Gaussians in
+    Edit Mode, which keeps the vertex order; the build-time count is in PROP_NUM_GAUSSIANS)."""
+    return len(obj.data.vertices) - L.num_probe_verts()
 
 
 def read_attribute(mesh, name: str, width: int, count: int | None = None) -> np.ndarray:
