@@ -10,6 +10,7 @@ expr [10], trans [3], betas [S], camera {R [3x3], t [3], focal [fx, fy], princpt
 from __future__ import annotations
 
 import json
+import re
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -197,10 +198,16 @@ def fit_to_json(res: FitResult) -> dict:
     return d
 
 
+def _dumps(d: dict) -> str:
+    """Indented JSON with every list of numbers on one line."""
+    text = json.dumps(d, indent=1)
+    return re.sub(r"\[\s*([-+0-9.eE,\s]+?)\s*\]", lambda m: "[" + ", ".join(m.group(1).split()).replace(",,", ",") + "]", text)
+
+
 def save_fit_json(res: FitResult | dict, path: str | Path) -> Path:
     d = fit_to_json(res) if isinstance(res, FitResult) else res
     validate_fit_json(d)
-    write_text_atomic(path, json.dumps(d, indent=1) + "\n")
+    write_text_atomic(path, _dumps(d) + "\n")
     return Path(path)
 
 
