@@ -12,6 +12,7 @@ from .operators.dependencies import (
     IDOL_OT_copy_pip_command,
     IDOL_OT_install_dependencies,
 )
+from .operators.reconstruct import IDOL_OT_cancel_reconstruct, IDOL_OT_reconstruct
 from .preferences import IDOL_AddonPreferences, addon_preferences
 from .props import IDOL_SceneSettings
 from .ui.panels import IDOL_PT_main
@@ -23,6 +24,8 @@ classes = (
     IDOL_OT_cancel_dependency_install,
     IDOL_OT_check_dependencies,
     IDOL_OT_copy_pip_command,
+    IDOL_OT_reconstruct,
+    IDOL_OT_cancel_reconstruct,
     IDOL_PT_main,
 )
 

@@ -48,9 +48,19 @@ def draw_options(layout, settings) -> None:
 
 
 def draw_reconstruct_section(layout, context) -> None:
-    """PLACE OF THE RECONSTRUCT BUTTON (issue 6, IDOL_OT_reconstruct: not written yet).
+    """The Reconstruct button, or the running job's progress bar, stage text and Cancel."""
+    from ..operators.reconstruct import job_for
 
-    The reconstruct operator draws here: its button (enabled once scene.idol.image is set),
-    the progress bar + stage text + cancel while it runs, and its last error line.
-    Deliberately empty until that operator exists (no placeholder operator).
-    """
+    job = job_for(context.scene)
+    if job is None:
+        row = layout.row()
+        row.scale_y = 1.4
+        row.operator("idol.reconstruct", icon='OUTLINER_OB_ARMATURE')
+        return
+    st = job.state()
+    col = layout.column(align=True)
+    if hasattr(col, "progress"):  # Blender 4.0+
+        col.progress(factor=st.fraction, type='BAR', text=st.stage)
+    else:
+        col.label(text=f"{st.stage} ({100 * st.fraction:.0f} %)")
+    col.operator("idol.cancel_reconstruct", icon='CANCEL')

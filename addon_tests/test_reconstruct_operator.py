@@ -1,0 +1,98 @@
+"""The Reconstruct operator in headless Blender: photo -> rig + splats in one undo step,
+errors as reports with the scene untouched, cancellation, the background job."""
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import bpy
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+PHOTO = ROOT / "examples" / "photos" / "pose2sim_cam01_frame000.jpg"
+
+
+@pytest.fixture
+def photo_scene(addon, prefs, tmp_path):
+    prefs.num_gaussians = 3000
+    bpy.ops.wm.save_as_mainfile(filepath=str(tmp_path / "scene.blend"))  # avatar files go next to it
+    scene = bpy.context.scene
+    scene.idol.image = bpy.data.images.load(str(PHOTO))
+    scene.idol.avatar_name = "pose2sim"
+    return scene
+
+
+def _objects():
+    return sorted(o.name for o in bpy.data.objects)
+
+
+def test_reconstruct_builds_rig_and_splats(photo_scene, tmp_path):
+    assert bpy.ops.idol.reconstruct() == {'FINISHED'}
+    rig, splats = bpy.data.objects["pose2sim_rig"], bpy.data.objects["pose2sim_splats"]
+    assert rig.type == 'ARMATURE' and len(rig.data.bones) == 55
+    assert len(splats.vertex_groups) == 55 and splats.modifiers[0].type == 'ARMATURE'
+    assert {"color", "scale", "rotation", "opacity"} <= set(splats.data.attributes.keys())
+    # posed like the photo: some bones rotated away from rest
+    angles = [pb.rotation_quaternion.angle for pb in rig.pose.bones]
+    assert max(angles) > 0.2
+    out = tmp_path / "idol_pose2sim"
+    assert (out / "avatar.npz").is_file() and (out / "preview.png").is_file()
+    assert rig["idol_avatar_file"] == str(out / "avatar.npz")
+    # colour attribute carries the photo's colours (not one flat value)
+    n = len(splats.data.vertices)
+    col = np.empty(n * 4, dtype=np.float32)
+    splats.data.attributes["color"].data.foreach_get("color", col)
+    assert col.reshape(n, 4)[:, :3].std(0).mean() > 0.02
+
+
+def test_bad_photo_reports_one_line_and_leaves_scene(photo_scene, tmp_path):
+    bad = tmp_path / "bad.png"
+    bad.write_bytes(b"\x89PNG\r\n\x1a\nnot really")
+    img = bpy.data.images.new("blank", 64, 64)  # a blank image: no person in it
+    img.generated_color = (1, 1, 1, 1)
+    photo_scene.idol.image = img
+    before = _objects()
+    with pytest.raises(RuntimeError) as e:  # bpy.ops turns a CANCELLED + ERROR report into RuntimeError
+        bpy.ops.idol.reconstruct()
+    assert "\n" not in str(e.value).strip().split("Error: ", 1)[-1].strip()
+    assert "Traceback" not in str(e.value)
+    assert _objects() == before
+
+
+def test_background_job_progress_and_cancel():
+    from idol_blender.background import BackgroundJob
+
+    seen = []
+
+    def work(progress):
+        for i in range(1000):
+            progress(f"step {i}", i / 1000)
+            seen.append(i)
+            time.sleep(0.002)
+        return "done"
+
+    job = BackgroundJob(work).start()
+    time.sleep(0.05)
+    job.cancel()
+    job.join(5)
+    st = job.state()
+    assert st.done and st.cancelled and st.error is None and st.result is None and len(seen) < 1000
+    ok = BackgroundJob(lambda p: (p("a", 0.5), 42)[1]).start()
+    ok.join(5)
+    assert ok.state().result == 42 and ok.state().fraction == 0.5
+    bad = BackgroundJob(lambda p: 1 / 0).start()
+    bad.join(5)
+    assert isinstance(bad.state().error, ZeroDivisionError)
+
+
+def test_ctrl_z_undoes_a_reconstruct(photo_scene):
+    assert 'UNDO' in bpy.types.IDOL_OT_reconstruct.bl_options
+    bpy.ops.ed.undo_push(message="before reconstruct")
+    before = _objects()
+    assert bpy.ops.idol.reconstruct() == {'FINISHED'}
+    assert "pose2sim_rig" in _objects()
+    # From a script Blender does not push the step itself (the UI does for UNDO operators).
+    bpy.ops.ed.undo_push(message="Reconstruct")
+    bpy.ops.ed.undo()
+    assert _objects() == before

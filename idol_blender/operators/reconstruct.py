@@ -1,0 +1,190 @@
+"""IDOL_OT_reconstruct: the sidebar's Reconstruct button.
+
+photo (scene.idol.image) -> idol_core.pipeline.reconstruct in a worker thread (progress bar,
+stage text, Esc cancels) -> on the main thread: <name>_rig + <name>_splats built in one
+undo step (Ctrl+Z removes them), optionally posed like the photo. A failed or cancelled run
+leaves the scene untouched. Avatar files go to //idol_<name>/ next to the saved .blend
+(or Blender's temp folder for an unsaved file)."""
+import os
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import bpy
+
+from ..background import BackgroundJob
+from ..errors import IDOLError
+from .base import IDOLOperator
+
+_jobs: dict[str, BackgroundJob] = {}  # scene name -> running job (one per scene)
+
+
+@dataclass(frozen=True)
+class ReconstructSettings:
+    image_path: str
+    name: str
+    output_dir: str
+    model: str
+    body: str
+    smplx_dir: str | None
+    device: str
+    num_gaussians: int
+    pose_to_photo: bool
+
+
+def photo_path(image) -> str:
+    """A file on disk with the Image's pixels (its own file, or a PNG copy of packed/generated ones)."""
+    path = bpy.path.abspath(image.filepath_raw or image.filepath) if (image.filepath_raw or image.filepath) else ""
+    if path and os.path.isfile(path) and not image.packed_file and not image.is_dirty:
+        return path
+    copy = os.path.join(tempfile.mkdtemp(prefix="idol_photo_"), bpy.path.clean_name(image.name) + ".png")
+    image.save_render(copy)
+    return copy
+
+
+def output_folder(name: str) -> str:
+    base = os.path.dirname(bpy.data.filepath) if bpy.data.filepath else bpy.app.tempdir or tempfile.gettempdir()
+    return os.path.join(base, f"idol_{bpy.path.clean_name(name)}")
+
+
+def job_for(scene) -> BackgroundJob | None:
+    return _jobs.get(scene.name)
+
+
+def build_in_scene(context, settings: ReconstructSettings, result) -> tuple:
+    """Main thread: objects from a finished ReconstructResult."""
+    from idol_core.body import load_body
+
+    from ..scene.build import build_avatar_objects
+    from ..scene.pose import smplx_pose_to_pose_bones
+
+    body = load_body(settings.body, settings.smplx_dir)
+    rig, splats = build_avatar_objects(result.avatar, settings.name, context.collection, body=body)
+    if settings.pose_to_photo:
+        from idol_core.fit.api import full_pose_from_params
+
+        pose = full_pose_from_params(result.fit.params)[0].numpy()
+        smplx_pose_to_pose_bones(rig, pose, None)
+    rig["idol_avatar_file"] = result.files.get("avatar.npz", "")
+    for obj in context.view_layer.objects.selected:
+        obj.select_set(False)
+    rig.select_set(True)
+    context.view_layer.objects.active = rig
+    return rig, splats
+
+
+class IDOL_OT_reconstruct(IDOLOperator, bpy.types.Operator):
+    """Reconstruct an animatable Gaussian avatar from the photo (runs in the background; Esc cancels)"""
+
+    bl_idname = "idol.reconstruct"
+    bl_label = "Reconstruct"
+    bl_options = {'REGISTER', 'UNDO'}
+
+    _timer = None
+
+    @classmethod
+    def poll(cls, context):
+        s = getattr(context.scene, "idol", None)
+        return s is not None and s.image is not None and job_for(context.scene) is None
+
+    def to_settings(self, context) -> ReconstructSettings:
+        from ..preferences import addon_settings
+
+        s, prefs = context.scene.idol, addon_settings(context)
+        if s.image is None:
+            raise IDOLError("pick a photo first")
+        name = s.avatar_name.strip() or "avatar"
+        return ReconstructSettings(
+            image_path=photo_path(s.image), name=name, output_dir=output_folder(name),
+            model=str(prefs.checkpoint) if prefs.checkpoint else "baseline",
+            body="smplx" if prefs.smplx_dir else "free", smplx_dir=str(prefs.smplx_dir) if prefs.smplx_dir else None,
+            device=prefs.device, num_gaussians=prefs.num_gaussians, pose_to_photo=s.pose_to_photo,
+        )
+
+    def _start(self, settings: ReconstructSettings, scene) -> BackgroundJob:
+        from idol_core.pipeline.reconstruct import ReconstructOptions, reconstruct
+
+        opts = ReconstructOptions(model=settings.model, body=settings.body, smplx_dir=settings.smplx_dir,
+                                  device=settings.device, num_gaussians=settings.num_gaussians)
+        job = BackgroundJob(lambda progress: reconstruct(settings.image_path, settings.output_dir, opts, progress))
+        _jobs[scene.name] = job
+        return job.start()
+
+    def run(self, context, settings: ReconstructSettings) -> set:
+        """Blocking path (background mode, scripts, tests): same job, waited for."""
+        job = self._start(settings, context.scene)
+        try:
+            job.join()
+        finally:
+            _jobs.pop(context.scene.name, None)
+        return self._finish(context, settings, job)
+
+    def invoke(self, context, event):
+        if bpy.app.background or context.window is None:
+            return self.execute(context)
+
+        def start():
+            self._settings = self.to_settings(context)
+            self._job = self._start(self._settings, context.scene)
+            wm = context.window_manager
+            self._timer = wm.event_timer_add(0.2, window=context.window)
+            wm.progress_begin(0, 100)
+            wm.modal_handler_add(self)
+            return {'RUNNING_MODAL'}
+
+        return self.guarded(context, start)
+
+    def modal(self, context, event):
+        if event.type == 'ESC':
+            self._job.cancel()
+        if event.type != 'TIMER':
+            return {'PASS_THROUGH'}
+        st = self._job.state()
+        context.window_manager.progress_update(round(100 * st.fraction))
+        context.workspace.status_text_set(f"IDOL: {st.stage} ({100 * st.fraction:.0f} %) - Esc to cancel")
+        for area in context.screen.areas:
+            if area.type == 'VIEW_3D':
+                area.tag_redraw()
+        if not st.done:
+            return {'RUNNING_MODAL'}
+        self._cleanup(context)
+        return self.guarded(context, lambda: self._finish(context, self._settings, self._job))
+
+    def _cleanup(self, context) -> None:
+        wm = context.window_manager
+        if self._timer is not None:
+            wm.event_timer_remove(self._timer)
+            self._timer = None
+        wm.progress_end()
+        context.workspace.status_text_set(None)
+        _jobs.pop(context.scene.name, None)
+
+    def _finish(self, context, settings: ReconstructSettings, job: BackgroundJob) -> set:
+        st = job.state()
+        if st.cancelled:
+            self.report({'WARNING'}, "Reconstruct cancelled; the scene is unchanged")
+            return {'CANCELLED'}
+        if st.error is not None:
+            raise st.error
+        rig, splats = build_in_scene(context, settings, st.result)
+        n = st.result.avatar.num_gaussians
+        self.report({'INFO'}, f"{rig.name} + {splats.name}: {n} Gaussians in {st.result.timings['total']:.1f} s "
+                              f"(files in {Path(settings.output_dir).name})")
+        return {'FINISHED'}
+
+
+class IDOL_OT_cancel_reconstruct(bpy.types.Operator):
+    """Stop the running reconstruction (the scene stays as it was)"""
+
+    bl_idname = "idol.cancel_reconstruct"
+    bl_label = "Cancel"
+
+    @classmethod
+    def poll(cls, context):
+        return job_for(context.scene) is not None
+
+    def execute(self, context):
+        job = job_for(context.scene)
+        if job is not None:
+            job.cancel()
+        return {'FINISHED'}
