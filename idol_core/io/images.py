@@ -209,5 +209,4 @@ def write_image(path: str | os.PathLike, rgb: np.ndarray, alpha: np.ndarray | No
         out.close()
         if not ok:
             raise ImageError(f"writing {p.name} failed: {err.strip()}")
-        os.chmod(tmp, 0o644)  # mkstemp makes 0600 files; images are for sharing
     return p
