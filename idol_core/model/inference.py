@@ -1,12 +1,16 @@
 """The network path of `idol reconstruct`: a model spec + the framed photo + the Gaussians' UVs
 -> per-Gaussian attributes as numpy arrays.
 
-`model` is a checkpoint file (ours, see checkpoint.py) or a preset name. No trained weights ship
-yet (issue "Training"), so a bare preset name is refused with a one-line error instead of
-silently running random weights.
+Model specs:
+- "tiny": the default weights trained by this project and shipped in the package
+  (idol_core/assets/models/tiny.safetensors; how they were made: docs/TRAINING.md);
+- "paper": the paper-size network; no weights ship (they would be ~3 GB and are trained on
+  GPUs): set IDOL_PAPER_CHECKPOINT to a checkpoint file, or pass the file itself;
+- a path: any checkpoint in our format (idol_core.model.checkpoint; `idol train` writes them).
 """
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Union
@@ -16,8 +20,11 @@ import torch
 
 from ..errors import IdolError
 from .checkpoint import load_checkpoint
-from .config import PRESETS
 from .network import IdolNet
+
+ASSET_DIR = Path(__file__).resolve().parent.parent / "assets" / "models"
+DEFAULT_WEIGHTS = {"tiny": ASSET_DIR / "tiny.safetensors"}
+PAPER_ENV = "IDOL_PAPER_CHECKPOINT"
 
 
 @dataclass
@@ -29,17 +36,51 @@ class PredictedAttributes:
     model_name: str
 
 
-def load_model(model: Union[str, Path], device: str = "cpu") -> IdolNet:
+def resolve_model(model: Union[str, Path]) -> Path:
+    """A model spec -> the checkpoint file it names (IdolError with the fix when there is none)."""
     spec = str(model)
-    if spec in PRESETS and not Path(spec).is_file():
-        raise IdolError(f"no trained weights ship for the '{spec}' network yet; pass a checkpoint file "
-                        "(--model PATH) or use --model baseline")
-    return load_checkpoint(spec, device=device)
+    if spec == "paper":
+        env = os.environ.get(PAPER_ENV, "")
+        if not env:
+            raise IdolError(f"no trained weights ship for the 'paper' network; set {PAPER_ENV}=/path/to/checkpoint.safetensors "
+                            "(trained with `idol train`, or converted from the official checkpoint) or pass "
+                            "--model PATH")
+        if not Path(env).is_file():
+            raise IdolError(f"{PAPER_ENV} points at {env}, which is not a file")
+        return Path(env)
+    if spec in DEFAULT_WEIGHTS:
+        path = DEFAULT_WEIGHTS[spec]
+        if not path.is_file():
+            raise IdolError(f"no trained weights for the default '{spec}' network in this installation ({path}); "
+                            "reinstall idol_core or pass --model PATH")
+        return path
+    path = Path(spec)
+    if not path.is_file():
+        raise IdolError(f"model checkpoint not found: {spec} (use tiny, paper or a .safetensors file)")
+    return path
+
+
+_LOADED: dict[tuple[str, str], IdolNet] = {}
+
+
+def load_model(model: Union[str, Path], device: str = "cpu") -> IdolNet:
+    """The network a spec names, in eval mode (cached per file and device)."""
+    path = resolve_model(model)
+    key = (str(path.resolve()), str(device))
+    if key not in _LOADED:
+        _LOADED.clear()  # keep one network in memory
+        _LOADED[key] = load_checkpoint(path, device=device)
+    return _LOADED[key]
+
+
+def model_display_name(model: Union[str, Path]) -> str:
+    spec = str(model)
+    return spec if spec in DEFAULT_WEIGHTS or spec == "paper" else Path(spec).name
 
 
 def predict_attributes(model: Union[str, Path, IdolNet], image: np.ndarray, uv: np.ndarray,
                        device: str = "cpu") -> PredictedAttributes:
-    """image [H, W, 3] float RGB in [0, 1] (the framed 640x896 crop), uv [N, 2] (v up)."""
+    """image [H, W, 3] float RGB in [0, 1] (the framed crop, person on white), uv [N, 2] (v up)."""
     net = model if isinstance(model, IdolNet) else load_model(model, device)
     img = np.asarray(image, dtype=np.float32)
     if img.ndim != 3 or img.shape[2] != 3:
@@ -51,6 +92,6 @@ def predict_attributes(model: Union[str, Path, IdolNet], image: np.ndarray, uv: 
     with torch.no_grad():
         a = net(x, u).attributes
     to = lambda t: t[0].float().cpu().numpy()  # noqa: E731
-    name = net.config.name if isinstance(model, IdolNet) else f"{net.config.name}:{Path(str(model)).name}"
+    name = net.config.name if isinstance(model, IdolNet) else f"{net.config.name}:{model_display_name(model)}"
     return PredictedAttributes(offsets=to(a.offsets), colors=to(a.colors), radius=to(a.radius),
                                rotation_aa=to(a.rotation_aa), model_name=name)

@@ -38,6 +38,15 @@ from ..rotations import axis_angle_to_matrix, axis_angle_to_quat, matrix_to_quat
 from ..skinning import WeightVolume, build_weight_volume, compute_skinning_weights, template_weight_faces
 
 WHITE = (1.0, 1.0, 1.0)
+_VOLUMES: dict[tuple, WeightVolume] = {}
+
+
+def cached_weight_volume(body: BodyModelData) -> WeightVolume:
+    """build_weight_volume(template, weights) once per body (it takes seconds)."""
+    key = (body.name, body.num_vertices, float(np.asarray(body.v_template).sum()), float(np.asarray(body.lbs_weights).sum()))
+    if key not in _VOLUMES:
+        _VOLUMES[key] = build_weight_volume(body.v_template, body.lbs_weights)
+    return _VOLUMES[key]
 
 
 @dataclass
@@ -120,7 +129,7 @@ class GaussianTemplate(nn.Module):
         super().__init__()
         self.data = body
         self.samples = samples if samples is not None else sample_surface_by_uv(body, num_points, seed)
-        self.volume = volume if volume is not None else build_weight_volume(body.v_template, body.lbs_weights)
+        self.volume = volume if volume is not None else cached_weight_volume(body)
         self.template_faces = template_weight_faces(body)
         self.body = BodyModel(body)
         f32 = lambda a: torch.as_tensor(np.asarray(a), dtype=torch.float32)  # noqa: E731

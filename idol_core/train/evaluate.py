@@ -1,0 +1,215 @@
+"""Evaluation as in the paper: the front view goes in, the other views are scored (MSE, PSNR,
+SSIM, LPIPS-VGG) on the test split; all models of one call see the same subjects and views.
+
+Models (`--model`, repeatable): "baseline" (template + projected photo colours, the reconstruct
+pipeline's `_baseline_avatar` with the dataset's KNOWN SMPL-X parameters and front camera instead
+of a fit, so the comparison is about appearance), "untrained" (the tiny network at its seeded
+initialisation), "tiny" / "paper" / a checkpoint path (idol_core.model.inference). Every model
+goes the product route: attributes -> build_avatar -> AvatarDeformer -> render (white).
+`refine_steps` > 0 adds "<model>+refine" rows (pipeline/refine.py on the input view).
+
+Writes OUT/metrics.json and OUT/grid.png (per subject: ground truth row = input + views; one row
+per model = its render of the input view + the same views).
+"""
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Optional, Sequence
+
+import numpy as np
+import torch
+
+from ..avatar.avatar import Avatar
+from ..avatar.build import build_avatar
+from ..avatar.preview import gaussians_from_arrays
+from ..body import joints as J
+from ..body.model import BodyModelData
+from ..body.sampling import sample_surface_by_uv
+from ..io.atomic import write_text_atomic
+from ..render import Camera, render
+from .losses import image_metrics, mean
+from .plots import grid_image, label_grid
+from .records import SubjectRecord
+
+GRID_VIEWS_DEG = (45, 90, 180, 270)
+
+
+@dataclass
+class _Crop:
+    image: np.ndarray  # [H, W, 3]
+    alpha: np.ndarray  # [H, W]
+    affine: np.ndarray  # [2, 3] identity: the dataset view is the crop
+
+
+@dataclass
+class KnownFit:
+    """What the baseline / refine / posing need from a FitResult, from a dataset's known values."""
+
+    params: dict  # IDOL JSON keys (absolute hand poses)
+    mask: np.ndarray  # [H, W] person mask of the input view
+    K: np.ndarray  # [3, 3]
+    w2c: np.ndarray  # [4, 4]
+    crop: _Crop
+
+    @property
+    def intrinsics(self) -> np.ndarray:
+        return self.K
+
+    @property
+    def world_to_camera(self) -> np.ndarray:
+        return self.w2c
+
+
+def params_from_record(rec: SubjectRecord) -> dict:
+    """full pose [J, 3] + betas + transl -> the IDOL JSON parameter dict."""
+    pose = np.asarray(rec.full_pose, np.float64).reshape(J.NUM_JOINTS, 3)
+    out = {key: pose[list(J.POSE_GROUP[g].joints)].reshape(-1) for key, g in J.IDOL_JSON_POSE_KEYS.items()}
+    out.update(betas=np.asarray(rec.betas, np.float64), trans=np.asarray(rec.transl, np.float64), expr=np.zeros(10))
+    return out
+
+
+def person_mask(img: np.ndarray, tol: float = 0.03) -> np.ndarray:
+    """[H, W] 0/1: pixels that are not the white background."""
+    return (np.asarray(img).min(-1) < 1 - tol).astype(np.float32)
+
+
+def known_fit(rec: SubjectRecord) -> KnownFit:
+    front = rec.view(rec.front_view)
+    cam = rec.cameras[rec.front_view]
+    mask = person_mask(front)
+    return KnownFit(params=params_from_record(rec), mask=mask, K=cam.K.double().numpy(),
+                    w2c=cam.world_to_camera.double().numpy(),
+                    crop=_Crop(front, mask, np.array([[1.0, 0, 0], [0, 1.0, 0]])))
+
+
+def untrained_network(seed: int = 0, preset: str = "tiny"):
+    from ..model import IdolNet, get_preset
+
+    torch.manual_seed(seed)
+    return IdolNet(get_preset(preset)).eval()
+
+
+def make_avatar(spec, body: BodyModelData, samples, volume, fit: KnownFit, device: str = "cpu") -> Avatar:
+    """One model's avatar for one subject (spec: "baseline" | an IdolNet | a model spec)."""
+    if isinstance(spec, str) and spec == "baseline":
+        from ..pipeline.reconstruct import _baseline_avatar
+
+        return _baseline_avatar(body, samples, fit, fit.crop.image, volume)
+    from ..model.inference import predict_attributes
+
+    a = predict_attributes(spec, fit.crop.image, samples.uv, device=device)
+    return build_avatar(body, samples, colors=a.colors, betas=np.asarray(fit.params["betas"]), offsets=a.offsets,
+                        radius=a.radius, rotation_aa=a.rotation_aa, volume=volume, meta={"model": a.model_name})
+
+
+def render_avatar(avatar: Avatar, body: BodyModelData, fit: KnownFit, cameras: Sequence[Camera]) -> torch.Tensor:
+    """The avatar in the subject's pose, seen by `cameras` -> [V, H, W, 3] (white background)."""
+    from ..pipeline.reconstruct import posed_to_photo
+
+    p = posed_to_photo(avatar, body, fit)
+    g = gaussians_from_arrays(p.means, p.quats, p.scales, p.opacities, p.colors)
+    with torch.no_grad():
+        return render(g, list(cameras), antialias=True).image.clamp(0, 1)
+
+
+def _views(rec: SubjectRecord, views: Optional[Sequence[int]]) -> list[int]:
+    if views is None:
+        return [v for v in range(rec.num_views) if v != rec.front_view]
+    return [v for v in views if v != rec.front_view and 0 <= v < rec.num_views]
+
+
+def _azimuth(rec: SubjectRecord, v: int) -> float:
+    return 360.0 * ((v - rec.front_view) % rec.num_views) / rec.num_views
+
+
+def evaluate(records: Sequence[SubjectRecord], models: Sequence[str], out_dir, body: BodyModelData,
+             views: Optional[Sequence[int]] = None, refine_steps: int = 0, refine_models: Optional[Sequence[str]] = None,
+             num_gaussians: int = 50_000, seed: int = 0, with_lpips: bool = True, grid_subjects: int = 3,
+             device: str = "cpu", log=print) -> dict:
+    """Score `models` on `records`; write metrics.json + grid.png into out_dir. Returns the metrics."""
+    from ..model.inference import load_model
+    from .forward import cached_weight_volume
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    samples = sample_surface_by_uv(body, num_gaussians, seed)
+    volume = cached_weight_volume(body)
+    lp = None
+    if with_lpips:
+        from .lpips import load_lpips
+
+        lp = load_lpips(device=device)
+    nets = {m: ("baseline" if m == "baseline" else untrained_network(seed) if m == "untrained" else load_model(m, device))
+            for m in models}
+    refine_models = list(refine_models) if refine_models is not None else [m for m in models if m not in ("baseline", "untrained")]
+    rows = list(models) + ([f"{m}+refine" for m in refine_models] if refine_steps > 0 else [])
+    per: dict[str, list[dict]] = {r: [] for r in rows}
+    grids, t0 = [], time.perf_counter()
+    for si, rec in enumerate(records):
+        fit = known_fit(rec)
+        vs = _views(rec, views)
+        gt = torch.as_tensor(np.stack([rec.view(v) for v in vs]))
+        cams = [rec.cameras[v] for v in vs]
+        gviews = [min(vs, key=lambda v: abs(_azimuth(rec, v) - a)) for a in GRID_VIEWS_DEG]
+        grid_rows = [[fit.crop.image] + [rec.view(v) for v in gviews]]
+        avatars: dict[str, Avatar] = {}
+        for r in rows:
+            if r.endswith("+refine"):
+                from ..pipeline.refine import refine_avatar
+
+                avatars[r] = refine_avatar(avatars[r[:-7]], body, fit, fit.crop.image, refine_steps)
+            else:
+                avatars[r] = make_avatar(nets[r], body, samples, volume, fit, device)
+            pred = render_avatar(avatars[r], body, fit, cams + [rec.cameras[rec.front_view]])
+            m = image_metrics(pred[:-1], gt, lp)
+            for i, v in enumerate(vs):
+                per[r].append({"subject": rec.name, "view": v, "azimuth": _azimuth(rec, v),
+                               **{k: m[k][i] for k in m}})
+            if si < grid_subjects:
+                grid_rows.append([pred[-1].numpy()] + [pred[vs.index(v)].numpy() for v in gviews])
+        if si < grid_subjects:
+            grids.append(grid_rows)
+        log(f"[{si + 1}/{len(records)}] {rec.name}: " + ", ".join(
+            f"{r} {mean([x['psnr'] for x in per[r] if x['subject'] == rec.name]):.2f} dB" for r in rows)
+            + f" ({time.perf_counter() - t0:.0f}s)")
+    metrics = {"models": {}, "subjects": [r.name for r in records], "views": "all but the front" if views is None else list(views),
+               "num_gaussians": num_gaussians, "refine_steps": refine_steps, "lpips": with_lpips}
+    for r in rows:
+        items = per[r]
+        keys = [k for k in ("mse", "psnr", "ssim", "lpips") if items and k in items[0]]
+        groups = {"front_half": lambda a: a <= 45 or a >= 315, "sides": lambda a: 45 < a < 135 or 225 < a < 315,
+                  "back": lambda a: 135 <= a <= 225}
+        metrics["models"][r] = {
+            **{k: mean([x[k] for x in items]) for k in keys},
+            "by_azimuth": {g: {k: mean([x[k] for x in items if f(x["azimuth"])]) for k in keys} for g, f in groups.items()},
+            "per_view": items,
+        }
+    write_text_atomic(out / "metrics.json", json.dumps(metrics, indent=1))
+    if grids:
+        save_grid(grids, rows, out / "grid.png", [r.name for r in records[:len(grids)]])
+    return metrics
+
+
+def save_grid(grids: list, rows: Sequence[str], path: Path, names: Sequence[str]) -> None:
+    """grids[s] = [gt row, one row per model]; tiles [H, W, 3]."""
+    all_rows, labels = [], []
+    for s, g in enumerate(grids):
+        all_rows += g
+        labels += [f"{names[s][:18]}\nground truth"] + list(rows)
+    h, w = all_rows[0][0].shape[:2]
+    img = grid_image(all_rows)
+    cols = ["input / front"] + [f"{a} deg" for a in GRID_VIEWS_DEG]
+    label_grid(img, cols, labels, w, h, out_path=path)
+
+
+def summary_table(metrics: dict) -> str:
+    """A markdown table of the headline numbers."""
+    lines = ["| model | MSE | PSNR | SSIM | LPIPS | PSNR back |", "|---|---|---|---|---|---|"]
+    for name, m in metrics["models"].items():
+        f = lambda k, d=4: f"{m[k]:.{d}f}" if k in m else "-"  # noqa: E731
+        back = m["by_azimuth"]["back"].get("psnr", float("nan"))
+        lines.append(f"| {name} | {f('mse')} | {f('psnr', 2)} | {f('ssim')} | {f('lpips')} | {back:.2f} |")
+    return "\n".join(lines)
