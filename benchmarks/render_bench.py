@@ -90,7 +90,8 @@ def run_one(backend: str, n: int, size: int, reps: int, threads: int) -> dict:
             p.requires_grad_(True)
             p.grad = None
         o = render(g, cam, backend=backend)
-        loss = (o.image * w[..., :3]).sum() + (o.alpha * w[..., 3]).sum() + (o.depth * w[..., 4]).sum()
+        loss = ((o.image * w[..., :3]).sum() + (o.alpha * w[..., 3]).sum()
+                + (o.depth * w[..., 4]).sum())
         loss.backward()
         return o
 
@@ -127,7 +128,9 @@ def main() -> None:
         print(json.dumps(run_one(be, int(n), int(size), args.reps, args.threads)))
         return
 
-    configs = [(50_000, 512)] if args.quick else [(10_000, 256), (10_000, 512), (50_000, 256), (50_000, 512)]
+    configs = [(10_000, 256), (10_000, 512), (50_000, 256), (50_000, 512)]
+    if args.quick:
+        configs = configs[-1:]
     print(f"render benchmark: {args.threads} threads, median of {args.reps} after 1 warm-up; "
           "peak = extra RSS while rendering (VmHWM - VmRSS before, fresh process per row)")
     print(f"{'N':>6} {'size':>5} {'backend':>9} {'fwd s':>8} {'fwd+bwd s':>10} {'peak MB':>8} "
@@ -153,7 +156,8 @@ def main() -> None:
               f"fwd+bwd {b['fwd_bwd'] / f['fwd_bwd']:.1f}x")
     f, b = results[("fast", 50_000, 512)], results[("baseline", 50_000, 512)]
     print(json.dumps({"fast_s": round(f["fwd_bwd"], 4), "baseline_s": round(b["fwd_bwd"], 4),
-                      "ratio": round(b["fwd_bwd"] / f["fwd_bwd"], 2), "peak_mb": round(f["peak_mb"], 1)}))
+                      "ratio": round(b["fwd_bwd"] / f["fwd_bwd"], 2),
+                      "peak_mb": round(f["peak_mb"], 1)}))
 
 
 if __name__ == "__main__":

@@ -99,7 +99,8 @@ def test_fast_matches_reference(n, w, h, opts, dtype):
 
 def test_camera_batch_matches_reference():
     g = with_grad(blob_scene(200, seed=3))
-    cams = [cam(48, 40), cam(48, 40, eye=(1.0, 0.5, 2.5)), cam(48, 40, f=80.0, eye=(0.0, 0.0, -3.0))]
+    cams = [cam(48, 40), cam(48, 40, eye=(1.0, 0.5, 2.5)),
+            cam(48, 40, f=80.0, eye=(0.0, 0.0, -3.0))]
     fast, gf = loss_grads(g, cams, "fast")
     assert fast.image.shape == (3, 40, 48, 3) and fast.alpha.shape == (3, 40, 48)
     assert fast.depth.shape == (3, 40, 48)
@@ -230,7 +231,8 @@ def test_behind_camera_and_beyond_far_are_culled():
 def test_zero_scale_is_finite_and_antialias_hides_it():
     g = with_grad(single(scale=0.0))
     out = render(g, cam(32, 32))
-    assert torch.isfinite(out.image).all() and float(out.alpha.detach().max()) > 0.3  # 0.3 px^2 blob
+    assert torch.isfinite(out.image).all()
+    assert float(out.alpha.detach().max()) > 0.3  # the 0.3 px^2 dilation blob
     out.image.sum().backward()
     assert all(torch.isfinite(getattr(g, p).grad).all() for p in PARAMS)
     aa = render(single(scale=0.0), cam(32, 32), antialias=True)

@@ -93,7 +93,8 @@ def _load() -> ctypes.CDLL:
     if cxx is None:
         raise RuntimeError("no C++ compiler found (set IDOL_CXX or CXX)")
     ver = subprocess.run([cxx, "--version"], capture_output=True, text=True, timeout=60).stdout
-    key = hashlib.sha256(b"\0".join([*(s.read_bytes() for s in SOURCES + HEADERS), cxx.encode(), ver.encode(),
+    parts = [s.read_bytes() for s in SOURCES + HEADERS]
+    key = hashlib.sha256(b"\0".join([*parts, cxx.encode(), ver.encode(),
                                      " ".join(FLAGS).encode(), platform.machine().encode(),
                                      sys.platform.encode()])).hexdigest()[:16]
     so = cache_dir() / f"idol_rasterize_{key}.so"

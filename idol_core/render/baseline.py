@@ -34,7 +34,8 @@ def rasterize_pairs(means2d: Tensor, conics: Tensor, opacities: Tensor, feats: T
         w, h = (x1 - x0 + 1).clamp_min(0), (y1 - y0 + 1).clamp_min(0)
         cnt = w * h
         gid = torch.repeat_interleave(torch.arange(len(cnt), device=dev), cnt)
-        local = torch.arange(len(gid), device=dev) - torch.repeat_interleave(cnt.cumsum(0) - cnt, cnt)
+        start = torch.repeat_interleave(cnt.cumsum(0) - cnt, cnt)
+        local = torch.arange(len(gid), device=dev) - start
         px = x0[gid] + local % w[gid]
         py = y0[gid] + local // w[gid]
         # Cull pairs (no grad), then sort the survivors by (pixel, depth).

@@ -23,10 +23,12 @@ def gsplat_available() -> bool:
         return False
     try:
         import gsplat  # noqa: F401
-        from gsplat.cuda._wrapper import isect_offset_encode, isect_tiles, rasterize_to_pixels  # noqa: F401
+        from gsplat.cuda._wrapper import (isect_offset_encode, isect_tiles,  # noqa: F401
+                                          rasterize_to_pixels)
+        from gsplat.cuda._backend import _C  # loads (or JIT-compiles, minutes) the extension
     except Exception:  # noqa: BLE001 - any import/JIT failure means "not available"
         return False
-    return True
+    return _C is not None
 
 
 def _radii(proj: Projected) -> Tensor:
@@ -39,10 +41,12 @@ def _radii(proj: Projected) -> Tensor:
     return torch.where(proj.valid[:, None], rad, torch.zeros_like(rad))
 
 
-def rasterize_gsplat(proj: Projected, feats: Tensor, width: int, height: int) -> tuple[Tensor, Tensor]:
+def rasterize_gsplat(proj: Projected, feats: Tensor, width: int,
+                     height: int) -> tuple[Tensor, Tensor]:
     """feats [N, 4] -> (sum_i w_i feats_i [H, W, 4], transmittance [H, W]), on CUDA."""
     if not gsplat_available():
-        raise RuntimeError("gsplat backend needs CUDA and gsplat==1.5.3 (pip install gsplat==1.5.3)")
+        raise RuntimeError("gsplat backend needs CUDA and gsplat 1.5.3 "
+                           "(pip install gsplat==1.5.3)")
     import gsplat
     from gsplat.cuda._wrapper import isect_offset_encode, isect_tiles, rasterize_to_pixels
 

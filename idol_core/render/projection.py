@@ -94,7 +94,8 @@ def project(g: GaussianSet, cam: Camera, antialias: bool = False,
     zero = torch.zeros_like(zs)
     J = torch.stack([jfx / zs, zero, -jfx * txz / zs,
                      zero, jfy / zs, -jfy * tyz / zs], -1).reshape(-1, 2, 3)
-    L = quat_to_matrix(g.quats.double()) * g.scales.double().clamp(-MAX_SCALE, MAX_SCALE)[:, None, :]
+    s = g.scales.double().clamp(-MAX_SCALE, MAX_SCALE)
+    L = quat_to_matrix(g.quats.double()) * s[:, None, :]
     A = (J @ R) @ L  # [N, 2, 3]; cov2d = A A^T = J W R S S R^T W^T J^T
     a = (A[:, 0] * A[:, 0]).sum(-1)
     b = (A[:, 0] * A[:, 1]).sum(-1)

@@ -71,7 +71,8 @@ class GaussianSet:
             t = getattr(self, f.name)
             if t is not None and t.numel() and not bool(torch.isfinite(t).all()):
                 bad = int((~torch.isfinite(t)).sum())
-                raise ValueError(f"GaussianSet.{f.name} contains {bad} non-finite value(s) (NaN/Inf)")
+                raise ValueError(f"GaussianSet.{f.name} contains {bad} non-finite "
+                                 "value(s) (NaN/Inf)")
 
     def __len__(self) -> int:
         return self.means.shape[0]
@@ -148,7 +149,9 @@ class Camera:
         k = self.K.detach().double()
         if float(k[0, 0]) <= 0 or float(k[1, 1]) <= 0:
             raise ValueError("Camera.K needs positive focal lengths")
-        if abs(float(k[0, 1])) > 1e-9 or abs(float(k[1, 0])) > 1e-9 or abs(float(k[2, 2]) - 1) > 1e-9:
+        off = (abs(float(k[0, 1])), abs(float(k[1, 0])), abs(float(k[2, 0])),
+               abs(float(k[2, 1])), abs(float(k[2, 2]) - 1))
+        if max(off) > 1e-9:
             raise ValueError("Camera.K must be [[fx,0,cx],[0,fy,cy],[0,0,1]] (no skew)")
 
     @property

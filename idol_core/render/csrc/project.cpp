@@ -117,7 +117,8 @@ void project_fwd(int N, const T* means, const T* quats, const T* scales, const T
         const double qmax = std::min(Q_MAX, 2 * std::log(std::max(f.opac * 255.0, 1.0)));
         const double ex = std::sqrt(qmax * f.a) * (1 + 1e-5) + 1e-3;
         const double ey = std::sqrt(qmax * f.c) * (1 + 1e-5) + 1e-3;
-        const double uc = std::min(1e7, std::max(-1e7, f.u)), vc = std::min(1e7, std::max(-1e7, f.v));
+        const double uc = std::min(1e7, std::max(-1e7, f.u));
+        const double vc = std::min(1e7, std::max(-1e7, f.v));
         const double x0 = std::min((double)W, std::max(0.0, std::ceil(uc - ex - 0.5)));
         const double x1 = std::min(W - 1.0, std::max(-1.0, std::floor(uc + ex - 0.5)));
         const double y0 = std::min((double)H, std::max(0.0, std::ceil(vc - ey - 0.5)));
@@ -191,9 +192,12 @@ void project_bwd(int N, const T* means, const T* quats, const T* scales, const T
       const double w = f.qn[0], x = f.qn[1], y = f.qn[2], zq = f.qn[3];
       const double gn[4] = {
           2 * (-zq * gR[1] + y * gR[2] + zq * gR[3] - x * gR[5] - y * gR[6] + x * gR[7]),
-          2 * (y * gR[1] + zq * gR[2] + y * gR[3] - 2 * x * gR[4] - w * gR[5] + zq * gR[6] + w * gR[7] - 2 * x * gR[8]),
-          2 * (-2 * y * gR[0] + x * gR[1] + w * gR[2] + x * gR[3] + zq * gR[5] - w * gR[6] + zq * gR[7] - 2 * y * gR[8]),
-          2 * (-2 * zq * gR[0] - w * gR[1] + x * gR[2] + w * gR[3] - 2 * zq * gR[4] + y * gR[5] + x * gR[6] + y * gR[7])};
+          2 * (y * gR[1] + zq * gR[2] + y * gR[3] - 2 * x * gR[4] - w * gR[5] + zq * gR[6] +
+               w * gR[7] - 2 * x * gR[8]),
+          2 * (-2 * y * gR[0] + x * gR[1] + w * gR[2] + x * gR[3] + zq * gR[5] - w * gR[6] +
+               zq * gR[7] - 2 * y * gR[8]),
+          2 * (-2 * zq * gR[0] - w * gR[1] + x * gR[2] + w * gR[3] - 2 * zq * gR[4] + y * gR[5] +
+               x * gR[6] + y * gR[7])};
       const bool clamped = f.qnorm <= 1e-12;
       const double dotn = clamped ? 0.0 : gn[0] * w + gn[1] * x + gn[2] * y + gn[3] * zq;
       for (int i = 0; i < 4; ++i) gq[i] = (T)((gn[i] - f.qn[i] * dotn) / f.qnorm);
@@ -201,7 +205,8 @@ void project_bwd(int N, const T* means, const T* quats, const T* scales, const T
       double gJ[6];
       for (int i = 0; i < 2; ++i)
         for (int k = 0; k < 3; ++k)
-          gJ[3 * i + k] = gM[3 * i] * R[3 * k] + gM[3 * i + 1] * R[3 * k + 1] + gM[3 * i + 2] * R[3 * k + 2];
+          gJ[3 * i + k] =
+              gM[3 * i] * R[3 * k] + gM[3 * i + 1] * R[3 * k + 1] + gM[3 * i + 2] * R[3 * k + 2];
       double gx = 0, gy = 0, gz = g_dep ? (double)g_dep[g] : 0.0;
       gz += -gJ[0] * jfx / (z * z) + gJ[2] * jfx * f.txz / (z * z) - gJ[4] * jfy / (z * z) +
             gJ[5] * jfy * f.tyz / (z * z);
