@@ -7,7 +7,8 @@ Scene: N Gaussians on a human-sized surface (union of ellipsoids: torso, head, a
 random colours; OpenCV camera 2.65 m in front, focal chosen so the body fills the frame.
 Each (backend, N, size) runs in a fresh subprocess (no allocator state carried over).
 
-Timing: median wall time of --reps runs after one warm-up. "fwd" = render() under
+Timing: median (and min) wall time of --reps runs after one warm-up; the ratio and the
+JSON use medians. "fwd" = render() under
 torch.no_grad(); "fwd+bwd" = render() with grad + backward of a weighted sum of image,
 alpha and depth (gradients to means, quats, scales, opacities, colors).
 Peak memory: the subprocess resets its peak-RSS counter (writes 5 to /proc/self/clear_refs)
@@ -109,6 +110,7 @@ def run_one(backend: str, n: int, size: int, reps: int, threads: int) -> dict:
             fn()
             times.append(time.perf_counter() - t0)
         res[name] = statistics.median(times)
+        res[name + "_min"] = min(times)
     peak = _rss_kb("VmHWM") if linux else resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     res["peak_mb"] = (peak - rss0) / 1024.0
     o = fwd()
@@ -132,9 +134,10 @@ def main() -> None:
     if args.quick:
         configs = configs[-1:]
     print(f"render benchmark: {args.threads} threads, median of {args.reps} after 1 warm-up; "
+          f"load average before: {os.getloadavg()[0]:.1f}; "
           "peak = extra RSS while rendering (VmHWM - VmRSS before, fresh process per row)")
-    print(f"{'N':>6} {'size':>5} {'backend':>9} {'fwd s':>8} {'fwd+bwd s':>10} {'peak MB':>8} "
-          f"{'cover':>6} {'ratio fb':>9}")
+    print(f"{'N':>6} {'size':>5} {'backend':>9} {'fwd s':>8} {'fwd+bwd s':>10} {'(min)':>8} "
+          f"{'peak MB':>8} {'cover':>6} {'ratio fb':>9}")
     results = {}
     for n, size in configs:
         for be in ("fast", "baseline"):
@@ -149,7 +152,8 @@ def main() -> None:
             if be == "baseline":
                 ratio = f"{r['fwd_bwd'] / results[('fast', n, size)]['fwd_bwd']:.1f}x"
             print(f"{n:>6} {size:>5} {be:>9} {r['fwd']:>8.3f} {r['fwd_bwd']:>10.3f} "
-                  f"{r['peak_mb']:>8.0f} {r['coverage']:>6.2f} {ratio:>9}", flush=True)
+                  f"{r['fwd_bwd_min']:>8.3f} {r['peak_mb']:>8.0f} {r['coverage']:>6.2f} "
+                  f"{ratio:>9}", flush=True)
     for n, size in configs:
         f, b = results[("fast", n, size)], results[("baseline", n, size)]
         print(f"ratio baseline/fast at {n}@{size}^2: fwd {b['fwd'] / f['fwd']:.1f}x, "

@@ -90,19 +90,32 @@ inline double q_bound(double o) {
   return std::min(9.0, 2.0 * std::log(std::max(o * 255.0, 1.0))) * (1 + 1e-4) + 1e-4;
 }
 
-// Narrow tile columns [lx0, lx1] to the chord of the ellipse q <= qm on the row at offset
-// dy (pixel centre minus mean). xoff = mean_x - 0.5 - tile_x0. False if the row misses.
-inline bool row_span(double a, double b, double c, double dy, double qm, double xoff, int& lx0,
-                     int& lx1) {
-  if (!(a > 0)) return lx0 <= lx1;
-  const double bb = b * dy, disc = bb * bb - a * (c * dy * dy - qm);
-  if (disc < 0) return false;
-  const double sq = std::sqrt(disc);
-  const double lo = xoff + (-bb - sq) / a - 1e-3, hi = xoff + (-bb + sq) / a + 1e-3;
-  if (lo > lx0) lx0 = (int)std::ceil(std::min(lo, 1e9));
-  if (hi < lx1) lx1 = (int)std::floor(std::max(hi, -1e9));
-  return lx0 <= lx1;
+inline int ifloor(double x) {  // x already clamped to int range
+  const int i = (int)x;
+  return i - (x < i ? 1 : 0);
 }
+inline int iceil(double x) {
+  const int i = (int)x;
+  return i + (x > i ? 1 : 0);
+}
+
+// Narrows tile columns [lx0, lx1] to the chord of the ellipse q <= qm on a row at offset
+// dy (pixel centre minus mean); false if the row misses it. Set up once per tile entry.
+struct Chord {
+  double b, c, qm, a, inv_a, xoff;  // xoff = mean_x - 0.5 - tile_x0
+  Chord(double a_, double b_, double c_, double o, double xoff_)
+      : b(b_), c(c_), qm(q_bound(o)), a(a_), inv_a(a_ > 0 ? 1.0 / a_ : 0.0), xoff(xoff_) {}
+  inline bool span(double dy, int& lx0, int& lx1) const {
+    if (!(a > 0)) return lx0 <= lx1;
+    const double bb = b * dy, disc = bb * bb - a * (c * dy * dy - qm);
+    if (disc < 0) return false;
+    const double sq = std::sqrt(disc);
+    const double lo = xoff + (-bb - sq) * inv_a - 1e-3, hi = xoff + (-bb + sq) * inv_a + 1e-3;
+    if (lo > lx0) lx0 = iceil(std::min(lo, 1e9));
+    if (hi < lx1) lx1 = ifloor(std::max(hi, -1e9));
+    return lx0 <= lx1;
+  }
+};
 
 struct Box {  // a Gaussian's pixel box clipped to a tile, in tile-local coordinates
   int x0, y0, x1, y1;
@@ -183,12 +196,12 @@ void forward(int W, int H, const int32_t* offs, const int32_t* list, const T* me
       const T f[F] = {col[3 * g], col[3 * g + 1], col[3 * g + 2], dep[g]};
       const T dx0 = T(tx0) + T(0.5) - mean[2 * g];
       const I kk = k - begin + 1;
-      const double qm = q_bound(o), xoff = double(mean[2 * g]) - 0.5 - tx0;
+      const Chord chord(a, b, c, o, double(mean[2 * g]) - 0.5 - tx0);
       for (int ly = bx.y0; ly <= bx.y1; ++ly) {
         if (row_alive[ly] == 0) continue;
         const T dy = T(ty0 + ly) + T(0.5) - mean[2 * g + 1];
         int x0 = bx.x0, x1 = bx.x1;
-        if (!row_span(a, b, c, dy, qm, xoff, x0, x1)) continue;
+        if (!chord.span(dy, x0, x1)) continue;
         const T by = T(2) * b * dy, cy = c * dy * dy;
         M nterm = M{};
         for (int lx = x0 / LW * LW; lx <= x1; lx += LW) {
@@ -295,7 +308,7 @@ void backward(int W, int H, int N, const int32_t* offs, const int32_t* list, con
         const T a = con[3 * g], b = con[3 * g + 1], c = con[3 * g + 2], o = opac[g];
         const T f[F] = {col[3 * g], col[3 * g + 1], col[3 * g + 2], dep[g]};
         const T dx0 = T(tx0) + T(0.5) - mean[2 * g];
-        const double qm = q_bound(o), xoff = double(mean[2 * g]) - 0.5 - tx0;
+        const Chord chord(a, b, c, o, double(mean[2 * g]) - 0.5 - tx0);
         V acc[NG];
         for (int j = 0; j < NG; ++j) acc[j] = V{};
         bool touched = false;
@@ -303,7 +316,7 @@ void backward(int W, int H, int N, const int32_t* offs, const int32_t* list, con
           if (k >= row_last[ly]) continue;
           const T dy = T(ty0 + ly) + T(0.5) - mean[2 * g + 1];
           int x0 = bx.x0, x1 = bx.x1;
-          if (!row_span(a, b, c, dy, qm, xoff, x0, x1)) continue;
+          if (!chord.span(dy, x0, x1)) continue;
           touched = true;
           const T by = T(2) * b * dy, cy = c * dy * dy;
           for (int lx = x0 / LW * LW; lx <= x1; lx += LW) {
