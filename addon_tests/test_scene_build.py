@@ -431,3 +431,18 @@ def test_addon_enable_disable_with_avatar_in_scene(addon, avatar, body):
     addon_utils.disable(ADDON, default_set=True, handle_error=_raise)
     assert len(evaluated_instances(sp)["positions"]) == avatar.num_gaussians
     addon_utils.enable(ADDON, default_set=True, handle_error=_raise)  # the fixture disables it again
+
+
+def test_bones_point_at_their_children_and_build_into_unlinked_collection(factory_scene, avatar, body):
+    """Display layout (bones towards the child, Z to the front) and a target collection that is
+    not in the view layer (the rig is linked to the scene only while its bones are made)."""
+    coll = bpy.data.collections.new("elsewhere")  # not linked to the scene
+    rig, sp = build_avatar_objects(avatar, "away", collection=coll, body=body)
+    assert set(coll.objects) == {rig, sp} and rig.name not in bpy.context.scene.collection.objects
+    bones = rig.data.bones
+    for bone, child in (("left_shoulder", "left_elbow"), ("left_elbow", "left_wrist"), ("spine1", "spine2"), ("right_knee", "right_ankle")):
+        y = np.array(bones[bone].matrix_local.col[1][:3])
+        d = np.array(bones[child].head_local) - np.array(bones[bone].head_local)
+        assert y @ d / np.linalg.norm(d) > 0.999
+        z = np.array(bones[bone].matrix_local.col[2][:3])
+        assert z @ np.array([0.0, -1.0, 0.0]) > 0.9  # faces the character's front

@@ -88,7 +88,7 @@ def build_group(rotation_weights: int = L.ROTATION_WEIGHTS) -> bpy.types.NodeTre
     _socket(tree, "Sphere Detail", 'INPUT', 'NodeSocketInt', 1, 1, 4,
             description="Ico sphere subdivisions of each splat")
     _socket(tree, "Realize", 'INPUT', 'NodeSocketBool', False,
-            description="Splats as one real mesh (for Workbench's Attribute colour and mesh export; slow at big counts)")
+            description="Splats as one real mesh (for exporting or applying the display; slow at big counts)")
     _socket(tree, "Geometry", 'OUTPUT', 'NodeSocketGeometry')
     b = _Builder(tree)
     gi = b.node('NodeGroupInput')
