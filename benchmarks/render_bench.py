@@ -9,8 +9,9 @@ Each (backend, N, size) runs in a fresh subprocess (no allocator state carried o
 
 Timing: median (and min) wall time of --reps runs after one warm-up; the ratio and the
 JSON use medians. "fwd" = render() under
-torch.no_grad(); "fwd+bwd" = render() with grad + backward of a weighted sum of image,
-alpha and depth (gradients to means, quats, scales, opacities, colors).
+torch.no_grad(); "fwd+bwd" = render() with grad + backward from fixed random upstream
+gradients of image, alpha and depth (= a weighted-sum loss without the loss's own torch
+ops; gradients reach means, quats, scales, opacities, colors).
 Peak memory: the subprocess resets its peak-RSS counter (writes 5 to /proc/self/clear_refs)
 after building the scene, then reports VmHWM - VmRSS(before): the extra resident memory of
 rendering (Linux). Elsewhere: ru_maxrss minus the RSS before (an upper bound).
@@ -86,14 +87,14 @@ def run_one(backend: str, n: int, size: int, reps: int, threads: int) -> dict:
         with torch.no_grad():
             return render(g, cam, backend=backend)
 
+    grads = (w[..., :3].contiguous(), w[..., 3].contiguous(), w[..., 4].contiguous())
+
     def fwd_bwd():
         for p in params:
             p.requires_grad_(True)
             p.grad = None
         o = render(g, cam, backend=backend)
-        loss = ((o.image * w[..., :3]).sum() + (o.alpha * w[..., 3]).sum()
-                + (o.depth * w[..., 4]).sum())
-        loss.backward()
+        torch.autograd.backward([o.image, o.alpha, o.depth], list(grads))
         return o
 
     linux = os.path.exists("/proc/self/clear_refs")

@@ -53,6 +53,7 @@ class _Project(torch.autograd.Function):
             _ptr(dep), _ptr(rects), torch.get_num_threads())
         ctx.save_for_backward(*ins, cam, rects)
         ctx.antialias = antialias
+        ctx.set_materialize_grads(False)  # unused outputs: None -> null pointer, no zero fill
         ctx.mark_non_differentiable(rects)
         return m2d, con, op, dep, rects
 
@@ -85,6 +86,7 @@ class _Rasterize(torch.autograd.Function):
             _ptr(img), _ptr(alpha), _ptr(depth), _ptr(t_final), _ptr(last), torch.get_num_threads())
         ctx.save_for_backward(*ins, rects, offsets, ids, bg, depth, t_final, last)
         ctx.size = (width, height)
+        ctx.set_materialize_grads(False)
         return img, alpha, depth
 
     @staticmethod
