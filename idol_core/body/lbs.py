@@ -7,6 +7,7 @@ arbitrary points and the retargeting all need them. Rest joint frames are identi
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import Sequence
 
 import torch
@@ -21,8 +22,24 @@ class LBSOutput:
     joint_frames: Tensor  # [B, J, 4, 4] posed joint frames (world rotation, joint position)
 
 
+@lru_cache(maxsize=8)
+def _levels(parents: tuple[int, ...]) -> tuple[list[list[int]], list[list[int]], list[int]]:
+    """Joints grouped by tree depth, each joint's parent index within the previous level, and
+    the permutation from the concatenated levels back to joint order."""
+    depth = [0] * len(parents)
+    for j in range(1, len(parents)):
+        depth[j] = depth[parents[j]] + 1
+    levels = [[j for j in range(len(parents)) if depth[j] == d] for d in range(max(depth) + 1)]
+    parent_pos = [[]] + [[levels[d - 1].index(parents[j]) for j in levels[d]] for d in range(1, len(levels))]
+    order = [j for lv in levels for j in lv]
+    inverse = [0] * len(order)
+    for pos, j in enumerate(order):
+        inverse[j] = pos
+    return levels, parent_pos, inverse
+
+
 def transform_chain(rot_mats: Tensor, rest_joints: Tensor, parents: Sequence[int]) -> tuple[Tensor, Tensor]:
-    """Forward kinematics.
+    """Forward kinematics, one batched step per tree level (11 for SMPL-X, not 55).
 
     rot_mats: [B, J, 3, 3] local joint rotations; rest_joints: [B, J, 3]; parents[j] < j.
     Returns (joint_frames [B, J, 4, 4], transforms [B, J, 4, 4]) where
@@ -30,21 +47,20 @@ def transform_chain(rot_mats: Tensor, rest_joints: Tensor, parents: Sequence[int
     """
     b, j = rot_mats.shape[:2]
     assert rot_mats.shape == (b, j, 3, 3) and rest_joints.shape == (b, j, 3) and len(parents) == j
+    levels, parent_pos, inverse = _levels(tuple(int(p) for p in parents))
     parent_idx = torch.as_tensor([max(p, 0) for p in parents], device=rest_joints.device)
     is_child = torch.as_tensor([p >= 0 for p in parents], device=rest_joints.device)
     rel = torch.where(is_child[None, :, None], rest_joints - rest_joints[:, parent_idx], rest_joints)
-    local = torch.zeros(b, j, 4, 4, dtype=rot_mats.dtype, device=rot_mats.device)
-    local[..., :3, :3] = rot_mats
-    local[..., :3, 3] = rel
-    local[..., 3, 3] = 1.0
-    frames = [local[:, 0]]
-    for i in range(1, j):
-        frames.append(frames[parents[i]] @ local[:, i])
-    joint_frames = torch.stack(frames, dim=1)
+    local = torch.cat([torch.cat([rot_mats, rel[..., None]], -1),
+                       rot_mats.new_tensor([0.0, 0.0, 0.0, 1.0]).expand(b, j, 1, 4)], -2)  # [B, J, 4, 4]
+    frames = [local[:, levels[0]]]
+    for d in range(1, len(levels)):
+        frames.append(frames[-1][:, parent_pos[d]] @ local[:, levels[d]])
+    joint_frames = torch.cat(frames, 1)[:, inverse]
     # Skinning transform: subtract the rotated rest joint from the frame's translation.
     rotated_rest = (joint_frames[..., :3, :3] @ rest_joints[..., None])[..., 0]
-    transforms = joint_frames.clone()
-    transforms[..., :3, 3] = joint_frames[..., :3, 3] - rotated_rest
+    transforms = torch.cat([joint_frames[..., :3, :3], (joint_frames[..., :3, 3] - rotated_rest)[..., None]], -1)
+    transforms = torch.cat([transforms, joint_frames[..., 3:, :]], -2)
     return joint_frames, transforms
 
 

@@ -22,6 +22,7 @@ import torch
 from torch import Tensor
 
 from ..body import joints as J
+from ..body.lbs import skin_points, transform_chain
 from ..body.model import BodyModelData
 from ..rotations import axis_angle_to_matrix
 from . import render
@@ -114,45 +115,18 @@ def _pose_weights() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     return mean, w, lo, hi
 
 
-def _levels() -> tuple[list[list[int]], list[Tensor], Tensor]:
-    """Joints grouped by tree depth, each joint's parent position in the previous level, and the
-    permutation that puts the concatenated levels back into joint order."""
-    depth = [0] * J.NUM_JOINTS
-    for j in range(1, J.NUM_JOINTS):
-        depth[j] = depth[J.PARENTS[j]] + 1
-    levels = [[j for j in range(J.NUM_JOINTS) if depth[j] == d] for d in range(max(depth) + 1)]
-    ppos = [torch.zeros(1, dtype=torch.long)] + [
-        torch.tensor([levels[d - 1].index(J.PARENTS[j]) for j in levels[d]]) for d in range(1, len(levels))]
-    order = [j for lv in levels for j in lv]
-    inv = torch.empty(J.NUM_JOINTS, dtype=torch.long)
-    inv[torch.tensor(order)] = torch.arange(J.NUM_JOINTS)
-    return levels, ppos, inv
-
-
-_LEVELS = _levels()
-
-
 def forward_kinematics(rot: Tensor, rest_joints: Tensor) -> tuple[Tensor, Tensor]:
-    """Level-by-level FK (11 batched steps instead of 55): local rotations [J, 3, 3], rest
-    joints [J, 3] -> (world rotations [J, 3, 3], posed joint positions [J, 3])."""
-    levels, ppos, inv = _LEVELS
-    rs, ps = [rot[:1]], [rest_joints[:1]]
-    for d in range(1, len(levels)):
-        idx = levels[d]
-        par = [J.PARENTS[j] for j in idx]
-        rp = rs[-1][ppos[d]]
-        rs.append(rp @ rot[idx])
-        ps.append(ps[-1][ppos[d]] + (rp @ (rest_joints[idx] - rest_joints[par])[..., None])[..., 0])
-    return torch.cat(rs)[inv], torch.cat(ps)[inv]
+    """Local rotations [J, 3, 3], rest joints [J, 3] -> (world rotations [J, 3, 3], posed joints [J, 3])."""
+    frames, _ = transform_chain(rot[None], rest_joints[None], J.PARENTS)
+    return frames[0, :, :3, :3], frames[0, :, :3, 3]
 
 
 def skin(points: Tensor, weights: Tensor, rw: Tensor, pj: Tensor, rest_joints: Tensor) -> Tensor:
     """LBS of rest points [N, 3] with weights [N, J], world rotations rw [J, 3, 3], posed joints
     pj [J, 3] and rest joints [J, 3] -> [N, 3]."""
     t = pj - (rw @ rest_joints[..., None])[..., 0]  # [J, 3]
-    a = torch.cat([rw.reshape(-1, 9), t], 1)  # [J, 12]
-    m = weights @ a  # [N, 12]
-    return (m[:, :9].reshape(-1, 3, 3) @ points[..., None])[..., 0] + m[:, 9:]
+    transforms = torch.cat([torch.cat([rw, t[..., None]], -1), rw.new_tensor([0.0, 0.0, 0.0, 1.0]).expand(len(rw), 1, 4)], -2)
+    return skin_points(points[None], weights, transforms[None])[0][0]
 
 
 class FitBody:
