@@ -97,6 +97,32 @@ def blender_intrinsics(k: np.ndarray, width: int, height: int) -> dict[str, floa
     }
 
 
+
+def opencv_intrinsics_from_blender(lens: float, sensor_width: float, sensor_height: float, sensor_fit: str,
+                                   shift_x: float, shift_y: float, width: int, height: int,
+                                   pixel_aspect_x: float = 1.0, pixel_aspect_y: float = 1.0) -> np.ndarray:
+    """A Blender perspective camera -> OpenCV K [3, 3] for a `width` x `height` pixel render
+    (the resolution after Blender's percentage). Inverse of blender_intrinsics, and general:
+    sensor_fit 'AUTO' (sensor_width spans the larger side), 'HORIZONTAL' (sensor_width spans
+    the width) or 'VERTICAL' (sensor_height spans the height); shifts in units of the fitted
+    side; non-square pixels (pixel_aspect_x/y) give fx != fy. Follows Blender's
+    BKE_camera_params_compute_viewplane (pixel (0, 0) covers [0, 1] x [0, 1], as here)."""
+    fit = sensor_fit.upper()
+    if fit not in ("AUTO", "HORIZONTAL", "VERTICAL"):
+        raise ValueError(f"sensor_fit must be AUTO, HORIZONTAL or VERTICAL, got {sensor_fit!r}")
+    if lens <= 0 or width <= 0 or height <= 0 or pixel_aspect_x <= 0 or pixel_aspect_y <= 0:
+        raise ValueError("lens, size and pixel aspect must be positive")
+    sensor = sensor_height if fit == "VERTICAL" else sensor_width
+    if fit == "AUTO":
+        fit = "HORIZONTAL" if pixel_aspect_x * width >= pixel_aspect_y * height else "VERTICAL"
+    ycor = pixel_aspect_y / pixel_aspect_x
+    viewfac = float(width) if fit == "HORIZONTAL" else ycor * float(height)
+    fx = lens * viewfac / sensor  # pixels per unit of x / z
+    fy = fx / ycor
+    cx = width / 2.0 - shift_x * viewfac
+    cy = height / 2.0 + shift_y * viewfac / ycor  # OpenCV y points down, Blender's shift_y up
+    return np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
+
 # --- Orientations and armature bones (the Blender scene of an avatar) -----------------------
 
 # SMPLX_TO_BLENDER as a wxyz quaternion (+90 degrees about x).

@@ -69,3 +69,30 @@ def test_bone_basis_reproduces_smplx_skinning():
     # Inverses.
     np.testing.assert_allclose(C.bone_basis_to_smplx(basis_rot, bone_rest), local, atol=1e-12)
     np.testing.assert_allclose(C.bone_location_to_smplx(loc[0], bone_rest[0]), transl, atol=1e-12)
+
+
+def test_opencv_intrinsics_from_blender_inverts_blender_intrinsics():
+    for w, h, fx, cx, cy in ((640, 896, 1100.0, 300.5, 470.25), (1920, 1080, 1500.0, 980.0, 530.0), (512, 512, 400.0, 256.0, 256.0)):
+        k = np.array([[fx, 0.0, cx], [0.0, fx, cy], [0.0, 0.0, 1.0]])
+        b = C.blender_intrinsics(k, w, h)
+        got = C.opencv_intrinsics_from_blender(b["lens"], b["sensor_width"], 24.0, "AUTO", b["shift_x"], b["shift_y"], w, h)
+        np.testing.assert_allclose(got, k, atol=1e-9)
+
+
+def test_opencv_intrinsics_from_blender_fits_and_pixel_aspect():
+    # HORIZONTAL always spans the width with sensor_width; VERTICAL spans the height with sensor_height.
+    k = C.opencv_intrinsics_from_blender(50.0, 36.0, 24.0, "HORIZONTAL", 0.1, -0.05, 600, 900)
+    np.testing.assert_allclose(k, [[50 * 600 / 36, 0, 300 - 0.1 * 600], [0, 50 * 600 / 36, 450 - 0.05 * 600], [0, 0, 1]])
+    k = C.opencv_intrinsics_from_blender(50.0, 36.0, 24.0, "VERTICAL", 0.1, 0.2, 600, 400)
+    np.testing.assert_allclose(k, [[50 * 400 / 24, 0, 300 - 0.1 * 400], [0, 50 * 400 / 24, 200 + 0.2 * 400], [0, 0, 1]])
+    # AUTO on a portrait frame: sensor_width spans the height.
+    k = C.opencv_intrinsics_from_blender(36.0, 36.0, 24.0, "AUTO", 0.0, 0.0, 400, 800)
+    np.testing.assert_allclose(k[0, 0], 800.0)
+    # Pixels twice as wide as tall: the same view in half the columns -> fx halves, fy stays.
+    sq = C.opencv_intrinsics_from_blender(50.0, 36.0, 24.0, "HORIZONTAL", 0.0, 0.0, 800, 600)
+    wide = C.opencv_intrinsics_from_blender(50.0, 36.0, 24.0, "HORIZONTAL", 0.0, 0.0, 400, 600, 2.0, 1.0)
+    np.testing.assert_allclose(wide[0, 0], sq[0, 0] / 2)
+    np.testing.assert_allclose(wide[1, 1], sq[1, 1])
+    import pytest
+    with pytest.raises(ValueError):
+        C.opencv_intrinsics_from_blender(50.0, 36.0, 24.0, "DIAGONAL", 0, 0, 10, 10)
