@@ -12,9 +12,11 @@ from .operators.dependencies import (
     IDOL_OT_copy_pip_command,
     IDOL_OT_install_dependencies,
 )
+from .operators import export as export_ops, render as render_ops, shape as shape_ops, texture as texture_ops
 from .operators.reconstruct import IDOL_OT_cancel_reconstruct, IDOL_OT_reconstruct
 from .preferences import IDOL_AddonPreferences, addon_preferences
 from .props import IDOL_SceneSettings
+from .ui import render_panel, shape_panel
 from .ui.panels import IDOL_PT_main
 
 classes = (
@@ -27,12 +29,15 @@ classes = (
     IDOL_OT_reconstruct,
     IDOL_OT_cancel_reconstruct,
     IDOL_PT_main,
+    *render_ops.classes, *export_ops.classes, *shape_ops.classes, *texture_ops.classes,
+    *render_panel.classes, *shape_panel.classes,  # sub-panels of IDOL_PT_main: after it
 )
 
 
 def register() -> None:
     for cls in classes:
         bpy.utils.register_class(cls)
+    export_ops.register_menu()  # File > Export > IDOL Gaussians (.ply)
     bpy.types.Scene.idol = bpy.props.PointerProperty(type=IDOL_SceneSettings)
 
     # sys.path only; no pip, no network, no heavy imports (deps.report() uses find_spec).
@@ -46,6 +51,7 @@ def unregister() -> None:
     deps.cancel_job()
     deps.set_external_site_dir(None)
     del bpy.types.Scene.idol
+    export_ops.unregister_menu()
     for cls in reversed(classes):
         bpy.utils.unregister_class(cls)
     paths.remove_all()

@@ -1,0 +1,91 @@
+"""Sub-panels of the IDOL sidebar: Render & Export (Render Splats, .ply export) and Texture."""
+import bpy
+
+
+def _ready(context) -> bool:
+    from .. import deps
+
+    return context.scene is not None and not deps.report().missing
+
+
+def _avatar(context):
+    from ..errors import IDOLError
+    from ..operators.splat_data import active_avatar
+
+    try:
+        return active_avatar(context)
+    except IDOLError:
+        return None, None
+
+
+class IDOL_PT_render(bpy.types.Panel):
+    bl_label = "Render & Export"
+    bl_idname = "IDOL_PT_render"
+    bl_space_type = 'VIEW_3D'
+    bl_region_type = 'UI'
+    bl_category = "IDOL"
+    bl_parent_id = "IDOL_PT_main"
+    bl_options = {'DEFAULT_CLOSED'}
+
+    @classmethod
+    def poll(cls, context):
+        return _ready(context)
+
+    def draw(self, context) -> None:
+        draw_render(self.layout, context)
+
+
+def draw_render(layout, context) -> None:
+    from ..operators.render import running_render
+
+    scene = context.scene
+    col = layout.column(align=True)
+    if scene.camera is None:
+        col.label(text="Add an active camera to render", icon='ERROR')
+    if running_render(scene) is not None:
+        col.label(text="Rendering... (Esc to cancel)", icon='RENDER_ANIMATION')
+    row = col.row(align=True)
+    op = row.operator("idol.render_splats", text="Render Frame", icon='RENDER_STILL')
+    op.frames = 'CURRENT'
+    op = row.operator("idol.render_splats", text="Render Range", icon='RENDER_ANIMATION')
+    op.frames = 'RANGE'
+    col.label(text=f"Frames {scene.frame_start} - {scene.frame_end}")
+    col = layout.column(align=True)
+    col.operator("idol.export_ply", text="Export .ply", icon='EXPORT')
+
+
+class IDOL_PT_texture(bpy.types.Panel):
+    bl_label = "Texture"
+    bl_idname = "IDOL_PT_texture"
+    bl_space_type = 'VIEW_3D'
+    bl_region_type = 'UI'
+    bl_category = "IDOL"
+    bl_parent_id = "IDOL_PT_main"
+    bl_options = {'DEFAULT_CLOSED'}
+
+    @classmethod
+    def poll(cls, context):
+        return _ready(context)
+
+    def draw(self, context) -> None:
+        draw_texture(self.layout, context)
+
+
+def draw_texture(layout, context) -> None:
+    from ..operators.texture import PROP_TEXTURE
+
+    _, splats = _avatar(context)
+    if splats is None:
+        layout.label(text="Select an avatar", icon='INFO')
+        return
+    col = layout.column(align=True)
+    col.operator("idol.export_texture", icon='TEXTURE')
+    image = splats.get(PROP_TEXTURE)
+    if isinstance(image, bpy.types.Image):
+        col.label(text=f"{image.name}: paint it in the Image Editor", icon='BRUSH_DATA')
+        col.operator("idol.apply_texture", icon='IMPORT').image = image.name
+    else:
+        col.label(text="Export first, then paint and apply")
+
+
+classes = (IDOL_PT_render, IDOL_PT_texture)  # sub-panels of IDOL_PT_main: register after it
