@@ -137,12 +137,13 @@ def paper_train_config() -> TrainConfig:
 def tiny_cpu_train_config() -> TrainConfig:
     """The shipped default's budget on 2 shared CPU cores (docs/TRAINING.md): the `tiny` network,
     20,000 Gaussians, supervision at half the stored resolution (160x224 for 320x448 data), LPIPS
-    on every 4th step at a quarter of it, the FACTS schedule shape scaled to 1,500 steps."""
+    on every 8th step at half of that (VGG16 costs ~6 s per 4 views there on one core), the FACTS
+    schedule shape scaled to 1,500 steps (warm-up 100)."""
     return TrainConfig(
         name="tiny_cpu", model="tiny", num_gaussians=20_000, bf16=False, out_dir="runs/tiny_cpu",
         log_every=5, plot_every=25, ckpt_every=50,
         data=DataConfig(render_factor=2),
-        loss=LossConfig(lpips_every=4, lpips_factor=2),
+        loss=LossConfig(lpips_every=8, lpips_factor=2),
         optim=OptimConfig(lr=1e-3, warmup_steps=100, decay_steps=1500, max_steps=1500),
     )
 
