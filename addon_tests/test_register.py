@@ -63,6 +63,8 @@ def test_names_follow_blender_conventions():
             assert cls.__name__.startswith("IDOL_OT_") and cls.bl_idname.startswith("idol.")
         elif issubclass(cls, bpy.types.Panel):
             assert cls.__name__.startswith("IDOL_PT_")
+        elif issubclass(cls, bpy.types.UIList):
+            assert cls.__name__.startswith("IDOL_UL_")
         elif issubclass(cls, bpy.types.AddonPreferences):
             assert cls.bl_idname == paths.PACKAGE == __import__("idol_blender").__name__
         else:

@@ -7,6 +7,8 @@ than new loose Scene properties.
 import bpy
 from bpy.props import BoolProperty, PointerProperty, StringProperty
 
+from .anim.settings import IDOL_RetargetSettings
+
 
 def _poll_image(self, image) -> bool:
     return image.type not in {'RENDER_RESULT', 'COMPOSITING'}
@@ -29,3 +31,5 @@ class IDOL_SceneSettings(bpy.types.PropertyGroup):
         description="Pose the new rig like the person in the photo (otherwise keep the rest T-pose)",
         default=True,
     )
+    retarget: PointerProperty(type=IDOL_RetargetSettings, name="Retarget",
+                              description="Retarget panel: mocap source, options, bone map")

@@ -12,14 +12,18 @@ from .operators.dependencies import (
     IDOL_OT_copy_pip_command,
     IDOL_OT_install_dependencies,
 )
+from .anim import settings as retarget_settings
+from .operators import retarget as retarget_ops
 from .operators import export as export_ops, render as render_ops, shape as shape_ops, texture as texture_ops
 from .operators.reconstruct import IDOL_OT_cancel_reconstruct, IDOL_OT_reconstruct
 from .preferences import IDOL_AddonPreferences, addon_preferences
 from .props import IDOL_SceneSettings
+from .ui import retarget_panel
 from .ui import render_panel, shape_panel
 from .ui.panels import IDOL_PT_main
 
 classes = (
+    *retarget_settings.classes,
     IDOL_SceneSettings,
     IDOL_AddonPreferences,
     IDOL_OT_install_dependencies,
@@ -31,6 +35,8 @@ classes = (
     IDOL_PT_main,
     *render_ops.classes, *export_ops.classes, *shape_ops.classes, *texture_ops.classes,
     *render_panel.classes, *shape_panel.classes,  # sub-panels of IDOL_PT_main: after it
+    *retarget_ops.classes,
+    *retarget_panel.classes,  # sub-panel of IDOL_PT_main: after it
 )
 
 

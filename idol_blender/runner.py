@@ -1,6 +1,7 @@
 """Headless entry point for scripted work (data generation, training, ... in later issues).
 
     python -m idol_blender.runner info [--json]
+    python -m idol_blender.runner retarget --blend FILE --rig NAME --motion FILE [--fps F] -o OUT.blend
     blender --background --factory-startup --python-exit-code 1 \\
         --python idol_blender/runner.py -- info [--json]
 
@@ -108,6 +109,42 @@ def cmd_info(args: argparse.Namespace) -> int:
     return 0
 
 
+# --------------------------------------------------------------------------- retarget
+
+def cmd_retarget(args: argparse.Namespace) -> int:
+    """Mocap onto an avatar rig in a .blend: retarget + bake an Action, save a new .blend."""
+    from . import paths
+
+    paths.activate_idol_core()
+    try:
+        import bpy
+    except ImportError:
+        from .errors import IDOLError
+
+        raise IDOLError("retarget needs Blender (run it with Blender's Python or the bpy module)") from None
+    from pathlib import Path
+
+    from .anim.retarget import RetargetRequest, run_request
+
+    bpy.ops.wm.open_mainfile(filepath=str(Path(args.blend).resolve()), load_ui=False)
+    scene = bpy.context.scene
+    bone_map = json.loads(Path(args.bone_map).read_text())["mapping"] if args.bone_map else None
+    req = RetargetRequest(
+        rig_name=args.rig, motion_path=str(Path(args.motion).resolve()) if args.motion else None,
+        armature_name=args.armature, fps=args.fps, foot_cleanup=args.foot_cleanup, root_scale=args.root_scale,
+        frame_start=args.frame_start, bone_map=bone_map, set_scene_range=not args.keep_scene_range,
+        action_name=args.action)
+    action, result = run_request(scene, req)
+    out = Path(args.output).resolve()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    bpy.ops.wm.save_as_mainfile(filepath=str(out))
+    summary = {"action": action.name, "frames": result.num_frames, "fps": result.fps, "root_scale": result.root_scale,
+               "bone_map_preset": result.bone_map.preset, "mapped": len(result.bone_map.mapping), "output": str(out)}
+    print(json.dumps(summary) if args.json else
+          f"{action.name}: {result.num_frames} frames at {result.fps:g} fps on {args.rig} -> {out}")
+    return 0
+
+
 # --------------------------------------------------------------------------- main
 
 def build_parser() -> argparse.ArgumentParser:
@@ -116,6 +153,22 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("info", help="Blender version, importable dependencies, idol_core version")
     p.add_argument("--json", action="store_true", help="machine-readable output")
     p.set_defaults(func=cmd_info)
+    p = sub.add_parser("retarget", help="retarget mocap onto an avatar rig in a .blend and bake it as an Action")
+    p.add_argument("--blend", required=True, help=".blend file with the avatar's <name>_rig")
+    p.add_argument("--rig", required=True, help="the avatar rig object, e.g. me_rig")
+    src = p.add_mutually_exclusive_group(required=True)
+    src.add_argument("--motion", help="BVH, AMASS / SMPL-X .npz, Motion-X .npy / .json or IDOL .json")
+    src.add_argument("--armature", help="an animated armature in the .blend (e.g. from the FBX importer)")
+    p.add_argument("--fps", type=float, default=None, help="bake rate (default: the scene's; slerp resampling)")
+    p.add_argument("--foot-cleanup", action="store_true", help="pin the feet during ground contacts")
+    p.add_argument("--root-scale", type=float, default=None, help="root motion scale (default: leg-length ratio)")
+    p.add_argument("--frame-start", type=float, default=1.0, help="frame of the first key")
+    p.add_argument("--bone-map", default=None, help="JSON with {\"mapping\": {smplx_joint: source_bone}} (default: detected)")
+    p.add_argument("--action", default=None, help="action name (default <rig>_<clip>)")
+    p.add_argument("--keep-scene-range", action="store_true", help="do not set the scene frame range to the clip")
+    p.add_argument("-o", "--output", required=True, help="the .blend to write")
+    p.add_argument("--json", action="store_true", help="print a JSON summary")
+    p.set_defaults(func=cmd_retarget)
     return parser
 
 
