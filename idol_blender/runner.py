@@ -2,6 +2,9 @@
 
     python -m idol_blender.runner info [--json]
     python -m idol_blender.runner retarget --blend FILE --rig NAME --motion FILE [--fps F] -o OUT.blend
+    python -m idol_blender.runner dataset --out DIR --num-subjects N [--resolution 320x448]
+        [--shard i --num-shards n] [--seed S] [--renderer workbench|cycles] [--contact-sheet]
+    python -m idol_blender.runner render-scans DIR --out OUT [--fit JSON]
     blender --background --factory-startup --python-exit-code 1 \\
         --python idol_blender/runner.py -- info [--json]
 
@@ -109,6 +112,60 @@ def cmd_info(args: argparse.Namespace) -> int:
     return 0
 
 
+# --------------------------------------------------------------------------- dataset
+
+def cmd_dataset(args: argparse.Namespace) -> int:
+    """Synthetic HuGe100K-style subjects (docs/DATASET.md)."""
+    from . import paths
+
+    paths.activate_idol_core()
+    from idol_core.data.cameras import parse_resolution
+
+    from .dataset.generate import DatasetSettings, run_dataset
+
+    s = DatasetSettings(
+        out=args.out, num_subjects=args.num_subjects, resolution=parse_resolution(args.resolution), shard=args.shard,
+        num_shards=args.num_shards, seed=args.seed, renderer=args.renderer, num_views=args.num_views,
+        contact_sheet=args.contact_sheet, texture_size=args.texture_size, apose_fraction=args.apose_fraction,
+        shape_range=args.shape_range, motion=args.motion, offsets=not args.no_offsets, samples=args.samples,
+        supersample=args.supersample, views_format=args.views_format, limit=args.limit)
+    summary = run_dataset(s)
+    if args.json:
+        print(json.dumps(summary))
+    return 0
+
+
+def cmd_render_scans(args: argparse.Namespace) -> int:
+    """User scans (textured obj / glb / gltf / ply) rendered into the dataset layout."""
+    from . import paths
+
+    paths.activate_idol_core()
+    from idol_core.data.cameras import parse_resolution
+
+    from .dataset.scans import ScanSettings, run_scans
+
+    s = ScanSettings(src=args.dir, out=args.out, fit=args.fit, resolution=parse_resolution(args.resolution),
+                     renderer=args.renderer, num_views=args.num_views, contact_sheet=args.contact_sheet,
+                     up=args.up, yaw_deg=args.yaw, height=args.height, samples=args.samples, supersample=args.supersample)
+    summary = run_scans(s)
+    if args.json:
+        print(json.dumps(summary))
+    return 0
+
+
+def _add_render_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--out", required=True, help="dataset folder (created)")
+    p.add_argument("--resolution", default="320x448", help="WIDTHxHEIGHT of the views (HuGe100K: 640x896)")
+    p.add_argument("--renderer", choices=("workbench", "cycles"), default="workbench",
+                   help="workbench (default: fastest on CPU) or cycles (CPU here; slower, path traced + denoised)")
+    p.add_argument("--num-views", type=int, default=24, help="ring views, 360/N degrees apart (HuGe100K: 24)")
+    p.add_argument("--contact-sheet", action="store_true", help="also write <subject>/contact_sheet.png")
+    p.add_argument("--samples", type=int, default=8, help="Cycles samples per pixel (denoised)")
+    p.add_argument("--supersample", type=int, default=0,
+                   help="render N times larger and box-filter down (0: Workbench 2, Cycles 1)")
+    p.add_argument("--json", action="store_true", help="print a JSON summary at the end")
+
+
 # --------------------------------------------------------------------------- retarget
 
 def cmd_retarget(args: argparse.Namespace) -> int:
@@ -153,6 +210,34 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("info", help="Blender version, importable dependencies, idol_core version")
     p.add_argument("--json", action="store_true", help="machine-readable output")
     p.set_defaults(func=cmd_info)
+
+    p = sub.add_parser("dataset", help="render synthetic multi-view subjects (HuGe100K layout), sharded, resumable")
+    _add_render_args(p)
+    p.add_argument("--num-subjects", type=int, required=True, help="dataset size (subjects 0..N-1)")
+    p.add_argument("--shard", type=int, default=0, help="this process renders the subjects k with k %% num_shards == shard")
+    p.add_argument("--num-shards", type=int, default=1)
+    p.add_argument("--seed", type=int, default=0, help="dataset seed (subject k's recipe depends on seed and k only)")
+    p.add_argument("--texture-size", type=int, default=1024, help="UV texture size (texels)")
+    p.add_argument("--apose-fraction", type=float, default=0.8, help="share of A-poses (the rest: motion-clip poses)")
+    p.add_argument("--shape-range", type=float, default=2.0, help="shape coefficients ~ U[-r, r] (standard deviations)")
+    p.add_argument("--motion", default=None, help="motion file for the varied poses (default: examples/motion/cmu_01_01.bvh)")
+    p.add_argument("--no-offsets", action="store_true", help="no geometry offsets for loose clothing")
+    p.add_argument("--views-format", choices=("png", "mp4", "both"), default="png", help="views as PNGs and/or an mp4")
+    p.add_argument("--limit", type=int, default=None, help="stop after rendering this many subjects")
+    p.set_defaults(func=cmd_dataset)
+
+    p = sub.add_parser("render-scans", help="render textured scans (obj/glb/gltf/ply) into the dataset layout")
+    p.add_argument("dir", help="a scan file or a folder of scans")
+    _add_render_args(p)
+    p.add_argument("--fit", default=None,
+                   help="SMPL-X fit JSON of the scan (a file, or a folder of <scan-name>.json); "
+                        "default: estimated with idol fit on the rendered front view")
+    p.add_argument("--up", choices=("auto", "y", "z"), default="auto",
+                   help="the scan's up axis after import (auto: as the importer converts; obj/glb are y-up files)")
+    p.add_argument("--yaw", type=float, default=0.0, help="turn the scan about the vertical by this many degrees first")
+    p.add_argument("--height", type=float, default=0.0,
+                   help="scale scans without a fit to this height in metres (0: keep plausible sizes, else 1.70)")
+    p.set_defaults(func=cmd_render_scans)
     p = sub.add_parser("retarget", help="retarget mocap onto an avatar rig in a .blend and bake it as an Action")
     p.add_argument("--blend", required=True, help=".blend file with the avatar's <name>_rig")
     p.add_argument("--rig", required=True, help="the avatar rig object, e.g. me_rig")
