@@ -90,3 +90,20 @@ def test_shape_edit_reposes(body, avatar):
     a = d(pose).means
     b = d(pose, betas=torch.zeros(1, body.num_betas, dtype=torch.float64)).means
     assert (a - b).norm(dim=-1).max() > 0.01  # the avatar's own shape differs from zero shape
+
+
+def test_uv_color_map_roundtrip_and_recolour(avatar):
+    from idol_core.avatar.texture import apply_uv_color_map, bake_uv_color_map
+
+    img = bake_uv_color_map(avatar, 512)
+    assert img.shape == (512, 512, 3) and np.isfinite(img).all()
+    back = apply_uv_color_map(avatar, img)
+    err = np.abs(back.colors - avatar.colors).mean()
+    print(f"\nUV colour map round trip: mean abs error {err:.4f}")
+    assert err < 0.03
+    painted = img.copy()
+    painted[:256] = (1.0, 0.0, 0.0)  # paint the top half of the UV map red (v > 0.5)
+    red = apply_uv_color_map(avatar, painted)
+    top = avatar.uv[:, 1] > 0.51
+    assert np.allclose(red.colors[top], (1, 0, 0), atol=1e-6)
+    assert np.allclose(red.colors[avatar.uv[:, 1] < 0.49], back.colors[avatar.uv[:, 1] < 0.49], atol=1e-6)
