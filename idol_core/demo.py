@@ -32,7 +32,7 @@ def run(args: argparse.Namespace) -> int:
     have_motion = DEMO_MOTION.is_file()
     motion = str(DEMO_MOTION) if have_motion else "turntable"
     with tqdm_progress("animate") as progress:
-        info = animate(out / "avatar.npz", out / "animation", motion=motion, fps=30.0 if have_motion else None,
+        info = animate(out / "avatar.npz", out / "animation", motion=motion, fps=12.0 if have_motion else None,
                        camera="front", max_frames=args.frames, progress=progress)
     print(f"avatar:    {result.files['avatar.npz']} ({result.avatar.num_gaussians} Gaussians, {result.timings['total']:.1f} s)")
     print(f"preview:   {result.files['preview.png']}")
