@@ -201,10 +201,13 @@ def test_scene_armature_from_blenders_bvh_importer_matches_the_file(world):
     assert result == {'FINISHED'}
     arm = bpy.context.object
     assert arm.type == 'ARMATURE' and abs(scene.render.fps / scene.render.fps_base - 120) < 0.01
+    scene.frame_set(17)
+    scenes = set(bpy.data.scenes.keys())
     try:
         action, res = retarget_to_rig(rig, arm, fps=30, action_name="from_importer")
     finally:
         scene.render.fps, scene.render.fps_base = 30, 1.0
+    assert scene.frame_current == 17 and set(bpy.data.scenes.keys()) == scenes  # sampled in a scratch scene
     assert res.bone_map.mapping == expected.bone_map.mapping
     assert res.num_frames == expected.num_frames
     rot = _angle_deg(res.local_rotations, expected.local_rotations)
@@ -223,6 +226,57 @@ def test_scene_armature_from_blenders_bvh_importer_matches_the_file(world):
     assert bpy.ops.idol.retarget_detect() == {'FINISHED'}
     assert rs.map_preset == "cmu" and rs.map_source == f"armature:{arm.name}"
     assert "Head_End" in {b.name for b in rs.source_bones}
+
+
+def test_fbx_round_trip_armature_matches_the_file(world, tmp_path):
+    """Blender's FBX exporter + importer (automatic bone orientation: other bone rolls and rest
+    frames, object scale 0.0564, keys shifted by a frame) as the source. The round trip makes
+    the pose at the current frame the FBX rest, so the clip is moved 4 frames later behind a
+    rest-pose key and exported from there; the imported armature then retargets like the file."""
+    from idol_blender.anim.retarget import retarget_to_rig
+
+    rig, scene, expected = world["rig"], world["scene"], world["expected"]
+    from idol_blender.anim import compat
+
+    bvh_arm = bpy.data.objects["cmu_01_01"]
+    for fc in compat.action_fcurves(bvh_arm.animation_data.action, bvh_arm):  # the clip from frame 5 on
+        for prop in ("co", "handle_left", "handle_right"):
+            v = np.empty(2 * len(fc.keyframe_points), dtype=np.float32)
+            fc.keyframe_points.foreach_get(prop, v)
+            v[0::2] += 4
+            fc.keyframe_points.foreach_set(prop, v)
+        fc.update()
+    for pb in bvh_arm.pose.bones:  # and a rest-pose key at frame 1
+        pb.location, pb.rotation_euler = (0, 0, 0), (0, 0, 0)
+        pb.keyframe_insert("location", frame=1)
+        pb.keyframe_insert("rotation_euler", frame=1)
+    for o in scene.objects:
+        o.select_set(o == bvh_arm)
+    scene.render.fps, scene.render.fps_base = 120, 1.0
+    scene.frame_start, scene.frame_end = 1, 245
+    scene.frame_set(1)
+    path = str(tmp_path / "cmu.fbx")
+    try:
+        assert bpy.ops.export_scene.fbx(filepath=path, use_selection=True, object_types={'ARMATURE'}, add_leaf_bones=False,
+                                        bake_anim=True, bake_anim_use_all_actions=False, bake_anim_use_nla_strips=False,
+                                        bake_anim_simplify_factor=0.0, global_scale=0.0564) == {'FINISHED'}
+        before = set(bpy.data.objects.keys())
+        assert bpy.ops.import_scene.fbx(filepath=path, automatic_bone_orientation=True) == {'FINISHED'}
+        fbx_arm = next(bpy.data.objects[n] for n in set(bpy.data.objects.keys()) - before
+                       if bpy.data.objects[n].type == 'ARMATURE')
+        assert abs(fbx_arm.scale[0] - 0.0564) < 1e-4
+        action, res = retarget_to_rig(rig, fbx_arm, fps=30, action_name="from_fbx")
+    finally:
+        scene.render.fps, scene.render.fps_base = 30, 1.0
+    assert res.bone_map.mapping == expected.bone_map.mapping
+    n = res.num_frames - 1  # the rest frame, then the clip's frames 0, 4, 8, ... at 120 fps
+    assert n >= 59
+    d = np.linalg.norm(res.joint_positions()[1:, :22] - expected.joint_positions()[:n, :22], axis=-1)
+    rot = _angle_deg(res.local_rotations[1:], expected.local_rotations[:n])
+    print(f"\nFBX round trip vs file ({n} frames): body joint positions max {1000 * d.max():.3f} mm, "
+          f"local rotations mean {rot.mean():.4f} max {rot.max():.4f} deg (units 0.0564 m: "
+          f"root scale {res.root_scale:.5f} vs {expected.root_scale:.5f})")
+    assert d.max() < 3e-3 and rot.max() < 0.5
 
 
 def test_bone_map_edit_changes_the_result(world):

@@ -116,7 +116,8 @@ def animation_from_armature(obj, scene=None, fps: float | None = None, units: st
     Animation (SMPL-X world, metres, the rig's own rest frames; leaf bones get `<bone>_End`
     tips at their tails like BVH End Sites). fps: the rate the caller will retarget to (lets
     the sampler skip frames when it divides the scene rate). progress(fraction) now and then.
-    The scene's current frame and the armature's pose position are restored afterwards.
+    Sampling runs in a scratch scene holding only the armature, so nothing else is evaluated
+    per frame (not the avatar's splats) and the user's scene keeps its current frame.
     Units: "auto" (person-sized, see armature_units), a name of idol_core's BVH UNITS or
     metres per Blender unit."""
     gen = iter_armature_samples(obj, scene, fps, units)
@@ -152,21 +153,32 @@ def iter_armature_samples(obj, scene=None, fps: float | None = None, units: str 
     rest_local = rest_local[[obj.data.bones.find(b.name) for b in bones]].astype(np.float64)
 
     world = np.empty((len(frames), nb, 4, 4))
-    frame0, sub0 = scene.frame_current, scene.frame_subframe
+    mw0 = None
     pose_position = obj.data.pose_position
-    obj.data.pose_position = 'POSE'
+    # A scratch scene holding only the source armature: frame changes there evaluate the
+    # armature (and what it depends on), not the avatar's splats or anything else in the
+    # user's scene, whose current frame stays as it is.
+    tmp = bpy.data.scenes.new("IDOL retarget sampling")
     try:
-        for k, f in enumerate(frames):
-            scene.frame_set(int(f))
-            obj.pose.bones.foreach_get("matrix", buf)
-            world[k] = np.asarray(obj.matrix_world, dtype=np.float64) @ _columns(buf, len(obj.pose.bones))[order]
-            if k == 0:
-                mw0 = np.asarray(obj.matrix_world, dtype=np.float64)
-            if k % chunk == chunk - 1:
-                yield (k + 1) / len(frames)
+        obj.data.pose_position = 'POSE'
+        tmp.collection.objects.link(obj)
+        tmp.render.fps, tmp.render.fps_base = scene.render.fps, scene.render.fps_base
+        view_layer = tmp.view_layers[0]
+        for k0 in range(0, len(frames), chunk):
+            with bpy.context.temp_override(scene=tmp, view_layer=view_layer):
+                depsgraph = bpy.context.evaluated_depsgraph_get()
+                for k in range(k0, min(k0 + chunk, len(frames))):
+                    tmp.frame_set(int(frames[k]))
+                    ev = obj.evaluated_get(depsgraph)
+                    ev.pose.bones.foreach_get("matrix", buf)
+                    mw = np.asarray(ev.matrix_world, dtype=np.float64)
+                    world[k] = mw @ _columns(buf, len(obj.pose.bones))[order]
+                    if mw0 is None:
+                        mw0 = mw
+            yield min(k0 + chunk, len(frames)) / len(frames)
     finally:
         obj.data.pose_position = pose_position
-        scene.frame_set(frame0, subframe=sub0)
+        bpy.data.scenes.remove(tmp)
     rest_world = _with_tips(mw0 @ rest_local, bones, leaves)
     world = _with_tips(world, bones, leaves)
 
