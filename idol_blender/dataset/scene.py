@@ -118,14 +118,16 @@ class RenderScene:
         sc.collection.objects.link(self.sun)
         self.sun.data.angle = math.radians(8.0)
         w = sc.world
-        w.use_nodes = True
+        if w.node_tree is None:
+            w.use_nodes = True
         self._world_bg = w.node_tree.nodes.get("Background") or w.node_tree.nodes.new("ShaderNodeBackground")
         out = next((n for n in w.node_tree.nodes if n.type == "OUTPUT_WORLD"), None) or w.node_tree.nodes.new("ShaderNodeOutputWorld")
         w.node_tree.links.new(self._world_bg.outputs[0], out.inputs[0])
 
     def _make_material(self) -> bpy.types.Material:
         mat = bpy.data.materials.new("idol_dataset_skin")
-        mat.use_nodes = True
+        if mat.node_tree is None:  # Blender < 5 (5.x materials always have nodes)
+            mat.use_nodes = True
         nt = mat.node_tree
         bsdf = nt.nodes.get("Principled BSDF")
         bsdf.inputs["Roughness"].default_value = 0.75

@@ -121,7 +121,7 @@ def write_mask(path: str | os.PathLike, alpha: np.ndarray) -> Path:
     with atomic_path(p, suffix=".png") as tmp:
         out = oiio.ImageOutput.create(str(tmp))
         ok = out.open(str(tmp), oiio.ImageSpec(a.shape[1], a.shape[0], 1, oiio.UINT8))
-        ok = ok and out.write_image(np.ascontiguousarray(a))
+        ok = ok and out.write_image(np.ascontiguousarray(a[..., None]))  # [H, W, 1]: OIIO misreads a 2-D array
         out.close()
         if not ok:
             raise DatasetError(f"writing {p.name} failed")

@@ -38,11 +38,13 @@ DEFAULT_MOTION = Path(__file__).resolve().parents[2] / "examples" / "motion" / "
 # Workbench studio lights, world-space (the light stays put while the camera goes round). rim.sl
 # and studio.sl light the back as well as the front; the others leave the back dark.
 STUDIO_LIGHTS = ("rim.sl", "studio.sl", "paint.sl")
+BODY_CENTRE_Y = -0.45  # subjects are centred vertically on the ring cameras' optical axis (their height)
 
 
 @dataclass(frozen=True)
 class RecipeConfig:
     shape_range: float = 2.0  # each shape coefficient ~ U[-shape_range, shape_range] (in sd)
+    height_range: tuple[float, float] = (1.45, 1.9)  # rest heights (m) outside it are redrawn (the ring frames ~1.95 m)
     apose_fraction: float = 0.8
     motion: str | None = None  # motion file for the varied poses (None: the bundled CMU clip)
     texture_size: int = 1024
@@ -120,6 +122,24 @@ def subject_name(index: int, prefix: str = "syn_") -> str:
 def sample_betas(rng: np.random.Generator, num_betas: int, shape_range: float) -> np.ndarray:
     """Uniform over the box [-r, r]^S of the shape space (coefficients in standard deviations)."""
     return rng.uniform(-shape_range, shape_range, size=num_betas)
+
+
+def rest_height(body: BodyModelData, betas: np.ndarray) -> float:
+    """Standing height (m) of the shaped rest body."""
+    y = body.v_template[:, 1] + body.shapedirs[:, 1, : len(betas)] @ np.asarray(betas)[: body.num_betas]
+    return float(y.max() - y.min())
+
+
+def sample_shape(rng: np.random.Generator, body: BodyModelData, shape_range: float,
+                 height_range: tuple[float, float]) -> np.ndarray:
+    """Uniform betas, redrawn (up to 50 times) while the body's height is outside height_range:
+    uniform over the part of the box with plausible, framable heights."""
+    betas = sample_betas(rng, body.num_betas, shape_range)
+    for _ in range(50):
+        if height_range[0] <= rest_height(body, betas) <= height_range[1]:
+            break
+        betas = sample_betas(rng, body.num_betas, shape_range)
+    return betas
 
 
 def _set(pose: np.ndarray, name: str, rv) -> None:
@@ -222,7 +242,7 @@ def sample_recipe(seed: int, index: int, body: BodyModelData, config: RecipeConf
     """Recipe of subject `index` of the dataset with `seed`: deterministic in (seed, index, config)."""
     rng = np.random.default_rng([int(seed), int(index), 0x1D01])
     lm = body_landmarks(body)
-    betas = sample_betas(rng, body.num_betas, config.shape_range)
+    betas = sample_shape(rng, body, config.shape_range, config.height_range)
     varied = bool(rng.uniform() >= config.apose_fraction)
     if varied:
         pose, src = motion_pose(rng, motion_pose_pool(body, config.motion))
@@ -232,11 +252,33 @@ def sample_recipe(seed: int, index: int, body: BodyModelData, config: RecipeConf
     tone = int(rng.integers(10))
     skin = PT.jitter_colour(PT.MONK_SKIN_TONES[tone], rng, 0.01, 0.04, 0.03)
     garments, face = G.sample_outfit(rng, lm, varied)
+    pose = np.round(pose, 6)
     return SubjectRecipe(
         name=subject_name(index, config.name_prefix), index=int(index), seed=int(seed), betas=[float(b) for b in betas],
-        full_pose=np.round(pose, 6).tolist(), transl=[0.0, 0.0, 0.0], pose_kind=kind, pose_source=src, skin_tone=tone + 1,
+        full_pose=pose.tolist(), transl=centring_transl(body, betas, pose).tolist(), pose_kind=kind, pose_source=src, skin_tone=tone + 1,
         skin_rgb=tuple(float(c) for c in skin), face={k: (list(v) if isinstance(v, tuple) else v) for k, v in face.items()},
         garments=garments, lighting=sample_lighting(rng), texture_size=int(config.texture_size), offsets=bool(config.offsets))
+
+
+def centring_transl(body: BodyModelData, betas: np.ndarray, pose: np.ndarray) -> np.ndarray:
+    """[3] translation putting the posed body's vertical middle at BODY_CENTRE_Y (the ring cameras'
+    height: the body is centred in the front view, as IDOL's input crops are) and its pelvis on
+    the ring axis. For the zero-shape A-pose body this is a 4 cm drop from the SMPL-X placement.
+    (Skins every 4th vertex only: the extent is needed to a few mm, not exactly.)"""
+    from ..body.lbs import skin_points, transform_chain
+    from ..rotations import axis_angle_to_matrix
+
+    betas = np.asarray(betas, np.float64)[: body.num_betas]
+    nb = len(betas)
+    rest = body.v_template + (body.shapedirs[:, :, :nb].reshape(-1, nb) @ betas).reshape(-1, 3)
+    joints = body.j_regressor @ rest
+    rot = axis_angle_to_matrix(torch.as_tensor(np.asarray(pose, np.float64))[None])
+    frames, tr = transform_chain(rot, torch.as_tensor(joints)[None], J.PARENTS)
+    sub = slice(None, None, 4)
+    v, _ = skin_points(torch.as_tensor(rest[sub])[None], torch.as_tensor(body.lbs_weights[sub]), tr)
+    v = v[0].numpy()
+    pelvis = frames[0, 0, :3, 3].numpy()
+    return np.round(np.array([-pelvis[0], BODY_CENTRE_Y - 0.5 * (v[:, 1].min() + v[:, 1].max()), -pelvis[2]]), 6)
 
 
 # --------------------------------------------------------------------------- building
