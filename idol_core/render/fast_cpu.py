@@ -14,7 +14,7 @@ import torch
 from torch import Tensor
 
 from . import _build
-from .projection import TILE, gaussian_colors, jacobian_focals, project
+from .projection import JAC_CLAMP, TILE, gaussian_colors, jacobian_focals, project
 from .types import Camera, GaussianSet, RenderOutput
 
 
@@ -31,7 +31,7 @@ def camera_params(cam: Camera, fov_quirk: bool) -> Tensor:
     w2c = cam.world_to_camera.detach().cpu().double()
     k = cam.K.detach().cpu().double()
     jfx, jfy, tanx, tany = jacobian_focals(cam, fov_quirk)
-    tail = [k[0, 0], k[1, 1], k[0, 2], k[1, 2], jfx, jfy, 1.3 * tanx, 1.3 * tany,
+    tail = [k[0, 0], k[1, 1], k[0, 2], k[1, 2], jfx, jfy, JAC_CLAMP * tanx, JAC_CLAMP * tany,
             cam.near, cam.far, cam.width, cam.height]
     return torch.cat([w2c[:3, :3].reshape(-1), w2c[:3, 3],
                       torch.tensor([float(v) for v in tail], dtype=torch.float64)])
