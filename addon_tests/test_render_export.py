@@ -16,7 +16,7 @@ from idol_core import conventions as C
 from idol_core.avatar.avatar import save_avatar
 from idol_core.avatar.deform import AvatarDeformer
 from idol_core.body import BodyModel, joints as J
-from idol_core.io.images import read_image, srgb_to_linear
+from idol_core.io.images import linear_to_srgb, read_image
 from idol_core.io.ply import read_ply
 from idol_core.render import Camera, GaussianSet, render
 from idol_blender.scene import build_avatar_objects, pose_bones_to_smplx, shaped_rest, smplx_pose_to_pose_bones
@@ -318,7 +318,6 @@ def test_texture_roundtrip_and_painted_patch(built, avatar, tmp_path):
     before = S.read_attribute(sp.data, L.ATTR_COLOR, 4, n)[:, :3]
     assert bpy.ops.idol.apply_texture() == {'FINISHED'}
     after = S.read_attribute(sp.data, L.ATTR_COLOR, 4, n)[:, :3]
-    from idol_core.io.images import linear_to_srgb
     err = np.abs(linear_to_srgb(after) - avatar.colors)
     print(f"\ntexture round trip ({size}^2, {n} Gaussians): mean abs error {err.mean():.4f}, max {err.max():.4f} (sRGB)")
     assert err.mean() < 0.005
@@ -384,3 +383,52 @@ def test_panels_draw(built):
     assert [a[0] for a, _ in lay.calls("operator")] == ["idol.export_texture"]
     for cls in ("IDOL_OT_apply_shape", "IDOL_OT_apply_texture", "IDOL_OT_export_texture", "IDOL_OT_init_shape"):
         assert 'UNDO' in getattr(bpy.types, cls).bl_options
+
+
+def test_render_loop_worker_thread_progress_and_cancel(built, tmp_path):
+    """The modal operator's frame loop (what modal() drives on a timer), run here by hand:
+    rasterisation in the worker thread, progress, Esc after the first frame, frame restored."""
+    import time
+
+    from idol_blender.operators.render import RenderLoop, RenderSettings
+
+    rig, _ = built
+    scene = bpy.context.scene
+    smplx_pose_to_pose_bones(rig, test_pose(), TEST_TRANSL, keyframe=1)
+    smplx_pose_to_pose_bones(rig, np.zeros((J.NUM_JOINTS, 3)), None, keyframe=3)
+    place_blender_camera(opencv_camera())
+    scene.frame_set(2)
+
+    def drive(loop, cancel_after=None):
+        seen = set()
+        for _ in range(2000):
+            state = loop.step(bpy.context)
+            seen.add(round(loop.total_fraction, 3))
+            if cancel_after is not None and len(loop.results) >= cancel_after:
+                loop.cancel()
+            if state != 'RUNNING':
+                return state, seen
+            time.sleep(0.01)
+        raise AssertionError("render loop did not finish")
+
+    settings = RenderSettings((1, 2, 3), 2, True, True, str(tmp_path / "loop"), "l_", 'WHITE', False)
+    loop = RenderLoop(settings)
+    state, seen = drive(loop)
+    assert state == 'DONE' and [r.frame for r in loop.results] == [1, 2, 3] and scene.frame_current == 2
+    assert len(seen) >= 3 and max(seen) == 1.0
+    assert "3 frame(s)" in loop.deliver(bpy.context) and "IDOL Render" in bpy.data.images
+    assert sorted(p.name for p in (tmp_path / "loop").iterdir()) == ["l_0001.png", "l_0002.png", "l_0003.png"]
+    loop = RenderLoop(RenderSettings((1, 2, 3), 2, False, True, str(tmp_path / "cancel"), "c_", 'WHITE', False))
+    state, _ = drive(loop, cancel_after=1)
+    assert state == 'CANCELLED' and len(loop.results) == 1 and scene.frame_current == 2
+    assert [p.name for p in (tmp_path / "cancel").iterdir()] == ["c_0001.png"]
+
+
+def test_numpy_matrix_to_quat_is_idol_cores():
+    from idol_blender.operators.splat_data import matrix_to_quat
+    from idol_core.rotations import axis_angle_to_matrix, matrix_to_quat as core
+
+    rng = np.random.default_rng(5)
+    m = axis_angle_to_matrix(torch.as_tensor(rng.normal(0, 1.5, (4000, 3)))).numpy()
+    m = 0.6 * m + 0.4 * m[rng.permutation(len(m))]  # blended, non-orthogonal like LBS
+    np.testing.assert_allclose(matrix_to_quat(m), core(torch.as_tensor(m)).numpy(), atol=1e-12)

@@ -136,7 +136,94 @@ def store_image(result: FrameResult) -> bpy.types.Image:
     return img
 
 
-def running_render(scene):
+class RenderLoop:
+    """The frame loop of one render, without bpy.types: the operator's modal() calls step() on
+    a timer (each frame: frame_set + read on the main thread, rasterise + write in a worker);
+    run_blocking() does the same in the foreground."""
+
+    def __init__(self, settings: RenderSettings):
+        self.settings = settings
+        self.results: list[FrameResult] = []
+        self.index = 0
+        self.job: BackgroundJob | None = None
+        self.cancelled = False
+        self.stage = "starting"
+        self.fraction = 0.0  # of the current frame
+
+    @property
+    def total_fraction(self) -> float:
+        return min(1.0, (self.index + self.fraction) / len(self.settings.frames))
+
+    def cancel(self) -> None:
+        """Stop after the frame being rasterised (the rasteriser itself cannot be interrupted)."""
+        self.cancelled = True
+        if self.job is not None:
+            self.job.cancel()
+
+    def _prepare(self, context, frame: int) -> FrameInput:
+        scene = context.scene
+        if scene.frame_current != frame or self.settings.restore_frame is not None:
+            scene.frame_set(frame)
+        return prepare_frame(context, self.settings, frame)
+
+    def restore(self, context) -> None:
+        f = self.settings.restore_frame
+        if f is not None and context.scene.frame_current != f:
+            context.scene.frame_set(f)
+
+    def run_blocking(self, context) -> None:
+        try:
+            for frame in self.settings.frames:
+                self.results.append(rasterize(self._prepare(context, frame)))
+                self.index += 1
+        finally:
+            self.restore(context)
+
+    def step(self, context) -> str:
+        """'RUNNING', 'DONE' or 'CANCELLED' (frame restored for both); raises the frame's error
+        (frame restored)."""
+        try:
+            if self.job is not None:
+                st = self.job.state()
+                self.stage, self.fraction = st.stage, st.fraction
+                if not st.done:
+                    return 'RUNNING'
+                self.job = None
+                if st.error is not None:
+                    raise st.error
+                if not st.cancelled:
+                    self.results.append(st.result)
+                    self.index += 1
+                    self.fraction = 0.0
+            if self.cancelled or self.index >= len(self.settings.frames):
+                self.restore(context)
+                return 'CANCELLED' if self.cancelled else 'DONE'
+            inp = self._prepare(context, self.settings.frames[self.index])
+            self.job = BackgroundJob(lambda progress: rasterize(inp, progress), name="idol-render").start()
+            self.stage = f"frame {inp.frame}"
+            return 'RUNNING'
+        except BaseException:
+            self.restore(context)
+            raise
+
+    def deliver(self, context) -> str:
+        """After 'DONE': the Image (the last frame) and a one-line summary."""
+        s, res = self.settings, self.results
+        where = []
+        if s.to_image:
+            img = store_image(res[-1])
+            where.append(f"Image '{img.name}'")
+            for area in (context.screen.areas if context.screen else ()):
+                if area.type == 'IMAGE_EDITOR':
+                    area.spaces.active.image = img
+                    area.tag_redraw()
+        if s.to_files:
+            where.append(res[0].path if len(res) == 1 else os.path.join(s.directory, f"{s.file_prefix}####.png"))
+        h, w = res[-1].alpha.shape
+        return f"Rendered {len(res)} frame(s) at {w} x {h} to {' and '.join(where)}"
+
+
+def running_render(scene) -> RenderLoop | None:
     return _running.get(scene.name)
 
 
@@ -213,92 +300,63 @@ class IDOL_OT_render_splats(IDOLOperator, bpy.types.Operator):
     # ------------------------------------------------------------------ the two drivers
 
     def run(self, context, settings: RenderSettings) -> set:
-        self._settings, self._results, self._index, self._job = settings, [], 0, None
-        self._cancelled = False
+        loop = RenderLoop(settings)
         if settings.blocking or bpy.app.background or context.window is None:
-            try:
-                for frame in settings.frames:
-                    self._results.append(rasterize(self._prepare(context, frame)))
-            except BaseException:
-                self._restore(context)
-                raise
-            return self._finish(context)
+            loop.run_blocking(context)
+            self.report({'INFO'}, loop.deliver(context))
+            return {'FINISHED'}
+        self._loop = loop
         wm = context.window_manager
         self._timer = wm.event_timer_add(0.1, window=context.window)
         wm.progress_begin(0, 100)
         wm.modal_handler_add(self)
-        _running[context.scene.name] = self
-        self._status(context, "starting")
+        _running[context.scene.name] = loop
+        self._status(context)
         return {'RUNNING_MODAL'}
 
     def modal(self, context, event):
         if event.type == 'ESC' and event.value == 'PRESS':
-            self._cancelled = True
-            if self._job is not None:
-                self._job.cancel()
+            self._loop.cancel()
         if event.type != 'TIMER':
             return {'PASS_THROUGH'}
         return self.guarded(context, lambda: self._step(context))
 
     def _step(self, context) -> set:
+        loop = self._loop
         try:
-            s, n = self._settings, len(self._settings.frames)
-            if self._job is not None:
-                st = self._job.state()
-                if not st.done:
-                    self._status(context, st.stage, st.fraction)
-                    return {'RUNNING_MODAL'}
-                self._job = None
-                if st.error is not None:
-                    raise st.error
-                if not st.cancelled:
-                    self._results.append(st.result)
-                    self._index += 1
-            if self._cancelled or self._index >= n:
-                self._cleanup(context)
-                if self._cancelled:
-                    self._restore(context)
-                    done = len(self._results)
-                    self.report({'WARNING'}, f"Render Splats cancelled after {done} of {n} frame(s)"
-                                + ("; files written so far are kept" if s.to_files and done else ""))
-                    return {'CANCELLED'}
-                return self._finish(context)
-            inp = self._prepare(context, s.frames[self._index])
-            self._job = BackgroundJob(lambda progress: rasterize(inp, progress), name="idol-render").start()
-            self._status(context, f"frame {inp.frame}")
-            return {'RUNNING_MODAL'}
+            state = loop.step(context)
         except BaseException:
-            if self._timer is not None:
-                self._cleanup(context)
-            self._restore(context)
+            self._cleanup(context)
             raise
+        if state == 'RUNNING':
+            self._status(context)
+            return {'RUNNING_MODAL'}
+        self._cleanup(context)
+        if state == 'CANCELLED':
+            done, n = len(loop.results), len(loop.settings.frames)
+            self.report({'WARNING'}, f"Render Splats cancelled after {done} of {n} frame(s)"
+                        + ("; the files written are kept" if loop.settings.to_files and done else ""))
+            return {'CANCELLED'}
+        self.report({'INFO'}, loop.deliver(context))
+        return {'FINISHED'}
 
     def cancel(self, context):  # the window manager stops the operator (file closed, Blender quits)
-        if self._job is not None:
-            self._job.cancel()
+        loop = getattr(self, "_loop", None)
+        if loop is not None:
+            loop.cancel()
         if self._timer is not None:
             self._cleanup(context)
 
-    # ------------------------------------------------------------------ helpers
-
-    def _prepare(self, context, frame: int) -> FrameInput:
-        scene = context.scene
-        if scene.frame_current != frame or self._settings.restore_frame is not None:
-            scene.frame_set(frame)
-        return prepare_frame(context, self._settings, frame)
-
-    def _restore(self, context) -> None:
-        s = getattr(self, "_settings", None)
-        if s is not None and s.restore_frame is not None and context.scene.frame_current != s.restore_frame:
-            context.scene.frame_set(s.restore_frame)
-
-    def _status(self, context, stage: str, fraction: float = 0.0) -> None:
-        n = len(self._settings.frames)
-        total = (self._index + fraction) / n
+    def _status(self, context) -> None:
+        loop = self._loop
+        n, total = len(loop.settings.frames), loop.total_fraction
         context.window_manager.progress_update(round(100 * total))
         if context.workspace is not None:
-            context.workspace.status_text_set(f"IDOL Render Splats: {stage} ({self._index + 1}/{n}, "
+            context.workspace.status_text_set(f"IDOL Render Splats: {loop.stage} ({min(loop.index + 1, n)}/{n}, "
                                               f"{100 * total:.0f} %) - Esc to cancel")
+        for area in (context.screen.areas if context.screen else ()):
+            if area.type == 'VIEW_3D':
+                area.tag_redraw()
 
     def _cleanup(self, context) -> None:
         wm = context.window_manager
@@ -310,22 +368,22 @@ class IDOL_OT_render_splats(IDOLOperator, bpy.types.Operator):
             context.workspace.status_text_set(None)
         _running.pop(context.scene.name, None)
 
-    def _finish(self, context) -> set:
-        s, res = self._settings, self._results
-        self._restore(context)
-        where = []
-        if s.to_image:
-            img = store_image(res[-1])
-            where.append(f"Image '{img.name}'")
-            for area in (context.screen.areas if context.screen else ()):
-                if area.type == 'IMAGE_EDITOR':
-                    area.spaces.active.image = img
-                    area.tag_redraw()
-        if s.to_files:
-            where.append(res[0].path if len(res) == 1 else os.path.join(s.directory, f"{s.file_prefix}####.png"))
-        h, w = res[-1].alpha.shape
-        self.report({'INFO'}, f"Rendered {len(res)} frame(s) at {w} x {h} to {' and '.join(where)}")
+
+class IDOL_OT_cancel_render_splats(bpy.types.Operator):
+    """Stop the running Render Splats after the frame being rasterised"""
+
+    bl_idname = "idol.cancel_render_splats"
+    bl_label = "Cancel Render"
+
+    @classmethod
+    def poll(cls, context):
+        return context.scene is not None and running_render(context.scene) is not None
+
+    def execute(self, context):
+        loop = running_render(context.scene)
+        if loop is not None:
+            loop.cancel()
         return {'FINISHED'}
 
 
-classes = (IDOL_OT_render_splats,)
+classes = (IDOL_OT_render_splats, IDOL_OT_cancel_render_splats)

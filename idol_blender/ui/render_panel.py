@@ -42,8 +42,15 @@ def draw_render(layout, context) -> None:
     col = layout.column(align=True)
     if scene.camera is None:
         col.label(text="Add an active camera to render", icon='ERROR')
-    if running_render(scene) is not None:
-        col.label(text="Rendering... (Esc to cancel)", icon='RENDER_ANIMATION')
+    loop = running_render(scene)
+    if loop is not None:
+        text = f"{loop.stage} ({min(loop.index + 1, len(loop.settings.frames))}/{len(loop.settings.frames)})"
+        if hasattr(col, "progress"):  # Blender 4.0+
+            col.progress(factor=loop.total_fraction, type='BAR', text=text)
+        else:
+            col.label(text=text)
+        col.operator("idol.cancel_render_splats", icon='CANCEL')
+        return
     row = col.row(align=True)
     op = row.operator("idol.render_splats", text="Render Frame", icon='RENDER_STILL')
     op.frames = 'CURRENT'
