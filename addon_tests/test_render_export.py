@@ -172,6 +172,27 @@ def test_render_range_transparent_and_restores_frame(built, avatar, body, tmp_pa
     assert np.abs(read_image(out / "s_0001.png").alpha - got.alpha).mean() > 0.01, "the two frames differ"
 
 
+def test_world_background(built):
+    from idol_blender.operators.splat_data import world_color_srgb
+
+    scene = bpy.context.scene
+    assert world_color_srgb(scene) == (0.0, 0.0, 0.0)  # no world: Blender renders black
+    world = bpy.data.worlds.new("w")
+    scene.world = world
+    if bpy.app.version < (5, 0, 0):
+        world.use_nodes = True
+    bg = next(n for n in world.node_tree.nodes if n.type == 'BACKGROUND')
+    bg.inputs["Color"].default_value = (0.2, 0.05, 0.5, 1.0)
+    bg.inputs["Strength"].default_value = 1.0
+    from idol_core.io.images import linear_to_srgb
+    want = linear_to_srgb(np.array([0.2, 0.05, 0.5]))
+    np.testing.assert_allclose(world_color_srgb(scene), want, atol=1e-6)
+    place_blender_camera(opencv_camera())
+    assert bpy.ops.idol.render_splats(background='WORLD') == {'FINISHED'}
+    corner = image_pixels(bpy.data.images["IDOL Render"])[0, 0]
+    np.testing.assert_allclose(corner[:3], want, atol=1 / 255 + 1e-6)
+
+
 def test_render_without_camera_fails_cleanly(built):
     bpy.context.scene.camera = None
     before = set(bpy.data.images.keys())
@@ -269,7 +290,10 @@ def test_apply_shape_rebinds_and_keeps_pose(free_built):
     new[12] = 0.8
     rig["idol_betas"] = new.tolist()
     before = pose_bones_to_smplx(rig)
+    bpy.ops.object.mode_set(mode='POSE')  # where a user poses
     assert bpy.ops.idol.apply_shape() == {'FINISHED'}
+    assert rig.mode == 'POSE' and bpy.context.view_layer.objects.active == rig
+    bpy.ops.object.mode_set(mode='OBJECT')
     after = pose_bones_to_smplx(rig)
     np.testing.assert_allclose(after[0], before[0], atol=1e-5)
     np.testing.assert_allclose(after[1], before[1], atol=1e-5)

@@ -282,7 +282,10 @@ def world_color_srgb(scene) -> tuple[float, float, float]:
     if world is None:
         return (0.0, 0.0, 0.0)
     rgb, strength = np.array(world.color[:3], dtype=np.float64), 1.0
-    tree = world.node_tree if getattr(world, "use_nodes", True) else None
+    import bpy
+
+    always_nodes = bpy.app.version >= (5, 0, 0)  # World.use_nodes is deprecated there: always on
+    tree = world.node_tree if always_nodes or world.use_nodes else None
     if tree is not None:
         out = next((nd for nd in tree.nodes if nd.type == 'OUTPUT_WORLD' and nd.is_active_output), None) \
             or next((nd for nd in tree.nodes if nd.type == 'OUTPUT_WORLD'), None)
