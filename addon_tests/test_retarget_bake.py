@@ -340,6 +340,26 @@ def test_failed_bake_leaves_the_rig_unchanged(world, monkeypatch):
     scene.idol.retarget.filepath = str(BVH)
 
 
+def test_cancel_mid_way_leaves_the_rig_unchanged(world):
+    """What Esc / Cancel does in the modal operator: close the step generator part-way."""
+    from idol_blender.anim.retarget import RetargetRequest, iter_retarget
+
+    rig, scene = world["rig"], world["scene"]
+    before_action, actions, scenes = rig.animation_data.action, set(bpy.data.actions.keys()), set(bpy.data.scenes.keys())
+    for req, stop_at in ((RetargetRequest(rig.name, motion_path=str(BVH), fps=30), "baking"),
+                         (RetargetRequest(rig.name, armature_name="cmu_01_01", fps=30), "sampling the armature")):
+        gen = iter_retarget(scene, req)
+        seen = []
+        for stage, f in gen:
+            seen.append(f)
+            if stage == stop_at and 0.0 < f < 0.9 and len(seen) > 3:
+                break
+        assert seen == sorted(seen) and seen[-1] < 1.0  # progress only goes forward
+        gen.close()
+        assert rig.animation_data.action == before_action
+        assert set(bpy.data.actions.keys()) == actions and set(bpy.data.scenes.keys()) == scenes
+
+
 def test_operator_is_undoable_and_the_panel_draws(world):
     from idol_blender.ui import retarget_panel
 

@@ -134,13 +134,16 @@ def iter_retarget(scene, request: RetargetRequest) -> Generator[tuple[str, float
     else:
         base = 0.4
         sampler = S.iter_armature_samples(_armature(scene, request.armature_name), scene, fps)
-        while True:
-            try:
-                f = next(sampler)
-            except StopIteration as stop:
-                anim = stop.value
-                break
-            yield "sampling the armature", base * f
+        try:
+            while True:
+                try:
+                    f = next(sampler)
+                except StopIteration as stop:
+                    anim = stop.value
+                    break
+                yield "sampling the armature", base * f
+        finally:
+            sampler.close()  # cancelled mid-way: the scratch scene goes at once
     yield "retargeting", base
     bone_map = request.bone_map
     if bone_map is not None:
