@@ -64,6 +64,17 @@ def build_weight_volume(
     )
 
 
+_VOLUMES: dict[tuple, WeightVolume] = {}
+
+
+def weight_volume_for(body: BodyModelData) -> WeightVolume:
+    """build_weight_volume of a body's template, computed once per body per process."""
+    key = (body.name, body.v_template.shape, float(body.v_template.sum()), float(body.lbs_weights.sum()))
+    if key not in _VOLUMES:
+        _VOLUMES[key] = build_weight_volume(body.v_template, body.lbs_weights)
+    return _VOLUMES[key]
+
+
 def template_weight_faces(body: BodyModelData, threshold: float = 0.5) -> np.ndarray:
     """[F] bool: faces of the hands and the face/head, which take barycentric template weights.
     A face qualifies when its vertices' mean weight on hand, head, jaw and eye joints > threshold."""
@@ -83,7 +94,7 @@ def compute_skinning_weights(
     by hand/face faces, which get their host face's barycentric template weights."""
     assert canonical_points.shape == (len(samples), 3)
     if volume is None:
-        volume = build_weight_volume(body.v_template, body.lbs_weights)
+        volume = weight_volume_for(body)
     if template_faces is None:
         template_faces = template_weight_faces(body)
     w = volume.query(canonical_points)

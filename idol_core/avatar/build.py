@@ -13,7 +13,7 @@ from ..body import joints as J
 from ..body.model import BodyModel, BodyModelData
 from ..body.sampling import SurfaceSamples
 from ..rotations import axis_angle_to_quat, matrix_to_quat, quat_multiply
-from ..skinning import WeightVolume, build_weight_volume, compute_skinning_weights
+from ..skinning import WeightVolume, compute_skinning_weights, weight_volume_for
 from .avatar import Avatar, sparse_weights
 
 HAND_OFFSET_CLAMP = 0.02  # metres, as the official code
@@ -51,6 +51,7 @@ def build_avatar(
     rotation_aa: np.ndarray | None = None,  # [N, 3] axis-angle on top of the surface frame
     opacities: np.ndarray | None = None,
     volume: WeightVolume | None = None,
+    weights: np.ndarray | None = None,  # [N, J] skinning weights at the canonical positions, if already computed
     meta: dict | None = None,
 ) -> Avatar:
     n = len(samples)
@@ -68,9 +69,10 @@ def build_avatar(
     quats = torch.as_tensor(surface_frames(body, samples))
     if rotation_aa is not None:
         quats = quat_multiply(quats, axis_angle_to_quat(torch.as_tensor(rotation_aa, dtype=torch.float64)))
-    w = compute_skinning_weights(body, samples, torch.as_tensor(means, dtype=torch.float32),
-                                 volume or build_weight_volume(body.v_template, body.lbs_weights))
-    idx, val = sparse_weights(w.numpy())
+    if weights is None:
+        weights = compute_skinning_weights(body, samples, torch.as_tensor(means, dtype=torch.float32),
+                                           volume or weight_volume_for(body)).numpy()
+    idx, val = sparse_weights(weights)
     rest_j = np.asarray(body.j_regressor @ body.v_template)
     return Avatar(
         body_name=body.name, betas=np.asarray(betas, dtype=np.float64), means=means, quats=quats.numpy(),

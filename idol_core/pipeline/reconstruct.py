@@ -22,7 +22,7 @@ from ..body.sampling import SurfaceSamples, sample_surface_by_uv
 from ..errors import IdolError
 from ..io.images import read_image, write_image
 from ..io.ply import PlyGaussians, write_ply
-from ..skinning import build_weight_volume, compute_skinning_weights
+from ..skinning import compute_skinning_weights, weight_volume_for
 
 MODELS = ("baseline", "tiny", "paper")
 
@@ -62,7 +62,7 @@ def _baseline_avatar(body, samples, fit, photo, volume) -> Avatar:
     weights = compute_skinning_weights(body, samples, torch.as_tensor(canonical, dtype=torch.float32), volume).numpy()
     posed, normals = _posed_surface(body, samples, fit)
     colors, vis = baseline_colors(canonical, posed, normals, weights, photo, fit.mask, fit.intrinsics, fit.world_to_camera)
-    return build_avatar(body, samples, colors=colors, betas=np.asarray(fit.params["betas"]), volume=volume,
+    return build_avatar(body, samples, colors=colors, betas=np.asarray(fit.params["betas"]), weights=weights,
                         meta={"model": "baseline", "visible_fraction": float(vis.mean())})
 
 
@@ -127,7 +127,7 @@ def reconstruct(image_path: str | Path, out_dir: str | Path, options: Reconstruc
     fit = timed("fit", fit_image, image, body)
     stage("placing Gaussians", 0.45)
     samples = timed("sample", sample_surface_by_uv, body, options.num_gaussians, options.seed)
-    volume = timed("weight_volume", build_weight_volume, body.v_template, body.lbs_weights)
+    volume = timed("weight_volume", weight_volume_for, body)
     stage(f"predicting Gaussians ({options.model})", 0.55)
     if options.model == "baseline":
         avatar = timed("model", _baseline_avatar, body, samples, fit, image.rgb, volume)
