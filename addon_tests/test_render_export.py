@@ -329,7 +329,7 @@ def test_apply_shape_refuses_without_avatar_file(free_built):
 # ---------------------------------------------------------------------------- texture
 
 def test_texture_roundtrip_and_painted_patch(built, avatar, tmp_path):
-    from idol_blender.operators.texture import texel_index
+    from idol_core.avatar.texture import texel_index
 
     _, sp = built
     size = 512
@@ -355,6 +355,7 @@ def test_texture_roundtrip_and_painted_patch(built, avatar, tmp_path):
     assert bpy.ops.idol.apply_texture(image=img.name) == {'FINISHED'}
     painted = S.read_attribute(sp.data, L.ATTR_COLOR, 4, n)[:, :3]
     row, col = texel_index(avatar.uv, size, size)
+    row = size - 1 - row  # Blender's pixel rows count from the bottom
     inside = (row >= r0) & (row < r1) & (col >= c0) & (col < c1)
     assert inside.sum() > 10
     np.testing.assert_allclose(painted[inside], np.tile([1.0, 0.0, 0.0], (inside.sum(), 1)), atol=1e-6)

@@ -24,38 +24,18 @@ ATTR_UV = "idol_uv"  # FLOAT2 point attribute: each Gaussian's UV (probes: 0)
 PROP_TEXTURE = "idol_texture"  # on the splat object: the exported Image
 
 
-def texel_index(uv: np.ndarray, width: int, height: int) -> tuple[np.ndarray, np.ndarray]:
-    """UV [N, 2] (v up) -> (row from the bottom, column) of the texel each falls in."""
-    uv = np.asarray(uv, dtype=np.float64)
-    col = np.clip(np.floor(uv[:, 0] * width).astype(np.int64), 0, width - 1)
-    row = np.clip(np.floor(uv[:, 1] * height).astype(np.int64), 0, height - 1)
-    return row, col
-
-
 def bake_uv_colors(uv: np.ndarray, colors: np.ndarray, size: int) -> np.ndarray:
-    """[size, size, 3] colour map, rows bottom-up (Blender order): the mean colour of the
-    Gaussians in each texel, nearest-filled elsewhere."""
-    from scipy.ndimage import distance_transform_edt
+    """[size, size, 3] colour map, rows bottom-up (Blender's pixel order); idol_core bakes it."""
+    from idol_core.avatar.texture import bake_uv_colors as bake
 
-    row, col = texel_index(uv, size, size)
-    flat = row * size + col
-    count = np.bincount(flat, minlength=size * size)
-    sums = np.stack([np.bincount(flat, weights=np.asarray(colors)[:, c], minlength=size * size) for c in range(3)], -1)
-    img = (sums / np.maximum(count, 1)[:, None]).reshape(size, size, 3)
-    empty = (count == 0).reshape(size, size)
-    if empty.all():
-        raise IDOLError("no Gaussian has a UV coordinate inside the map")
-    if empty.any():
-        iy, ix = distance_transform_edt(empty, return_distances=False, return_indices=True)
-        img = img[iy, ix]
-    return img
+    return bake(uv, colors, size)[::-1]
 
 
 def sample_uv_colors(pixels: np.ndarray, uv: np.ndarray) -> np.ndarray:
-    """pixels [H, W, C] rows bottom-up -> [N, C] at each UV's texel."""
-    h, w = pixels.shape[:2]
-    row, col = texel_index(uv, w, h)
-    return pixels[row, col]
+    """pixels [H, W, C] rows bottom-up (Blender) -> [N, C] at each UV's texel."""
+    from idol_core.avatar.texture import sample_uv_colors as sample
+
+    return sample(pixels[::-1], uv)
 
 
 def read_uv(splats, avatar_path: str | None) -> np.ndarray:
