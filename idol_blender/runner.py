@@ -5,6 +5,7 @@
     python -m idol_blender.runner dataset --out DIR --num-subjects N [--resolution 320x448]
         [--shard i --num-shards n] [--seed S] [--renderer workbench|cycles] [--contact-sheet]
     python -m idol_blender.runner render-scans DIR --out OUT [--fit JSON]
+    python -m idol_blender.runner build-scene --avatar avatar.npz [--motion FILE --fps F] -o scene.blend
     blender --background --factory-startup --python-exit-code 1 \\
         --python idol_blender/runner.py -- info [--json]
 
@@ -202,6 +203,65 @@ def cmd_retarget(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_build_scene(args: argparse.Namespace) -> int:
+    """avatar.npz -> a .blend with <name>_rig + <name>_splats, optionally a motion baked onto the
+    rig, a front camera and a light (the main job's scene.blend)."""
+    from . import paths
+
+    paths.activate_idol_core()
+    try:
+        import bpy
+    except ImportError:
+        from .errors import IDOLError
+
+        raise IDOLError("build-scene needs Blender (run it with Blender's Python or the bpy module)") from None
+    from pathlib import Path
+
+    import numpy as np
+    from idol_core import conventions as C
+    from mathutils import Matrix
+    from idol_core.avatar.avatar import load_avatar
+    from idol_core.avatar.preview import framing, orbit_camera
+    from idol_core.body import load_body
+
+    from .scene import build_avatar_objects
+
+    avatar = load_avatar(args.avatar)
+    kind = "free" if avatar.body_name == "free" else "smplx"
+    body = load_body(kind, args.smplx_dir, avatar.body_name.split("_", 1)[-1] if kind == "smplx" else "neutral")
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    scene = bpy.context.scene
+    rig, splats = build_avatar_objects(avatar, args.name, scene.collection, body=body)
+    summary = {"rig": rig.name, "splats": splats.name, "gaussians": avatar.num_gaussians}
+    if args.motion:
+        from .anim.retarget import retarget_to_rig
+
+        scene.render.fps = round(args.fps or 30)
+        action, result = retarget_to_rig(rig, str(Path(args.motion).resolve()), fps=args.fps, set_scene_range=True)
+        summary.update(action=action.name, frames=result.num_frames)
+    # A front camera framing the whole clip (or the rest pose), converted in idol_core.conventions.
+    centre, height = framing(result.joint_positions() if args.motion else avatar.rest_joints)
+    cv = orbit_camera(centre, height, 0.0, 640, 896)
+    cam_data = bpy.data.cameras.new(f"{args.name}_camera")
+    for key, value in C.blender_intrinsics(cv.K.numpy(), 640, 896).items():
+        setattr(cam_data, key, value)
+    cam = bpy.data.objects.new(cam_data.name, cam_data)
+    scene.collection.objects.link(cam)
+    cam.matrix_world = Matrix(C.opencv_to_blender_camera_world(cv.world_to_camera.numpy()).tolist())
+    scene.camera = cam
+    scene.render.resolution_x, scene.render.resolution_y = 640, 896
+    light = bpy.data.objects.new("key_light", bpy.data.lights.new("key_light", 'SUN'))
+    light.rotation_euler = (np.radians(50), 0.0, np.radians(30))
+    scene.collection.objects.link(light)
+    scene.view_settings.view_transform = 'Standard'  # the photo's colours, not AgX's
+    out = Path(args.output).resolve()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    bpy.ops.wm.save_as_mainfile(filepath=str(out))
+    summary["output"] = str(out)
+    print(json.dumps(summary) if args.json else f"{out}: " + ", ".join(f"{k}={v}" for k, v in summary.items() if k != "output"))
+    return 0
+
+
 # --------------------------------------------------------------------------- main
 
 def build_parser() -> argparse.ArgumentParser:
@@ -254,6 +314,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-o", "--output", required=True, help="the .blend to write")
     p.add_argument("--json", action="store_true", help="print a JSON summary")
     p.set_defaults(func=cmd_retarget)
+    p = sub.add_parser("build-scene", help="avatar.npz -> .blend with rig + splats (+ a baked motion, camera, light)")
+    p.add_argument("--avatar", required=True, help="avatar.npz from `idol reconstruct`")
+    p.add_argument("--name", default="avatar", help="object base name (<name>_rig, <name>_splats)")
+    p.add_argument("--motion", help="mocap to retarget and bake onto the rig (BVH, AMASS npz, Motion-X, IDOL json)")
+    p.add_argument("--fps", type=float, default=None, help="bake rate (default 30)")
+    p.add_argument("--smplx-dir", help="SMPL-X folder (avatars made with --body smplx)")
+    p.add_argument("-o", "--output", required=True, help="the .blend to write")
+    p.add_argument("--json", action="store_true", help="print a JSON summary")
+    p.set_defaults(func=cmd_build_scene)
     return parser
 
 

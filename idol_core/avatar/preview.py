@@ -23,6 +23,14 @@ def orbit_camera(center: np.ndarray, height: float, azimuth_deg: float, width: i
     return Camera.look_at(eye.tolist(), center.tolist(), width, height_px, fx=f)
 
 
+def framing(points: np.ndarray, margin: float = 0.4) -> tuple[np.ndarray, float]:
+    """Centre [3] and framed height (m) for orbit_camera, from joints or points [..., 3] (a whole
+    clip's joints frame the whole clip); margin adds room above the head / below the feet."""
+    p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    lo, hi = p.min(0), p.max(0)
+    return (lo + hi) / 2, float(max(hi[1] - lo[1] + margin, hi[0] - lo[0], hi[2] - lo[2], 1.0))
+
+
 def gaussians_from_arrays(means, quats, scales, opacities, colors) -> GaussianSet:
     t = lambda a: torch.as_tensor(np.asarray(a) if not torch.is_tensor(a) else a, dtype=torch.float32)  # noqa: E731
     return GaussianSet(means=t(means), quats=t(quats), scales=t(scales), opacities=t(opacities), colors=t(colors))

@@ -12,7 +12,7 @@ import torch
 
 from ..avatar.avatar import Avatar, load_avatar
 from ..avatar.deform import AvatarDeformer
-from ..avatar.preview import orbit_camera
+from ..avatar.preview import framing, orbit_camera
 from ..body import BodyModel, joints as J, load_body
 from ..errors import IdolError
 from ..io.images import write_image
@@ -97,9 +97,7 @@ def animate(avatar_path: str | Path, out_dir: str | Path, motion: str | None = N
     # Frame the whole clip: the bounding box of the posed joints over all frames.
     with torch.no_grad():
         joints = torch.cat([deformer(clip.full_pose[i:i + 64], clip.transl[i:i + 64]).joints for i in range(0, n, 64)])
-    lo, hi = joints.reshape(-1, 3).min(0).values.numpy(), joints.reshape(-1, 3).max(0).values.numpy()
-    center = (lo + hi) / 2
-    height = float(max(hi[1] - lo[1] + 0.4, hi[0] - lo[0], hi[2] - lo[2], 1.0))
+    center, height = framing(joints.numpy())
     out_dir = Path(out_dir)
     out_dir.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", dir=out_dir.parent))
