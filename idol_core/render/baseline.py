@@ -84,16 +84,33 @@ def render_pairs(proj: Projected, feats: Tensor, width: int, height: int) -> tup
                            _depth_rank(proj), width, 0, height)
 
 
+def _bands(rects: Tensor, height: int, pairs_per_band: int) -> list[tuple[int, int]]:
+    """Row ranges holding about `pairs_per_band` box pairs each (exact per-row counts)."""
+    r = rects.long()
+    w = (r[:, 2] - r[:, 0] + 1).clamp_min(0) * (r[:, 3] >= r[:, 1])
+    diff = torch.zeros(height + 1, dtype=torch.long, device=r.device)
+    diff.index_add_(0, r[:, 1].clamp(0, height), w)
+    diff.index_add_(0, (r[:, 3] + 1).clamp(0, height), -w)
+    cum = diff[:height].cumsum(0).cumsum(0).cpu()  # pairs in rows [0, y]
+    bands, r0 = [], 0
+    while r0 < height:
+        base = int(cum[r0 - 1]) if r0 else 0
+        r1 = int(torch.searchsorted(cum, base + pairs_per_band, right=True))
+        r1 = min(height, max(r0 + 1, r1))
+        bands.append((r0, r1))
+        r0 = r1
+    return bands
+
+
 def render_pairs_banded(proj: Projected, feats: Tensor, width: int, height: int,
-                        band_rows: int = 32) -> tuple[Tensor, Tensor]:
-    """Same result in row bands; with grad enabled each band is checkpointed (recomputed in
-    backward) so memory stays ~ one band's pairs."""
+                        pairs_per_band: int = 1_000_000) -> tuple[Tensor, Tensor]:
+    """Same result in row bands of about `pairs_per_band` box pairs; with grad enabled each
+    band is checkpointed (recomputed in backward) so memory stays ~ one band's pairs."""
     rank = _depth_rank(proj)
     outs, ts = [], []
     grad = torch.is_grad_enabled() and any(
         t.requires_grad for t in (proj.means2d, proj.conics, proj.opacities, feats))
-    for r0 in range(0, height, band_rows):
-        r1 = min(height, r0 + band_rows)
+    for r0, r1 in _bands(proj.rects, height, pairs_per_band):
         args = (proj.means2d, proj.conics, proj.opacities, feats, proj.rects, rank, width, r0, r1)
         if grad:
             o, t = checkpoint(rasterize_pairs, *args, use_reentrant=False)
