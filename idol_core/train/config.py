@@ -46,9 +46,14 @@ class LossConfig:
     ssim: float = 0.0  # optional: weight * (1 - SSIM)
     lpips_every: int = 1  # LPIPS term on every k-th step only (CPU budget); 1 = always
     lpips_factor: int = 1  # LPIPS on renders box-downsampled by this factor
+    # NOT in the paper: MSE ([-1, 1]) of the Gaussians' colours to multi-view colour targets
+    # (train/mvcolor.py), on steps < mv_color_until (0 = every step); 0 = off
+    mv_color: float = 0.0
+    mv_color_until: int = 0
 
     def __post_init__(self) -> None:
-        _check(min(self.mse, self.lpips, self.offset, self.ssim) >= 0, "loss weights must be >= 0")
+        _check(min(self.mse, self.lpips, self.offset, self.ssim, self.mv_color) >= 0, "loss weights must be >= 0")
+        _check(self.mv_color_until >= 0, "loss.mv_color_until must be >= 0")
         _check(self.lpips_every >= 1 and self.lpips_factor >= 1, "loss.lpips_every/lpips_factor must be >= 1")
 
 

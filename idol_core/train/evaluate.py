@@ -93,11 +93,18 @@ def untrained_network(seed: int = 0, preset: str = "tiny"):
 
 
 def make_avatar(spec, body: BodyModelData, samples, volume, fit: KnownFit, device: str = "cpu") -> Avatar:
-    """One model's avatar for one subject (spec: "baseline" | an IdolNet | a model spec)."""
-    if isinstance(spec, str) and spec == "baseline":
+    """One model's avatar for one subject (spec: "baseline" | "baseline:radius=R" | an IdolNet |
+    a model spec). "baseline:radius=R" is a diagnostic: the baseline's colours on Gaussians of
+    scale (R + 1) * knn instead of 1 * knn (how much of a gap is only sharpness)."""
+    if isinstance(spec, str) and spec.startswith("baseline"):
         from ..pipeline.reconstruct import _baseline_avatar
 
-        return _baseline_avatar(body, samples, fit, fit.crop.image, volume)
+        av = _baseline_avatar(body, samples, fit, fit.crop.image, volume)
+        if spec.startswith("baseline:radius="):
+            r = float(spec.split("=", 1)[1])
+            av = build_avatar(body, samples, colors=av.colors, betas=av.betas, radius=np.full((len(samples), 3), r),
+                              volume=volume, meta={**av.meta, "model": spec})
+        return av
     from ..model.inference import predict_attributes
 
     a = predict_attributes(spec, fit.crop.image, samples.uv, device=device)
@@ -142,9 +149,10 @@ def evaluate(records: Sequence[SubjectRecord], models: Sequence[str], out_dir, b
         from .lpips import load_lpips
 
         lp = load_lpips(device=device)
-    nets = {m: ("baseline" if m == "baseline" else untrained_network(seed) if m == "untrained" else load_model(m, device))
+    nets = {m: (m if m.startswith("baseline") else untrained_network(seed) if m == "untrained" else load_model(m, device))
             for m in models}
-    refine_models = list(refine_models) if refine_models is not None else [m for m in models if m not in ("baseline", "untrained")]
+    refine_models = list(refine_models) if refine_models is not None else \
+        [m for m in models if m != "untrained" and not m.startswith("baseline")]
     rows = list(models) + ([f"{m}+refine" for m in refine_models] if refine_steps > 0 else [])
     per: dict[str, list[dict]] = {r: [] for r in rows}
     grids, t0 = [], time.perf_counter()

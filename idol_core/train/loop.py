@@ -26,7 +26,7 @@ from ..model.network import IdolNet
 from .checkpoint import latest_checkpoint, load_train_checkpoint, save_train_checkpoint
 from .config import TrainConfig, lr_factor
 from .forward import GaussianTemplate, SubjectBatch, training_forward
-from .losses import training_loss
+from .losses import mv_color_active, training_loss
 from .records import SubjectRecord, make_batch, published_views
 
 
@@ -143,6 +143,12 @@ def train(config: TrainConfig, records: Optional[Sequence[SubjectRecord]] = None
         from .lpips import load_lpips
 
         lpips_net = load_lpips(device=dev)
+    mv = None
+    if config.loss.mv_color > 0:
+        from .mvcolor import MultiViewTargets
+
+        mv = MultiViewTargets(body, template.samples)
+        by_name = {r.name: r for r in records}
     end = min(o.max_steps, stop_at) if stop_at is not None else o.max_steps
     last: dict = {}
     log_f = open(out / "log.jsonl", "a") if dist_info.is_main else None
@@ -155,7 +161,12 @@ def train(config: TrainConfig, records: Optional[Sequence[SubjectRecord]] = None
                     g["lr"] = lr
                 batch = sample_batch(records, config, step, dist_info.rank).to(dev)
                 fwd = training_forward(model, template, batch, config.bf16, config.antialias)
-                losses = training_loss(fwd.images, batch.targets, fwd.canonical.offsets, config.loss, step, lpips_net)
+                extra = {}
+                if mv is not None and mv_color_active(config.loss, step):
+                    extra = {"colors": fwd.canonical.colors,
+                             "color_targets": mv([by_name[n] for n in batch.names]).to(dev)}
+                losses = training_loss(fwd.images, batch.targets, fwd.canonical.offsets, config.loss, step, lpips_net,
+                                       **extra)
                 opt.zero_grad(set_to_none=True)
                 losses["total"].backward()
                 gnorm = torch.nn.utils.clip_grad_norm_(params, o.grad_clip if o.grad_clip > 0 else float("inf"))

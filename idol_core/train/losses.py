@@ -52,10 +52,17 @@ def psnr(mse: Tensor, data_range: float = 1.0) -> Tensor:
     return 10 * torch.log10(data_range ** 2 / mse.clamp_min(1e-12))
 
 
+def mv_color_active(cfg: LossConfig, step: int) -> bool:
+    return cfg.mv_color > 0 and (cfg.mv_color_until == 0 or step < cfg.mv_color_until)
+
+
 def training_loss(pred: Tensor, target: Tensor, offsets: Tensor, cfg: LossConfig, step: int = 0,
-                  lpips_net: Optional[torch.nn.Module] = None) -> dict[str, Tensor]:
-    """pred, target [B, V, H, W, 3] in [0, 1]; offsets [B, N, 3] (raw predictions).
-    Returns {"total", "mse", "offset", and "lpips" / "ssim" when used} (scalars; mse on [-1, 1])."""
+                  lpips_net: Optional[torch.nn.Module] = None, colors: Optional[Tensor] = None,
+                  color_targets: Optional[Tensor] = None) -> dict[str, Tensor]:
+    """pred, target [B, V, H, W, 3] in [0, 1]; offsets [B, N, 3] (raw predictions); colors,
+    color_targets [B, N, 3] in [0, 1] (only for the optional mv_color term).
+    Returns {"total", "mse", "offset", and "lpips" / "ssim" / "mv_color" when used} (scalars;
+    mse on [-1, 1])."""
     assert pred.shape == target.shape and pred.shape[-1] == 3, (tuple(pred.shape), tuple(target.shape))
     p, t = pred * 2 - 1, target * 2 - 1
     out = {"mse": (p - t).square().mean(), "offset": offsets.square().mean()}
@@ -70,6 +77,9 @@ def training_loss(pred: Tensor, target: Tensor, offsets: Tensor, cfg: LossConfig
     if cfg.ssim > 0:
         out["ssim"] = ssim(to_nchw(p), to_nchw(t), data_range=2.0).mean()
         total = total + cfg.ssim * (1 - out["ssim"])
+    if mv_color_active(cfg, step) and colors is not None and color_targets is not None:
+        out["mv_color"] = (2 * (colors - color_targets)).square().mean()
+        total = total + cfg.mv_color * out["mv_color"]
     out["total"] = total
     return out
 
