@@ -6,6 +6,9 @@
         [--shard i --num-shards n] [--seed S] [--renderer workbench|cycles] [--contact-sheet]
     python -m idol_blender.runner render-scans DIR --out OUT [--fit JSON]
     python -m idol_blender.runner build-scene --avatar avatar.npz [--motion FILE --fps F] -o scene.blend
+    python -m idol_blender.runner train --config FILE [--data DIR] [-o RUN]      (= idol train)
+    python -m idol_blender.runner finetune --from CKPT --data DIR -o RUN         (= idol finetune)
+    python -m idol_blender.runner eval --data DIR --model ... -o DIR             (= idol eval)
     blender --background --factory-startup --python-exit-code 1 \\
         --python idol_blender/runner.py -- info [--json]
 
@@ -262,6 +265,26 @@ def cmd_build_scene(args: argparse.Namespace) -> int:
     return 0
 
 
+# --------------------------------------------------------------------------- train / finetune / eval
+
+TRAIN_COMMANDS = {
+    "train": "train the IDOL network (= idol train; docs/TRAINING.md)",
+    "finetune": "fine-tune a trained network on new data (= idol finetune)",
+    "eval": "score models on a dataset's test split: metrics.json + grid.png (= idol eval)",
+}
+
+
+def cmd_train_family(args: argparse.Namespace) -> int:
+    """train | finetune | eval: the same code and options as `idol train|finetune|eval`
+    (idol_core.train); the arguments after the subcommand go there unchanged."""
+    from . import paths
+
+    paths.activate_idol_core()
+    from idol_core.train.__main__ import main as train_main
+
+    return train_main([args.command, *args.rest])
+
+
 # --------------------------------------------------------------------------- main
 
 def build_parser() -> argparse.ArgumentParser:
@@ -323,12 +346,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-o", "--output", required=True, help="the .blend to write")
     p.add_argument("--json", action="store_true", help="print a JSON summary")
     p.set_defaults(func=cmd_build_scene)
+    for name, text in TRAIN_COMMANDS.items():
+        p = sub.add_parser(name, help=text, add_help=False)  # all options (--help too) go to idol_core's parser
+        p.set_defaults(func=cmd_train_family)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run one subcommand; argv defaults to runner_argv(sys.argv)."""
-    args = build_parser().parse_args(runner_argv() if argv is None else list(argv))
+    parser = build_parser()
+    args, rest = parser.parse_known_args(runner_argv() if argv is None else list(argv))
+    if rest and args.func is not cmd_train_family:
+        parser.error(f"unrecognized arguments: {' '.join(rest)}")
+    args.rest = rest  # train | finetune | eval: passed on unchanged
     func: Callable[[argparse.Namespace], int] = args.func
     try:
         return int(func(args) or 0)

@@ -15,19 +15,22 @@ def build_parser() -> argparse.ArgumentParser:
     from . import cli_eval, cli_finetune, cli_train
 
     p = argparse.ArgumentParser(prog="python -m idol_core.train", description="IDOL training / evaluation")
-    p.add_argument("--threads", type=int, default=0, help="torch intra-op threads (0: torch's default)")
+    p.add_argument("--threads", dest="threads_top", type=int, default=0, help="torch intra-op threads (0: torch's default)")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for mod in (cli_train, cli_finetune, cli_eval):
-        mod.add_parser(sub).set_defaults(_run=mod.run)
+        sp = mod.add_parser(sub)
+        sp.add_argument("--threads", type=int, default=0, help="torch intra-op threads (0: torch's default)")
+        sp.set_defaults(_run=mod.run)
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    if args.threads > 0:
+    threads = args.threads or args.threads_top
+    if threads > 0:
         import torch
 
-        torch.set_num_threads(args.threads)
+        torch.set_num_threads(threads)
     try:
         return int(args._run(args) or 0)
     except IdolError as e:
