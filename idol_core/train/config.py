@@ -91,6 +91,8 @@ class TrainConfig:
     bf16: bool = True  # autocast on CUDA only
     grad_checkpointing: bool = False
     antialias: bool = True
+    # NOT in the paper: positional-prior init of a from-scratch network (train/prior_init.py)
+    prior_init: bool = False
     out_dir: str = "runs/paper"
     log_every: int = 10
     plot_every: int = 100

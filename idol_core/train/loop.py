@@ -78,6 +78,20 @@ def build_network(config: TrainConfig, device: torch.device) -> IdolNet:
     return net.to(device).train()
 
 
+def apply_prior_init(net: IdolNet, body, template: GaussianTemplate, records: Sequence[SubjectRecord],
+                     config: TrainConfig) -> None:
+    """train/prior_init.py with the training set's mean pose and front camera (same init on
+    every process: it depends on the data and the seed only)."""
+    from .prior_init import positional_prior_init
+    from .records import scale_camera
+
+    rec = records[0]
+    f = config.data.input_factor
+    cam = scale_camera(rec.cameras[rec.front_view], f)
+    mean_pose = np.mean([np.asarray(r.full_pose) for r in records], 0)
+    positional_prior_init(net, body, template.samples, mean_pose, cam, (cam.height, cam.width))
+
+
 class _StopFlag:
     def __init__(self) -> None:
         self.requested = False
@@ -125,6 +139,8 @@ def train(config: TrainConfig, records: Optional[Sequence[SubjectRecord]] = None
     body = load_body(config.body, config.smplx_dir or None)
     template = GaussianTemplate(body, config.num_gaussians, config.sample_seed).to(dev)
     net = build_network(config, dev)
+    if config.prior_init and not config.init_from:
+        apply_prior_init(net, body, template, records, config)
     params = [p for p in net.parameters() if p.requires_grad]
     o = config.optim
     opt = torch.optim.Adam(params, lr=o.lr, betas=o.betas, weight_decay=o.weight_decay)
