@@ -376,3 +376,31 @@ def test_inference_model_specs(monkeypatch, tmp_path, micro_ckpt):
     if I.DEFAULT_WEIGHTS["tiny"].is_file():
         net = I.load_model("tiny")
         assert net.config.name == "tiny"
+
+
+def test_positional_prior_init_routes_uv_queries(body):
+    """After the (optional) prior init, block-0 UV queries attend to image slots near the image
+    position of their UV cell's surface."""
+    from idol_core.body.sampling import sample_surface_by_uv
+    from idol_core.model import tiny_config
+    from idol_core.train.datasets import open_dataset
+    from idol_core.train.forward import GaussianTemplate, deform_gaussians
+    from idol_core.train.prior_init import attention_to_image, positional_prior_init, uv_cell_image_positions
+    rec = open_dataset("synthetic:3:48x64", "all")[0]
+    s = sample_surface_by_uv(body, 4000, 0)
+    torch.manual_seed(0)
+    net = IdolNet(tiny_config()).eval()
+    cam = rec.cameras[0]
+    positional_prior_init(net, body, s, rec.full_pose, cam, (cam.height, cam.width))
+    att = attention_to_image(net, torch.as_tensor(rec.view(0)).permute(2, 0, 1)[None])
+    gh, gw = net.config.encoder.grid
+    tok = torch.stack(torch.meshgrid(torch.arange(gh), torch.arange(gw), indexing="ij"), -1).reshape(-1, 2).float()
+    mass = att.sum(1)
+    got = (att @ tok) / mass[:, None]
+    t = GaussianTemplate(body, 4000, samples=s)
+    posed, _ = deform_gaussians(t.body, t.points[None], t.frames[None], t.skinning_weights(t.points[None]),
+                                t.host_vertices, torch.zeros(1, body.num_betas),
+                                torch.as_tensor(rec.full_pose)[None])
+    want = uv_cell_image_positions(net, s.uv, posed[0].double().numpy(), cam, (cam.height, cam.width))
+    assert float(mass.min()) > 0.9
+    assert float((got - want).abs().mean()) < 1.0  # tokens
