@@ -427,3 +427,50 @@ def test_mask_png_round_trip(tmp_path):
     H.write_mask(tmp_path / "m.png", a)
     back = read_image(tmp_path / "m.png").rgb[..., 0]
     assert back.shape == (96, 64) and np.allclose(back, a)
+
+
+def test_motion_pool_has_no_calibration_tpose(body):
+    pool = S.motion_pose_pool(body)
+    assert 200 < len(pool) < 276  # CMU 01_01 at 10 fps: 276 frames, the first is a T-pose
+    from idol_core.body import BodyModel
+
+    model = BodyModel(body, dtype=torch.float64)
+    with torch.no_grad():
+        j = model(full_pose=torch.as_tensor(pool[:40])).joints.numpy()
+    arm = j[:, J.JOINT_INDEX["left_elbow"]] - j[:, J.JOINT_INDEX["left_shoulder"]]
+    assert (np.abs(arm[:, 1]) / np.linalg.norm(arm, axis=1) > 0.2).mean() > 0.9
+
+
+def test_depth_correction_keeps_the_front_view(body, model):
+    ring = CAM.huge100k_ring()
+    params = {"global_orient": np.zeros(3), "body_pose": np.zeros(63), "betas": np.zeros(20),
+              "transl": np.array([0.02, -0.1, 0.4]), "scale": np.array([1.0])}
+    with torch.no_grad():
+        j0 = model.rest_shape(torch.zeros(1, 20, dtype=torch.float64))[1][0, 0].numpy()
+
+        def verts(p):
+            out = model(full_pose=torch.as_tensor(H.full_pose_from_params(p))[None], transl=torch.as_tensor(p["transl"])[None])
+            return float(p["scale"][0]) * out.vertices[0].numpy()
+
+        pl = SC.depth_correction(params, j0, ring.world_to_camera[0])
+        moved = SC.transform_params(params, pl, j0)
+        a, _ = ring.project(verts(params), 0)
+        b, _ = ring.project(verts(moved), 0)
+    assert np.allclose(a, b, atol=1e-6)  # every pixel stays
+    pelvis = moved["scale"][0] * (j0 + moved["transl"])
+    assert np.isclose(pelvis[2], 0.0, atol=1e-6) and moved["scale"][0] > 1.0  # on the ring axis; was too close
+
+
+def test_depth_correction_to_scan_points():
+    ring = CAM.huge100k_ring()
+    pts = np.random.default_rng(0).uniform(-0.2, 0.2, (100, 3))
+    near = pts + np.array([0.0, 0.0, 0.5])  # the "fit": the same body half a metre too close...
+    c = ring.centers()[0]
+    near = c + (near - c) * 0.8  # ...and smaller, as a single view cannot tell apart
+    pl = SC.depth_correction({"transl": np.zeros(3)}, np.zeros(3), ring.world_to_camera[0], body_points=near, scan_points=pts)
+    moved = pl.apply(near)
+    a, _ = ring.project(near, 0)
+    b, _ = ring.project(moved, 0)
+    assert np.allclose(a, b)
+    z = lambda p: (p @ ring.world_to_camera[0][:3, :3].T + ring.world_to_camera[0][:3, 3])[:, 2]  # noqa: E731
+    assert np.isclose(0.5 * (z(moved).min() + z(moved).max()), 0.5 * (z(pts).min() + z(pts).max()))

@@ -228,7 +228,7 @@ def render_scan(scan: Path, ring, s: ScanSettings, root: Path, fit_path: Path | 
     else:
         placement = SC.place_by_bbox(world_points(objs), s.yaw_deg, s.height)
         apply_placement(objs, placement)
-        params, meta_fit = _fit_front_view(scene, ring, s, body, model, tmp)
+        params, meta_fit = _fit_front_view(scene, ring, s, body, model, tmp, world_points(objs))
         params_from = "idol fit on the front view"
     t1 = time.perf_counter()
     raw = tmp / ".raw"
@@ -257,6 +257,15 @@ def render_scan(scan: Path, ring, s: ScanSettings, root: Path, fit_path: Path | 
     return {"render_s": t2 - t1, "params_from": params_from, "colours": colours}
 
 
+def _posed(model, p: dict) -> np.ndarray:
+    import torch
+
+    with torch.no_grad():
+        out = model(betas=torch.as_tensor(p["betas"])[None], full_pose=torch.as_tensor(H.full_pose_from_params(p))[None],
+                    transl=torch.as_tensor(p["transl"])[None])
+    return float(np.asarray(p.get("scale", [1.0])).reshape(-1)[0]) * out.vertices[0].numpy()
+
+
 def _rest_pelvis(model, betas: np.ndarray) -> np.ndarray:
     import torch
 
@@ -265,9 +274,10 @@ def _rest_pelvis(model, betas: np.ndarray) -> np.ndarray:
     return joints[0, 0].numpy()
 
 
-def _fit_front_view(scene: RenderScene, ring, s: ScanSettings, body, model, tmp: Path) -> tuple[dict, dict]:
+def _fit_front_view(scene: RenderScene, ring, s: ScanSettings, body, model, tmp: Path,
+                    scan_points: np.ndarray) -> tuple[dict, dict]:
     """Render the front view, fit the free body to it (`idol fit`, focal fixed to the ring's),
-    and move the fit into the ring's world."""
+    move the fit into the ring's world, and scale it about the camera to the scan's depth."""
     from idol_core.fit.api import fit_image, save_fit_json
 
     front = tmp / ".front.png"
@@ -282,6 +292,10 @@ def _fit_front_view(scene: RenderScene, ring, s: ScanSettings, body, model, tmp:
     pl = SC.camera_to_world_placement(res.camera["R"], res.camera["t"], ring.world_to_camera[ring.front_view])
     pp = np.asarray(res.camera["princpt"], np.float64)
     warn = [] if np.allclose(pp, k[2:], atol=1.0) else [f"fit principal point {pp.tolist()} differs from the view's"]
-    return SC.transform_params(params, pl, j0), {"fit_metrics": res.metrics, "fit_warnings": list(res.warnings) + warn,
-                                                  "fit_json": "fit.json"}
+    params = SC.transform_params(params, pl, j0)
+    dc = SC.depth_correction(params, j0, ring.world_to_camera[ring.front_view], body_points=_posed(model, params),
+                             scan_points=scan_points)
+    params = SC.transform_params(params, dc, j0)
+    return params, {"fit_metrics": res.metrics, "fit_warnings": list(res.warnings) + warn, "fit_json": "fit.json",
+                    "fit_depth_scale": dc.scale}
 

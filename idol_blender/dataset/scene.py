@@ -49,7 +49,7 @@ class RenderScene:
         r.image_settings.file_format = "PNG"
         r.image_settings.color_mode = "RGBA"
         r.image_settings.color_depth = "8"
-        r.image_settings.compression = 15
+        r.image_settings.compression = 0  # raw frames are read back at once: no time on zlib
         sc.view_settings.view_transform = "Standard"
         sc.view_settings.look = "None"
         sc.view_settings.exposure = 0.0

@@ -49,8 +49,15 @@ class Garment:
 
 # --------------------------------------------------------------------------- sampling
 
-def sample_fabric(rng: np.random.Generator, lm: Landmarks, kind: str, allow: tuple[str, ...] = PT.PATTERNS) -> Fabric:
+def sample_fabric(rng: np.random.Generator, lm: Landmarks, kind: str, allow: tuple[str, ...] = PT.PATTERNS,
+                  avoid=None) -> Fabric:
+    """A fabric; `avoid` (the skin colour): its main colour is redrawn (up to 6 times) while it is
+    close to it, so clothes do not read as bare skin."""
     c1 = PT.random_cloth_colour(rng)
+    for _ in range(6):
+        if avoid is None or np.abs(np.subtract(c1, avoid)).sum() > 0.5:
+            break
+        c1 = PT.random_cloth_colour(rng)
     c2 = PT.contrast_colour(c1, rng)
     weights = {"solid": 0.38, "stripes": 0.15, "checks": 0.1, "dots": 0.09, "noise": 0.13, "camo": 0.05, "print": 0.10}
     names = [k for k in weights if k in allow]
@@ -71,13 +78,14 @@ def sample_fabric(rng: np.random.Generator, lm: Landmarks, kind: str, allow: tup
     elif pattern == "camo":
         params.update(scale=float(rng.uniform(0.05, 0.15)))
     elif pattern == "print":
-        params.update(centre=[0.0, float(lm.chest_y - rng.uniform(0.0, 0.08)), 0.0], size=float(rng.uniform(0.04, 0.09)),
+        params.update(centre=[0.0, float(lm.chest_y - rng.uniform(0.0, 0.08)), 0.0], size=float(rng.uniform(0.035, 0.075)),
                       shape=int(rng.integers(5)), front_z=0.02)
     return Fabric(c1, c2, pattern, params)
 
 
-def sample_outfit(rng: np.random.Generator, lm: Landmarks, varied_pose: bool) -> tuple[list[Garment], dict]:
-    """Garments (painted in this order) and face details (hair colour, eye colour, ...)."""
+def sample_outfit(rng: np.random.Generator, lm: Landmarks, varied_pose: bool, skin=None) -> tuple[list[Garment], dict]:
+    """Garments (painted in this order) and face details (hair colour, eye colour, ...); fabric
+    colours keep away from the skin colour `skin`."""
     out: list[Garment] = []
     dress = rng.uniform() < 0.12 and not varied_pose
     skirt = (not dress) and rng.uniform() < 0.18 and not varied_pose
@@ -86,14 +94,14 @@ def sample_outfit(rng: np.random.Generator, lm: Landmarks, varied_pose: bool) ->
         pass
     elif skirt:
         length = float(rng.uniform(0.2, 0.95))
-        out.append(Garment("skirt", "skirt", sample_fabric(rng, lm, "skirt", ("solid", "stripes", "noise", "checks", "dots")),
+        out.append(Garment("skirt", "skirt", sample_fabric(rng, lm, "skirt", ("solid", "stripes", "noise", "checks", "dots"), skin),
                            {"waist": float(lm.waist_y + rng.uniform(-0.06, 0.02)), "length": length,
                             "flare": float(rng.uniform(0.04, 0.3)), "offset": 0.006}))
     else:
         style = BOTTOM_STYLES[rng.choice(4, p=[0.2, 0.1, 0.1, 0.6])]
         length = {"shorts": rng.uniform(0.15, 0.35), "knee": rng.uniform(0.42, 0.55), "capri": rng.uniform(0.65, 0.8),
                   "trousers": rng.uniform(0.93, 1.02)}[style]
-        fab = sample_fabric(rng, lm, "bottom", ("solid", "solid", "noise", "checks", "stripes", "camo"))
+        fab = sample_fabric(rng, lm, "bottom", ("solid", "solid", "noise", "checks", "stripes", "camo"), skin)
         if rng.uniform() < 0.3:  # jeans
             fab = Fabric(PT.jitter_colour(PT.CLOTH_COLOURS[rng.choice(["denim", "navy", "light_blue", "black"])], rng),
                          (0, 0, 0), "noise", {"scale": 0.02, "seed": int(rng.integers(1 << 30))})
@@ -116,11 +124,11 @@ def sample_outfit(rng: np.random.Generator, lm: Landmarks, varied_pose: bool) ->
                   "turtleneck": 0.0}[style]
     loose = {"tank": 0.004, "tshirt": 0.007, "shirt": 0.009, "longsleeve": 0.006, "sweater": 0.014, "jacket": 0.02,
              "turtleneck": 0.01}[style] * rng.uniform(0.6, 1.4)
-    top_fabric = sample_fabric(rng, lm, "top")
+    top_fabric = sample_fabric(rng, lm, "top", avoid=skin)
     top = Garment("top", style, top_fabric, {"sleeve": float(sleeve), "hem": float(hem), "neck_depth": float(neck_depth),
                                              "offset": float(loose), "open_front": bool(style == "jacket" and rng.uniform() < 0.6)})
     if style == "jacket" and top.params["open_front"]:  # an undershirt shows in the opening
-        out.append(Garment("top", "tshirt", sample_fabric(rng, lm, "top", ("solid", "stripes", "print")),
+        out.append(Garment("top", "tshirt", sample_fabric(rng, lm, "top", ("solid", "stripes", "print"), skin),
                            {"sleeve": 0.3, "hem": float(lm.hip_y + 0.05), "neck_depth": 0.02, "offset": 0.004, "open_front": False}))
     out.append(top)
     if dress:

@@ -150,12 +150,13 @@ def dots(p: np.ndarray, spacing: float, radius: float, seed: int = 0, aa: float 
 
 
 def chest_print(p: np.ndarray, centre: np.ndarray, size: float, shape: int, front_z: float) -> np.ndarray:
-    """A graphic on the chest, projected from the front (z > front_z): 0 circle, 1 band,
+    """A graphic on the chest, projected from the front (z > front_z): 0 ring, 1 band,
     2 star, 3 'text' blocks, 4 diamond."""
     x, y = p[:, 0] - centre[0], p[:, 1] - centre[1]
     front = p[:, 2] > front_z
     if shape == 0:
-        m = np.hypot(x, y) < size
+        r = np.hypot(x, y)
+        m = (r < size) & ((r > 0.7 * size) | (r < 0.35 * size))
     elif shape == 1:
         m = np.abs(y) < size * 0.35
     elif shape == 2:

@@ -145,3 +145,30 @@ def load_scan_fit(path) -> dict:
     if "betas" not in d:
         raise FitFileError(f"{p.name}: missing 'betas'")
     return d
+
+
+def depth_correction(params: dict, rest_pelvis: np.ndarray, ring_w2c: np.ndarray, target_depth: float | None = None,
+                     body_points: np.ndarray | None = None, scan_points: np.ndarray | None = None) -> Placement:
+    """A single-view fit is right in the image but its distance (hence its size) is ambiguous.
+    Scale the fitted body about the camera centre (which keeps every pixel where it is) so it
+    stands as deep as the scan: the middle of the depth extent of `body_points` (the fitted
+    body's vertices) onto that of `scan_points`; without points, its pelvis onto `target_depth`
+    along the optical axis (default: the distance from the camera to the ring axis)."""
+    m = np.asarray(ring_w2c, np.float64)
+    r, t = m[:3, :3], m[:3, 3]
+    centre = -r.T @ t
+    if body_points is not None and scan_points is not None:
+        def mid(pts: np.ndarray) -> float:
+            z = (np.asarray(pts, np.float64) @ r.T + t)[:, 2]
+            return float(0.5 * (z.min() + z.max()))
+
+        depth, target = mid(body_points), mid(scan_points)
+    else:
+        scale = float(np.asarray(params.get("scale", 1.0)).reshape(-1)[0])
+        pelvis = scale * (np.asarray(rest_pelvis, np.float64) + np.asarray(params["transl"], np.float64))
+        depth = float((r @ pelvis + t)[2])
+        target = float(np.hypot(centre[0], centre[2])) if target_depth is None else float(target_depth)
+    if depth <= 1e-6:
+        raise ValueError("fitted body is behind the camera")
+    k = target / depth
+    return Placement(k, np.eye(3), (1.0 - k) * centre)

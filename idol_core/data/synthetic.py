@@ -203,7 +203,15 @@ def _motion_poses(path: str, body_key: int) -> np.ndarray:
 
     body = _BODIES[body_key]
     res = retarget(read_motion(path), body, fps=10)
-    return res.full_pose().astype(np.float64)
+    poses = res.full_pose().astype(np.float64)
+    # drop T-pose-like frames (mocap clips start with a calibration T-pose): both upper arms
+    # within 20 degrees of horizontal
+    jp = res.joint_positions()
+    flat = np.ones(len(poses), bool)
+    for side in ("left", "right"):
+        d = jp[:, J.JOINT_INDEX[f"{side}_elbow"]] - jp[:, J.JOINT_INDEX[f"{side}_shoulder"]]
+        flat &= np.abs(d[:, 1]) / (np.linalg.norm(d, axis=1) + 1e-9) < np.sin(np.radians(20))
+    return poses[~flat] if (~flat).any() else poses
 
 
 _BODIES: dict[int, BodyModelData] = {}
@@ -251,7 +259,7 @@ def sample_recipe(seed: int, index: int, body: BodyModelData, config: RecipeConf
         pose, kind, src = apose(rng), "apose", "A-pose"
     tone = int(rng.integers(10))
     skin = PT.jitter_colour(PT.MONK_SKIN_TONES[tone], rng, 0.01, 0.04, 0.03)
-    garments, face = G.sample_outfit(rng, lm, varied)
+    garments, face = G.sample_outfit(rng, lm, varied, skin)
     pose = np.round(pose, 6)
     return SubjectRecipe(
         name=subject_name(index, config.name_prefix), index=int(index), seed=int(seed), betas=[float(b) for b in betas],
