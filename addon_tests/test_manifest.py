@@ -38,9 +38,15 @@ def _py_files():
     return sorted(p for p in ADDON_DIR.rglob("*.py") if "vendor" not in p.parts)
 
 
+# Runner-only packages: imported by `idol_blender.runner` after it put idol_core on sys.path,
+# never by register(), so module-level idol_core imports there cost the UI nothing.
+RUNNER_ONLY = ("dataset",)
+
+
 def test_only_relative_imports_of_the_addon_and_no_heavy_module_level_imports():
     heavy = {"torch", "mediapipe", "scipy", "OpenImageIO", "trimesh", "safetensors", "idol_core"}
     for path in _py_files():
+        runner_only = path.relative_to(ADDON_DIR).parts[0] in RUNNER_ONLY
         tree = ast.parse(path.read_text(encoding="utf-8"))
         for node in ast.walk(tree):
             if isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
@@ -53,6 +59,8 @@ def test_only_relative_imports_of_the_addon_and_no_heavy_module_level_imports():
             elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
                 names = [node.module]
             for n in names:
+                if runner_only and n.split(".")[0] == "idol_core":
+                    continue
                 assert n.split(".")[0] not in heavy, f"{path}: module-level import of {n}"
 
 
