@@ -193,9 +193,9 @@ def test_render_scans_with_a_fit_json(tmp_path):
     with np.load(folder / "params.npz") as z:
         p = {k: z[k] for k in z.files}
     model = BodyModel(body, dtype=torch.float64)
-    with torch.no_grad():
-        v = model(betas=torch.as_tensor(p["betas"])[None], full_pose=torch.as_tensor(H.full_pose_from_params(p))[None],
-                  transl=torch.as_tensor(p["transl"])[None]).vertices[0].numpy() * p["scale"][0]
+    with torch.no_grad():  # world = scale * LBS + transl
+        v = model(betas=torch.as_tensor(p["betas"])[None],
+                  full_pose=torch.as_tensor(H.full_pose_from_params(p))[None]).vertices[0].numpy() * p["scale"][0] + p["transl"]
     ring = huge100k_ring(64, 96, 4)
     uv, _ = ring.project(v, 0)
     hit = np.zeros_like(alpha)

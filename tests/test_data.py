@@ -388,10 +388,9 @@ def test_scan_placement_moves_parameters_with_the_scan(body, model):
     params = {"global_orient": rng.normal(size=3) * 0.3, "body_pose": rng.normal(size=63) * 0.1,
               "betas": rng.uniform(-1, 1, 20), "transl": np.array([0.3, 1.1, -0.4]), "scale": np.array([1.25])}
 
-    def world(p):
-        out = model(betas=torch.as_tensor(p["betas"])[None], full_pose=torch.as_tensor(H.full_pose_from_params(p))[None],
-                    transl=torch.as_tensor(p["transl"])[None])
-        return float(np.asarray(p.get("scale", [1.0])).reshape(-1)[0]) * out.vertices[0].numpy()
+    def world(p):  # world = scale * LBS + transl
+        out = model(betas=torch.as_tensor(p["betas"])[None], full_pose=torch.as_tensor(H.full_pose_from_params(p))[None])
+        return float(np.asarray(p.get("scale", [1.0])).reshape(-1)[0]) * out.vertices[0].numpy() + p["transl"]
 
     with torch.no_grad():
         j0 = model.rest_shape(torch.as_tensor(params["betas"])[None])[1][0, 0].numpy()
@@ -401,7 +400,7 @@ def test_scan_placement_moves_parameters_with_the_scan(body, model):
         assert np.allclose(world(moved), pl.apply(v), atol=1e-6)
         assert np.isclose(moved["scale"][0], 1.0)  # the fit's scale undone
         pelvis = model(betas=torch.as_tensor(moved["betas"])[None], full_pose=torch.as_tensor(H.full_pose_from_params(moved))[None],
-                       transl=torch.as_tensor(moved["transl"])[None]).joints[0, 0].numpy()
+                       transl=torch.as_tensor(moved["transl"])[None]).joints[0, 0].numpy()  # scale 1: transl inside is the same
         assert np.allclose(pelvis, SC.PELVIS, atol=1e-6)
     pb = SC.place_by_bbox(v)
     p2 = pb.apply(v)
@@ -448,16 +447,16 @@ def test_depth_correction_keeps_the_front_view(body, model):
     with torch.no_grad():
         j0 = model.rest_shape(torch.zeros(1, 20, dtype=torch.float64))[1][0, 0].numpy()
 
-        def verts(p):
-            out = model(full_pose=torch.as_tensor(H.full_pose_from_params(p))[None], transl=torch.as_tensor(p["transl"])[None])
-            return float(p["scale"][0]) * out.vertices[0].numpy()
+        def verts(p):  # world = scale * LBS + transl
+            out = model(full_pose=torch.as_tensor(H.full_pose_from_params(p))[None])
+            return float(p["scale"][0]) * out.vertices[0].numpy() + p["transl"]
 
         pl = SC.depth_correction(params, j0, ring.world_to_camera[0])
         moved = SC.transform_params(params, pl, j0)
         a, _ = ring.project(verts(params), 0)
         b, _ = ring.project(verts(moved), 0)
     assert np.allclose(a, b, atol=1e-6)  # every pixel stays
-    pelvis = moved["scale"][0] * (j0 + moved["transl"])
+    pelvis = moved["scale"][0] * j0 + moved["transl"]
     assert np.isclose(pelvis[2], 0.0, atol=1e-6) and moved["scale"][0] > 1.0  # on the ring axis; was too close
 
 

@@ -98,7 +98,7 @@ def import_scan(path: Path, up: str) -> list[bpy.types.Object]:
         if zup:  # glTF is y-up by specification; a z-up file needs turning back
             for o in set(bpy.data.objects) - before:
                 if o.parent is None:
-                    o.matrix_world = mathutils.Matrix(C.SMPLX_TO_BLENDER.T.tolist()).to_4x4() @ o.matrix_world
+                    o.matrix_world = mathutils.Matrix(C.BLENDER_TO_SMPLX.tolist()).to_4x4() @ o.matrix_world  # undo the importer's y-up -> z-up
     elif ext == ".ply":
         kw = {"forward_axis": "Y", "up_axis": "Z"} if zup else {"forward_axis": "NEGATIVE_Z", "up_axis": "Y"}
         bpy.ops.wm.ply_import(filepath=str(path), **kw)
@@ -261,9 +261,9 @@ def _posed(model, p: dict) -> np.ndarray:
     import torch
 
     with torch.no_grad():
-        out = model(betas=torch.as_tensor(p["betas"])[None], full_pose=torch.as_tensor(H.full_pose_from_params(p))[None],
-                    transl=torch.as_tensor(p["transl"])[None])
-    return float(np.asarray(p.get("scale", [1.0])).reshape(-1)[0]) * out.vertices[0].numpy()
+        out = model(betas=torch.as_tensor(p["betas"])[None], full_pose=torch.as_tensor(H.full_pose_from_params(p))[None])
+    scale = float(np.asarray(p.get("scale", [1.0])).reshape(-1)[0])
+    return scale * out.vertices[0].numpy() + np.asarray(p["transl"], np.float64)  # world = scale * LBS + transl
 
 
 def _rest_pelvis(model, betas: np.ndarray) -> np.ndarray:

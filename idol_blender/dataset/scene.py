@@ -241,9 +241,11 @@ class RenderScene:
 
 
 def _light_vector(light: Lighting, camera_space: bool) -> np.ndarray:
-    """Unit vector towards the key light. World: SMPL-X azimuth about +y from +z (the front),
-    converted to Blender. Workbench's shadow direction is given in the front camera's space
-    (x right, y up, z towards the viewer)."""
+    """Unit vector towards the key light: azimuth about +y from +z (the front), elevation up.
+    World (Cycles' sun): converted to Blender. Workbench's shadow direction
+    (scene.display.light_direction, x right / y up / z towards the viewer) gets the SMPL-X vector
+    as it is; whether Workbench reads it in view or world space was not checked here (it only
+    moves the soft shadows)."""
     az, el = math.radians(light.key_azimuth_deg), math.radians(light.key_elevation_deg)
     smplx = np.array([math.sin(az) * math.cos(el), math.sin(el), math.cos(az) * math.cos(el)])
     if camera_space:

@@ -2,14 +2,13 @@
 ring's world, and SMPL-X parameters moved with it.
 
 A placement is a similarity p' = s R p + t (SMPL-X frame, metres). Parameters follow it
-exactly: the posed body scaled by s (kept in the 189-vector's `scale`), its root rotation
-premultiplied by R and its translation recomputed about the shaped rest pelvis J0 (the
-SMPL-X root rotation turns the body about J0):
+exactly. The 189-vector's `scale` is read as (THuman-style fits, and the training code):
 
-    global_orient' = R global_orient,   transl' = s R (J0 + transl) + t - J0   (scale' = s * scale).
+    world = scale * LBS(v; betas, pose) + transl        (LBS without translation)
 
-(With s != 1 the identity needs `scale` to apply about the origin after posing, which is how
-the 189-vector's scale is read here: world = scale * posed.)
+The SMPL-X root rotation turns the body about the shaped rest pelvis J0, so after the
+placement: global_orient' = R global_orient, scale' = s * scale,
+transl' = s R transl + t + scale' (R J0 - J0).
 """
 from __future__ import annotations
 
@@ -69,7 +68,7 @@ def place_by_fit(params: dict, rest_pelvis: np.ndarray, yaw_deg: float = 0.0) ->
     scale = float(np.asarray(params.get("scale", 1.0)).reshape(-1)[0])
     s = 1.0 / scale if scale > 0 else 1.0
     r = yaw_matrix(yaw_deg)
-    pelvis = scale * (np.asarray(rest_pelvis, np.float64) + np.asarray(params["transl"], np.float64))  # world pelvis
+    pelvis = scale * np.asarray(rest_pelvis, np.float64) + np.asarray(params["transl"], np.float64)  # world pelvis
     moved = s * r @ pelvis
     return Placement(s, r, PELVIS - moved)
 
@@ -86,9 +85,10 @@ def transform_params(params: dict, placement: Placement, rest_pelvis: np.ndarray
     out["global_orient"] = matrix_to_axis_angle(torch.as_tensor(placement.rotation @ rg)[None])[0].numpy()
     j0 = np.asarray(rest_pelvis, np.float64)
     new_scale = placement.scale * scale
-    # world' = s R (scale (R_g (v - J0) + J0 + T)) + t  =  scale' (R R_g (v - J0) + J0 + T')
-    out["transl"] = (placement.scale * scale * (placement.rotation @ (j0 + np.asarray(params["transl"], np.float64)))
-                     + placement.translation) / new_scale - j0
+    # s R (scale (R_g (v - J0) + J0) + T) + t  =  scale' (R R_g (v - J0) + J0) + T'
+    r = placement.rotation
+    out["transl"] = placement.scale * (r @ np.asarray(params["transl"], np.float64)) + placement.translation \
+        + new_scale * (r @ j0 - j0)
     out["scale"] = np.array([new_scale])
     return out
 
@@ -165,7 +165,7 @@ def depth_correction(params: dict, rest_pelvis: np.ndarray, ring_w2c: np.ndarray
         depth, target = mid(body_points), mid(scan_points)
     else:
         scale = float(np.asarray(params.get("scale", 1.0)).reshape(-1)[0])
-        pelvis = scale * (np.asarray(rest_pelvis, np.float64) + np.asarray(params["transl"], np.float64))
+        pelvis = scale * np.asarray(rest_pelvis, np.float64) + np.asarray(params["transl"], np.float64)
         depth = float((r @ pelvis + t)[2])
         target = float(np.hypot(centre[0], centre[2])) if target_depth is None else float(target_depth)
     if depth <= 1e-6:
