@@ -14,6 +14,9 @@ SUBCOMMANDS: dict[str, str] = {
     "fit": "idol_core.fit.cli_fit",
     "animate": "idol_core.pipeline.cli_animate",
     "render": "idol_core.pipeline.cli_render",
+    "train": "idol_core.train.cli_train",
+    "finetune": "idol_core.train.cli_finetune",
+    "eval": "idol_core.train.cli_eval",
     "demo": "idol_core.demo",
 }
 
