@@ -216,6 +216,7 @@ def render_one(scene, ring, body, model, cfg: RecipeConfig, s: DatasetSettings, 
     t2 = time.perf_counter()
     meta = {"name": recipe.name, "index": k, "seed": s.seed, "layout": "ours", "front_view": ring.front_view,
             "resolution": [ring.width, ring.height], "renderer": s.renderer, "supersample": s.ss,
+            "device": getattr(scene, "device", None),
             "body_model": {"name": body.name, "num_betas": body.num_betas},
             "cameras": {"convention": "OpenCV world-to-camera, SMPL-X world (+y up, body faces +z)",
                         "azimuth_deg": ring.azimuth_deg.tolist()},

@@ -6,7 +6,7 @@ Renderers:
 - "workbench": textured studio lighting in world space (consistent across views), shadows and
   world-space cavity, specular off; anti-aliased by supersampling. Fast (OpenGL, software GL here).
 - "cycles": Principled BSDF, a sun (key light) + white world (ambient), few samples +
-  OpenImageDenoise, CPU here (GPU when the user's Blender has one enabled).
+  OpenImageDenoise; on a GPU when Cycles finds one (cycles_device), else the CPU.
 """
 from __future__ import annotations
 
@@ -103,7 +103,8 @@ class RenderScene:
         sc = self.scene
         sc.render.engine = "CYCLES"
         cy = sc.cycles
-        cy.device = "CPU"
+        self.device = cycles_device()
+        cy.device = self.device
         cy.samples = int(samples)
         cy.use_adaptive_sampling = False
         cy.use_denoising = True
@@ -238,6 +239,33 @@ class RenderScene:
         if missing:
             raise RuntimeError(f"Blender did not write views {missing[:3]}...")
         return paths
+
+
+def cycles_device() -> str:
+    """"GPU" when Cycles can use one (the user's configured compute backend, else the first of
+    OptiX / CUDA / HIP / Metal / oneAPI that lists a GPU, which is then enabled), else "CPU"."""
+    try:
+        prefs = bpy.context.preferences.addons["cycles"].preferences
+    except (KeyError, AttributeError):
+        return "CPU"
+    backends = [prefs.compute_device_type] if prefs.compute_device_type not in ("", "NONE") else []
+    backends += [b for b in ("OPTIX", "CUDA", "HIP", "METAL", "ONEAPI") if b not in backends]
+    for backend in backends:
+        try:
+            prefs.compute_device_type = backend
+            prefs.get_devices()
+        except (TypeError, ValueError, RuntimeError):  # backend not built into this Blender
+            continue
+        gpus = [d for d in prefs.devices if d.type == backend]
+        if gpus:
+            for d in gpus:
+                d.use = True
+            return "GPU"
+    try:
+        prefs.compute_device_type = "NONE"
+    except (TypeError, ValueError):
+        pass
+    return "CPU"
 
 
 def _light_vector(light: Lighting, camera_space: bool) -> np.ndarray:
