@@ -4,12 +4,24 @@ import bpy
 from .dependencies import draw_dependencies
 
 
-class IDOL_PT_main(bpy.types.Panel):
-    bl_label = "IDOL Avatars"
-    bl_idname = "IDOL_PT_main"
+class IDOLSidebar:
+    """Where every IDOL panel lives: 3D View > Sidebar > IDOL."""
+
     bl_space_type = 'VIEW_3D'
     bl_region_type = 'UI'
     bl_category = "IDOL"
+
+
+class IDOLSubPanel(IDOLSidebar):
+    """A collapsed sub-panel of the main IDOL panel."""
+
+    bl_parent_id = "IDOL_PT_main"
+    bl_options = {'DEFAULT_CLOSED'}
+
+
+class IDOL_PT_main(IDOLSidebar, bpy.types.Panel):
+    bl_label = "IDOL Avatars"
+    bl_idname = "IDOL_PT_main"
 
     def draw(self, context) -> None:
         draw_main(self.layout, context)

@@ -1,6 +1,8 @@
 """Sub-panels of the IDOL sidebar: Render & Export (Render Splats, .ply export) and Texture."""
 import bpy
 
+from .panels import IDOLSubPanel
+
 
 def _ready(context) -> bool:
     from .. import deps
@@ -18,14 +20,9 @@ def _avatar(context):
         return None, None
 
 
-class IDOL_PT_render(bpy.types.Panel):
+class IDOL_PT_render(IDOLSubPanel, bpy.types.Panel):
     bl_label = "Render & Export"
     bl_idname = "IDOL_PT_render"
-    bl_space_type = 'VIEW_3D'
-    bl_region_type = 'UI'
-    bl_category = "IDOL"
-    bl_parent_id = "IDOL_PT_main"
-    bl_options = {'DEFAULT_CLOSED'}
 
     @classmethod
     def poll(cls, context):
@@ -61,14 +58,9 @@ def draw_render(layout, context) -> None:
     col.operator("idol.export_ply", text="Export .ply", icon='EXPORT')
 
 
-class IDOL_PT_texture(bpy.types.Panel):
+class IDOL_PT_texture(IDOLSubPanel, bpy.types.Panel):
     bl_label = "Texture"
     bl_idname = "IDOL_PT_texture"
-    bl_space_type = 'VIEW_3D'
-    bl_region_type = 'UI'
-    bl_category = "IDOL"
-    bl_parent_id = "IDOL_PT_main"
-    bl_options = {'DEFAULT_CLOSED'}
 
     @classmethod
     def poll(cls, context):

@@ -1,6 +1,8 @@
 """3D View > Sidebar > IDOL > Retarget: mocap (file or scene armature) onto the avatar rig."""
 import bpy
 
+from .panels import IDOLSubPanel
+
 from .. import deps
 
 _HOW_ICON = {"user": 'GREASEPENCIL', "topology": 'OUTLINER_DATA_ARMATURE'}
@@ -79,14 +81,9 @@ def _map_is_current(context, rs) -> bool:
     return rs.map_source == source_key_of(rs)
 
 
-class IDOL_PT_retarget(bpy.types.Panel):
+class IDOL_PT_retarget(IDOLSubPanel, bpy.types.Panel):
     bl_label = "Retarget Mocap"
     bl_idname = "IDOL_PT_retarget"
-    bl_space_type = 'VIEW_3D'
-    bl_region_type = 'UI'
-    bl_category = "IDOL"
-    bl_parent_id = "IDOL_PT_main"
-    bl_options = {'DEFAULT_CLOSED'}
 
     @classmethod
     def poll(cls, context):

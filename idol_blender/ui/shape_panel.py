@@ -1,17 +1,14 @@
 """Sub-panel of the IDOL sidebar: the avatar's body shape sliders and Apply Shape."""
 import bpy
 
+from .panels import IDOLSubPanel
+
 from .render_panel import _avatar, _ready
 
 
-class IDOL_PT_shape(bpy.types.Panel):
+class IDOL_PT_shape(IDOLSubPanel, bpy.types.Panel):
     bl_label = "Shape"
     bl_idname = "IDOL_PT_shape"
-    bl_space_type = 'VIEW_3D'
-    bl_region_type = 'UI'
-    bl_category = "IDOL"
-    bl_parent_id = "IDOL_PT_main"
-    bl_options = {'DEFAULT_CLOSED'}
 
     @classmethod
     def poll(cls, context):
@@ -21,14 +18,10 @@ class IDOL_PT_shape(bpy.types.Panel):
         draw_shape(self.layout, context)
 
 
-class IDOL_PT_shape_more(bpy.types.Panel):
+class IDOL_PT_shape_more(IDOLSubPanel, bpy.types.Panel):
     bl_label = "More"
     bl_idname = "IDOL_PT_shape_more"
-    bl_space_type = 'VIEW_3D'
-    bl_region_type = 'UI'
-    bl_category = "IDOL"
     bl_parent_id = "IDOL_PT_shape"
-    bl_options = {'DEFAULT_CLOSED'}
 
     @classmethod
     def poll(cls, context):
