@@ -404,3 +404,15 @@ def test_positional_prior_init_routes_uv_queries(body):
     want = uv_cell_image_positions(net, s.uv, posed[0].double().numpy(), cam, (cam.height, cam.width))
     assert float(mass.min()) > 0.9
     assert float((got - want).abs().mean()) < 1.0  # tokens
+
+
+def test_old_training_state_resumes_with_new_keys(tmp_path):
+    """A checkpoint written before a config key existed still loads (the key takes its default)."""
+    from idol_core.train.checkpoint import config_with_defaults
+    from idol_core.model.config import ConfigError
+    saved = tiny_cpu_train_config().to_dict()
+    del saved["prior_init"], saved["loss"]["mv_color"]
+    c = config_with_defaults(saved)
+    assert c.prior_init is False and c.loss.mv_color == 0.0 and c.model == "tiny"
+    with pytest.raises(ConfigError, match="unknown"):
+        config_with_defaults({**saved, "bogus": 1})

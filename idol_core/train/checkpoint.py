@@ -156,7 +156,15 @@ def read_train_state(ckpt: Union[str, Path]) -> TrainState:
         raise TrainCheckpointError(f"{ckpt}: unreadable training state ({e})") from None
     if d.get("format") != STATE_FORMAT or d.get("version") != STATE_VERSION:
         raise TrainCheckpointError(f"{ckpt}: not an IDOL training checkpoint (v{STATE_VERSION})")
-    return TrainState(step=int(d["step"]), config=TrainConfig.from_dict(d["config"]), extra=d.get("extra", {}))
+    return TrainState(step=int(d["step"]), config=config_with_defaults(d["config"]), extra=d.get("extra", {}))
+
+
+def config_with_defaults(saved: dict) -> TrainConfig:
+    """A saved config; keys added to TrainConfig since it was written take their defaults
+    (unknown keys are still errors)."""
+    from .config import merge
+
+    return TrainConfig.from_dict(merge(TrainConfig().to_dict(), saved, "saved config"))
 
 
 def load_train_checkpoint(ckpt: Union[str, Path], model: IdolNet, opt: Optional[torch.optim.Optimizer] = None,
