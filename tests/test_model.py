@@ -33,8 +33,12 @@ def test_tiny_forward_shapes():
     cfg = C.tiny_config()
     net = IdolNet(cfg).eval()
     uv = torch.rand(500, 2)
+    prior = torch.cat([torch.rand(1, 500, 3), (torch.rand(1, 500, 1) > 0.5).float()], -1)
     with torch.no_grad():
-        out = net(torch.rand(1, 3, 300, 200), uv)  # any input size: resized to 384x272
+        out = net(torch.rand(1, 3, 300, 200), uv, color_prior=prior)  # any input size: resized to 384x272
+        with pytest.raises(ValueError, match="needs color_prior"):
+            net(torch.rand(1, 3, 300, 200), uv)
+    assert cfg.color_prior and torch.equal(out.attributes.colors, prior[..., :3])  # zero-initialised correction
     assert cfg.map_size == (256, 256) and cfg.encoder.grid == (24, 17)
     assert out.code.shape == (1, 32, 256, 256) and out.code.abs().max() <= 1
     for m in (out.maps.offsets, out.maps.colors, out.maps.radius, out.maps.rotation):
@@ -499,3 +503,19 @@ def test_inference_entry_point(tmp_path):
     a = predict_attributes(str(path), np.random.rand(896, 640, 3), np.random.rand(30, 2))
     assert a.offsets.shape == a.colors.shape == a.rotation_aa.shape == (30, 3) and a.offsets.dtype == np.float32
     assert a.model_name == "paper_shaped:n.safetensors"
+    prior_net = save_checkpoint(IdolNet(C.paper_shaped_config().replace(color_prior=True)), tmp_path / "p.safetensors")
+    with pytest.raises(IdolError, match="colour prior"):
+        predict_attributes(str(prior_net), np.random.rand(896, 640, 3), np.random.rand(30, 2))
+    prior = np.random.rand(30, 4).astype(np.float32)
+    a = predict_attributes(str(prior_net), np.random.rand(896, 640, 3), np.random.rand(30, 2), color_prior=prior)
+    assert np.allclose(a.colors, prior[:, :3])
+
+
+def test_checkpoints_without_later_config_keys_load(tmp_path, shaped_cfg):
+    """A config written before `color_prior` existed reads as color_prior=False; others stay strict."""
+    d = shaped_cfg.to_dict()
+    del d["color_prior"], d["color_prior_hidden"]
+    assert C.ModelConfig.from_dict(d) == shaped_cfg
+    del d["heads"]
+    with pytest.raises(C.ConfigError, match="missing"):
+        C.ModelConfig.from_dict(d)

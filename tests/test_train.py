@@ -215,6 +215,34 @@ def test_training_forward_shapes_and_gradients(body, micro_ckpt):
     assert any(g is not None and float(g.abs().sum()) > 0 for g in grads)
 
 
+def test_color_prior_network_trains_from_the_baseline_colours(tmp_path, body):
+    """A color_prior network gets each subject's projected input-view colours (the baseline's
+    rule, known parameters) and starts exactly at them; the fusion layers receive gradients."""
+    from idol_core.model.checkpoint import load_checkpoint
+    from idol_core.train.datasets import open_dataset
+    from idol_core.train.forward import ColorPriors, GaussianTemplate, training_forward
+    from idol_core.train.loop import train
+    from idol_core.train.records import make_batch
+    torch.manual_seed(0)
+    ckpt = save_checkpoint(IdolNet(paper_shaped_config(uv_grid=(4, 4)).replace(color_prior=True)), tmp_path / "p.safetensors")
+    rec = open_dataset("synthetic:2:48x64", "all")[0]
+    tmpl = GaussianTemplate(body, 1000)
+    priors = ColorPriors(tmpl)
+    prior = priors([rec])
+    assert prior.shape == (1, 1000, 4) and 0.2 < float(prior[..., 3].mean()) < 0.8  # about half is seen
+    seen = prior[0, :, 3] > 0
+    assert float(prior[0, seen, :3].std()) > 0.01  # photo colours, not a constant
+    batch = make_batch([rec], [[0, 0, 5, 12]])
+    batch.color_prior = prior
+    net = load_checkpoint(ckpt).train()
+    out = training_forward(net, tmpl, batch)
+    assert torch.equal(out.canonical.colors, prior[..., :3])
+    out.images.mean().backward()
+    assert float(net.color_fusion.out.weight.grad.abs().sum()) > 0
+    cfg = micro_config(tmp_path / "run", ckpt, max_steps=2).replace(num_gaussians=600)
+    assert train(cfg, log=lambda s: None)["step"] == 2
+
+
 def test_training_steps_reduce_loss_on_overfit_case(tmp_path, micro_ckpt):
     from idol_core.train.loop import train
     cfg = micro_config(tmp_path / "run", micro_ckpt, max_steps=12, decay_steps=1000, lr=5e-3)

@@ -151,9 +151,15 @@ class ModelConfig:
     transformer: TransformerConfig = field(default_factory=TransformerConfig)
     decoder: DecoderConfig = field(default_factory=DecoderConfig)
     heads: HeadsConfig = field(default_factory=HeadsConfig)
+    # Not in the paper (tiny preset only): the network also reads, per Gaussian, the photo
+    # colour projected onto it and whether the photo sees it (avatar.baseline, [B, N, 4]) and
+    # predicts the colour as that + a learned correction (heads.ColorPriorFusion).
+    color_prior: bool = False
+    color_prior_hidden: int = 64
 
     def __post_init__(self) -> None:
         _check(isinstance(self.name, str) and len(self.name) > 0, "name must be a non-empty string")
+        _check(self.color_prior_hidden > 0, "color_prior_hidden must be > 0")
         n = self.encoder.num_hidden_states
         idx = self.transformer.hidden_state_indices
         if idx is not None:
@@ -238,7 +244,8 @@ def paper_config() -> ModelConfig:
 def tiny_config() -> ModelConfig:
     """CPU preset (~7 GFLOP per image): 384x272 input -> 24x17 tokens of a 4-layer ViT-192
     (from scratch, pos-embed grid 24x24 resized bicubically), 16x16 UV tokens, 4 blocks of
-    width 192, four transposed convs (x16, as the paper) to a 256x256 UV map."""
+    width 192, four transposed convs (x16, as the paper) to a 256x256 UV map; with the colour
+    prior (per-Gaussian projected photo colour + visibility in, colour correction out)."""
     return ModelConfig(
         name="tiny",
         encoder=EncoderConfig(image_size=(384, 272), patch_size=16, width=192, depth=4, num_heads=3,
@@ -247,6 +254,7 @@ def tiny_config() -> ModelConfig:
         transformer=TransformerConfig(uv_grid=(16, 16), width=192, depth=4, num_heads=3),
         decoder=DecoderConfig(up_channels=(128, 64, 32, 16), conv_channels=(16, 16), out_channels=32),
         heads=HeadsConfig(geometry_hidden=32, texture_hidden=32),
+        color_prior=True,
     )
 
 
@@ -319,6 +327,11 @@ def _coerce(tp: Any, value: Any, where: str) -> Any:
     raise ConfigError(f"{where}: unsupported config type {tp!r}")  # pragma: no cover
 
 
+# Keys added after checkpoints were first written: absent means their default (what those
+# checkpoints were trained with).
+_ADDED_LATER = {"ModelConfig": ("color_prior", "color_prior_hidden")}
+
+
 def _from_dict(cls: Any, d: Any, where: str) -> Any:
     if not isinstance(d, dict):
         raise ConfigError(f"{where}: expected an object, got {type(d).__name__}")
@@ -327,7 +340,7 @@ def _from_dict(cls: Any, d: Any, where: str) -> Any:
     unknown = sorted(set(d) - set(names))
     if unknown:
         raise ConfigError(f"{where}: unknown key(s) {unknown}; allowed: {names}")
-    missing = [n for n in names if n not in d]
+    missing = [n for n in names if n not in d and n not in _ADDED_LATER.get(cls.__name__, ())]
     if missing:  # a config that travels with weights must be complete
         raise ConfigError(f"{where}: missing key(s) {missing}")
     kwargs = {k: _coerce(hints[k], v, f"{where}.{k}") for k, v in d.items()}

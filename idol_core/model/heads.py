@@ -7,6 +7,11 @@ code [B, 32, H, W] splits into 16 geometry + 16 texture channels (authors' `UVND
   RGB gets the authors' saturation: rgb * (1 + 2s) - s, s = 0.001 (an affine map, so applying it
   on the map or after sampling is the same).
 
+Colour prior (tiny preset, not in the paper): `ColorPriorFusion` turns, per Gaussian, the code
+sampled at its UV + the texture head's colour + the prior [projected photo RGB, visible] into
+colour = prior RGB + MLP(...); the last layer starts at zero, so an untrained network gives the
+prior's colours.
+
 UV convention (`sample_attributes`): u in [0, 1] left -> right over map columns; v in [0, 1]
 with v UP (OpenGL / the body model's UVs), so map row 0 (top) is v = 1 and the last row v = 0.
 Pixel (row i, col j) of an H x W map has its centre at u = (j + 0.5) / W, v = 1 - (i + 0.5) / H.
@@ -116,3 +121,27 @@ def sample_attributes(maps: AttributeMaps, uv: Tensor, v_axis_up: bool = True) -
     vals = vals[:, :, 0].transpose(1, 2)  # [B, N, 12]
     off, col, rad, rot = vals.split(3, dim=-1)
     return GaussianAttributes(offsets=off, colors=col, radius=(rad - 0.5) * 2, rotation_aa=(rot - 0.5) * math.pi)
+
+
+class ColorPriorFusion(nn.Module):
+    """Per-Gaussian colour from the network's features and a colour prior (see module doc)."""
+
+    def __init__(self, code_channels: int, hidden: int) -> None:
+        super().__init__()
+        self.fc1 = nn.Linear(code_channels + 3 + 4, hidden)
+        self.fc2 = nn.Linear(hidden, hidden)
+        self.out = nn.Linear(hidden, 3)
+        if not self.out.weight.is_meta:
+            nn.init.zeros_(self.out.weight)
+            nn.init.zeros_(self.out.bias)
+
+    def forward(self, code_at_uv: Tensor, map_colors: Tensor, prior: Tensor) -> Tensor:
+        """code_at_uv [B, N, C], map_colors [B, N, 3], prior [B, N, 4] (RGB, visible) -> [B, N, 3]."""
+        h = F.silu(self.fc1(torch.cat([code_at_uv, map_colors, prior.to(code_at_uv.dtype)], dim=-1)))
+        return prior[..., :3].to(code_at_uv.dtype) + self.out(F.silu(self.fc2(h)))
+
+
+def sample_map(maps: Tensor, uv: Tensor, v_axis_up: bool = True) -> Tensor:
+    """maps [B, C, H, W] bilinearly sampled at uv [B, N, 2] -> [B, N, C] (sample_attributes' rule)."""
+    grid = uv_to_grid(uv.to(maps.dtype), v_axis_up)[:, None]
+    return F.grid_sample(maps, grid, mode="bilinear", padding_mode="border", align_corners=False)[:, :, 0].transpose(1, 2)

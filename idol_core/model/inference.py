@@ -13,7 +13,7 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Union
+from typing import Optional, Union
 
 import numpy as np
 import torch
@@ -79,19 +79,28 @@ def model_display_name(model: Union[str, Path]) -> str:
 
 
 def predict_attributes(model: Union[str, Path, IdolNet], image: np.ndarray, uv: np.ndarray,
-                       device: str = "cpu") -> PredictedAttributes:
-    """image [H, W, 3] float RGB in [0, 1] (the framed crop, person on white), uv [N, 2] (v up)."""
+                       device: str = "cpu", color_prior: Optional[np.ndarray] = None,
+                       name: Union[str, Path, None] = None) -> PredictedAttributes:
+    """image [H, W, 3] float RGB in [0, 1] (the framed crop, person on white), uv [N, 2] (v up);
+    color_prior [N, 4] (projected RGB, visible) for networks with config.color_prior
+    (pipeline.reconstruct.photo_color_prior). `name`: the spec to report for a loaded IdolNet."""
     net = model if isinstance(model, IdolNet) else load_model(model, device)
     img = np.asarray(image, dtype=np.float32)
     if img.ndim != 3 or img.shape[2] != 3:
         raise IdolError(f"image must be [H, W, 3], got {img.shape}")
+    if net.config.color_prior and color_prior is None:
+        raise IdolError(f"the '{net.config.name}' network needs the photo colour prior (color_prior [N, 4])")
     dev = next(net.parameters()).device
     x = torch.from_numpy(np.ascontiguousarray(img)).permute(2, 0, 1)[None].to(dev)
     u = torch.as_tensor(np.asarray(uv, dtype=np.float32), device=dev)
+    prior = None
+    if net.config.color_prior:
+        prior = torch.as_tensor(np.asarray(color_prior, dtype=np.float32), device=dev)[None]
     net.eval()
     with torch.no_grad():
-        a = net(x, u).attributes
+        a = net(x, u, color_prior=prior).attributes
     to = lambda t: t[0].float().cpu().numpy()  # noqa: E731
-    name = net.config.name if isinstance(model, IdolNet) else f"{net.config.name}:{model_display_name(model)}"
+    spec = name if name is not None else (None if isinstance(model, IdolNet) else model)
+    label = net.config.name if spec is None else f"{net.config.name}:{model_display_name(spec)}"
     return PredictedAttributes(offsets=to(a.offsets), colors=to(a.colors), radius=to(a.radius),
-                               rotation_aa=to(a.rotation_aa), model_name=name)
+                               rotation_aa=to(a.rotation_aa), model_name=label)

@@ -16,7 +16,7 @@ from torch import Tensor
 
 from .config import ModelConfig
 from .encoder import SapiensViT
-from .heads import AttributeHeads, AttributeMaps, GaussianAttributes, sample_attributes
+from .heads import AttributeHeads, AttributeMaps, ColorPriorFusion, GaussianAttributes, sample_attributes, sample_map
 from .uv_decoder import UVDecoder
 from .uv_transformer import UVAlignmentTransformer
 
@@ -40,6 +40,8 @@ class IdolNet(nn.Module):
         self.transformer = UVAlignmentTransformer(config.transformer, config.encoder.width)
         self.decoder = UVDecoder(config.decoder, config.transformer.width)
         self.heads = AttributeHeads(config.heads)
+        self.color_fusion = ColorPriorFusion(config.decoder.out_channels, config.color_prior_hidden) \
+            if config.color_prior else None
         self.hidden_state_indices = config.hidden_state_indices
         self.register_buffer("pixel_mean", torch.zeros(1, 3, 1, 1), persistent=False)
         self.register_buffer("pixel_std", torch.ones(1, 3, 1, 1), persistent=False)
@@ -92,13 +94,23 @@ class IdolNet(nn.Module):
                 torch.autocast("cuda", dtype=dtype, enabled=autocast):
             return self.encoder.hidden_states(x.to(self.encoder.patch_embed.weight.dtype), idx)
 
-    def forward(self, image: Tensor, uv: Optional[Tensor] = None, with_density: bool = False) -> IdolOutput:
-        """image [B, 3, H, W] in [0, 1]; uv [N, 2] or [B, N, 2] (v up) -> IdolOutput."""
+    def forward(self, image: Tensor, uv: Optional[Tensor] = None, with_density: bool = False,
+                color_prior: Optional[Tensor] = None) -> IdolOutput:
+        """image [B, 3, H, W] in [0, 1]; uv [N, 2] or [B, N, 2] (v up) -> IdolOutput.
+        color_prior [B, N, 4] (projected RGB, visible): required with uv when config.color_prior."""
         feats = self.encode(image)
         tokens = self.transformer(feats)  # [B, H_uv*W_uv, C]
         code = self.decoder(tokens, self.config.transformer.uv_grid)
         maps = self.heads(code, with_density=with_density)
         attrs = sample_attributes(maps, uv, self.config.heads.v_axis_up) if uv is not None else None
+        if attrs is not None and self.color_fusion is not None:
+            if color_prior is None or color_prior.shape != (*attrs.colors.shape[:2], 4):
+                got = None if color_prior is None else tuple(color_prior.shape)
+                raise ValueError(f"this network ({self.config.name}) needs color_prior "
+                                 f"[{attrs.colors.shape[0]}, {attrs.colors.shape[1]}, 4], got {got}")
+            uvb = uv[None].expand(code.shape[0], -1, -1) if uv.ndim == 2 else uv
+            code_at_uv = sample_map(code, uvb, self.config.heads.v_axis_up)
+            attrs.colors = self.color_fusion(code_at_uv, attrs.colors, color_prior)
         return IdolOutput(code=code, maps=maps, attributes=attrs)
 
 

@@ -57,19 +57,32 @@ def _posed_surface(body: BodyModelData, samples: SurfaceSamples, fit) -> tuple[n
     return samples.points(verts, body.faces), n
 
 
-def _baseline_avatar(body, samples, fit, photo, volume) -> Avatar:
+def photo_color_prior(body: BodyModelData, samples: SurfaceSamples, fit, photo: np.ndarray, volume
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """The baseline's rule (avatar.baseline) for the N samples -> (prior [N, 4] = projected photo
+    RGB + visible 0/1, template skinning weights [N, J]). The network's colour prior, too."""
     canonical = samples.points(body.v_template, body.faces)
     weights = compute_skinning_weights(body, samples, torch.as_tensor(canonical, dtype=torch.float32), volume).numpy()
     posed, normals = _posed_surface(body, samples, fit)
     colors, vis = baseline_colors(canonical, posed, normals, weights, photo, fit.mask, fit.intrinsics, fit.world_to_camera)
-    return build_avatar(body, samples, colors=colors, betas=np.asarray(fit.params["betas"]), weights=weights,
-                        meta={"model": "baseline", "visible_fraction": float(vis.mean())})
+    return np.concatenate([colors, vis[:, None]], 1).astype(np.float32), weights
 
 
-def _network_avatar(options: ReconstructOptions, body, samples, fit, volume) -> Avatar:
-    from ..model.inference import predict_attributes  # the trained network path
+def _baseline_avatar(body, samples, fit, photo, volume) -> Avatar:
+    prior, weights = photo_color_prior(body, samples, fit, photo, volume)
+    return build_avatar(body, samples, colors=prior[:, :3].astype(np.float64), betas=np.asarray(fit.params["betas"]),
+                        weights=weights, meta={"model": "baseline", "visible_fraction": float(prior[:, 3].mean())})
 
-    attrs = predict_attributes(options.model, fit.crop.image, samples.uv, device=options.device)
+
+def network_avatar(model, body, samples, fit, photo, volume, device: str = "cpu") -> Avatar:
+    """The network path: model spec or IdolNet + the fit's crop (+ the colour prior from the
+    photo when the network reads one) -> Avatar."""
+    from ..model.inference import load_model, predict_attributes  # the trained network path
+
+    net = model if not isinstance(model, (str, Path)) else load_model(model, device)
+    prior = photo_color_prior(body, samples, fit, photo, volume)[0] if net.config.color_prior else None
+    attrs = predict_attributes(net, fit.crop.image, samples.uv, device=device, color_prior=prior,
+                               name=None if net is model else model)
     return build_avatar(body, samples, colors=attrs.colors, betas=np.asarray(fit.params["betas"]),
                         offsets=attrs.offsets, radius=attrs.radius, rotation_aa=attrs.rotation_aa, volume=volume,
                         meta={"model": attrs.model_name})
@@ -132,7 +145,7 @@ def reconstruct(image_path: str | Path, out_dir: str | Path, options: Reconstruc
     if options.model == "baseline":
         avatar = timed("model", _baseline_avatar, body, samples, fit, image.rgb, volume)
     else:
-        avatar = timed("model", _network_avatar, options, body, samples, fit, volume)
+        avatar = timed("model", network_avatar, options.model, body, samples, fit, image.rgb, volume, options.device)
     if options.refine_steps > 0:
         from .refine import refine_avatar
 

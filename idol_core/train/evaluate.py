@@ -105,11 +105,9 @@ def make_avatar(spec, body: BodyModelData, samples, volume, fit: KnownFit, devic
             av = build_avatar(body, samples, colors=av.colors, betas=av.betas, radius=np.full((len(samples), 3), r),
                               volume=volume, meta={**av.meta, "model": spec})
         return av
-    from ..model.inference import predict_attributes
+    from ..pipeline.reconstruct import network_avatar
 
-    a = predict_attributes(spec, fit.crop.image, samples.uv, device=device)
-    return build_avatar(body, samples, colors=a.colors, betas=np.asarray(fit.params["betas"]), offsets=a.offsets,
-                        radius=a.radius, rotation_aa=a.rotation_aa, volume=volume, meta={"model": a.model_name})
+    return network_avatar(spec, body, samples, fit, fit.crop.image, volume, device)
 
 
 def render_avatar(avatar: Avatar, body: BodyModelData, fit: KnownFit, cameras: Sequence[Camera]) -> torch.Tensor:

@@ -60,24 +60,28 @@ class SubjectBatch:
     targets: Tensor  # [B, V, H, W, 3] supervising views in [0, 1]
     cameras: list[list[Camera]]  # B lists of V cameras (OpenCV, H x W)
     names: list[str]
+    color_prior: Optional[Tensor] = None  # [B, N, 4] projected input-view RGB + visible (color_prior nets)
 
     def __len__(self) -> int:
         return self.image.shape[0]
 
     def to(self, device: torch.device | str) -> "SubjectBatch":
-        t = lambda x: x.to(device)  # noqa: E731
+        t = lambda x: None if x is None else x.to(device)  # noqa: E731
         return SubjectBatch(t(self.image), t(self.betas), t(self.full_pose), t(self.transl), t(self.targets),
-                            [[c.to(device) for c in cams] for cams in self.cameras], list(self.names))
+                            [[c.to(device) for c in cams] for cams in self.cameras], list(self.names),
+                            t(self.color_prior))
 
     def slice(self, i: int, j: int) -> "SubjectBatch":
         return SubjectBatch(self.image[i:j], self.betas[i:j], self.full_pose[i:j], self.transl[i:j],
-                            self.targets[i:j], self.cameras[i:j], self.names[i:j])
+                            self.targets[i:j], self.cameras[i:j], self.names[i:j],
+                            None if self.color_prior is None else self.color_prior[i:j])
 
     @staticmethod
     def cat(parts: Sequence["SubjectBatch"]) -> "SubjectBatch":
         c = lambda name: torch.cat([getattr(p, name) for p in parts])  # noqa: E731
+        prior = c("color_prior") if all(p.color_prior is not None for p in parts) else None
         return SubjectBatch(c("image"), c("betas"), c("full_pose"), c("transl"), c("targets"),
-                            [cams for p in parts for cams in p.cameras], [n for p in parts for n in p.names])
+                            [cams for p in parts for cams in p.cameras], [n for p in parts for n in p.names], prior)
 
 
 @dataclass
@@ -168,6 +172,28 @@ class GaussianTemplate(nn.Module):
         return posed, quats, knn_scale(posed, canon.radius)
 
 
+class ColorPriors:
+    """Per-subject colour priors of the template's samples, from each record's input (front)
+    view and its KNOWN parameters and camera (pipeline.reconstruct.photo_color_prior, the
+    baseline's rule), computed once per subject."""
+
+    def __init__(self, template: "GaussianTemplate") -> None:
+        self.template, self.cache = template, {}
+
+    def __call__(self, records) -> Tensor:
+        """records (SubjectRecord) -> [B, N, 4]."""
+        from ..pipeline.reconstruct import photo_color_prior
+        from .evaluate import known_fit
+
+        for r in records:
+            if r.name not in self.cache:
+                fit = known_fit(r)
+                t = self.template
+                self.cache[r.name] = torch.from_numpy(
+                    photo_color_prior(t.data, t.samples, fit, fit.crop.image, t.volume)[0])
+        return torch.stack([self.cache[r.name] for r in records])
+
+
 def render_subjects(means: Tensor, quats: Tensor, scales: Tensor, colors: Tensor,
                     cameras: Sequence[Sequence[Camera]], background=WHITE, antialias: bool = True) -> tuple[Tensor, Tensor]:
     """Per subject b: Gaussians means/quats/scales/colors [B, N, *] seen by cameras[b] (V each)
@@ -187,7 +213,7 @@ def training_forward(net: nn.Module, template: GaussianTemplate, batch: SubjectB
     """The whole differentiable chain for one batch (see the module docstring)."""
     dev = batch.image.device
     with torch.autocast("cuda", dtype=torch.bfloat16, enabled=autocast_bf16 and dev.type == "cuda"):
-        attrs = net(batch.image, template.uv).attributes
+        attrs = net(batch.image, template.uv, color_prior=batch.color_prior).attributes
     attrs = GaussianAttributes(*(t.float() for t in (attrs.offsets, attrs.colors, attrs.radius, attrs.rotation_aa)))
     canon = template.canonical(attrs)
     posed, quats, scales = template.pose(canon, batch.betas, batch.full_pose, batch.transl)

@@ -25,7 +25,7 @@ from ..model.config import get_preset
 from ..model.network import IdolNet
 from .checkpoint import latest_checkpoint, load_train_checkpoint, save_train_checkpoint
 from .config import TrainConfig, lr_factor
-from .forward import GaussianTemplate, SubjectBatch, training_forward
+from .forward import ColorPriors, GaussianTemplate, SubjectBatch, training_forward
 from .losses import mv_color_active, training_loss
 from .records import SubjectRecord, make_batch, published_views
 
@@ -58,14 +58,20 @@ def init_distributed(device: Optional[str] = None) -> DistInfo:
     return DistInfo(rank, world, local)
 
 
-def sample_batch(records: Sequence[SubjectRecord], config: TrainConfig, step: int, rank: int = 0) -> SubjectBatch:
-    """Batch `step` of process `rank` (deterministic)."""
+def sample_batch(records: Sequence[SubjectRecord], config: TrainConfig, step: int, rank: int = 0,
+                 priors: Optional[ColorPriors] = None) -> SubjectBatch:
+    """Batch `step` of process `rank` (deterministic); with `priors`, their colour priors."""
     d = config.data
     rng = np.random.default_rng([config.seed, rank, step])
     idx = rng.integers(len(records), size=config.optim.batch_size)
     recs = [records[i] for i in idx]
     views = [published_views(rng, r.num_views, r.front_view, d.view_bins)[: 1 + d.supervise_views] for r in recs]
-    return make_batch(recs, views, d.render_factor, d.input_factor, d.color_jitter, rng)
+    batch = make_batch(recs, views, d.render_factor, d.input_factor, d.color_jitter, rng)
+    if priors is not None:
+        if d.input_factor != 1 or d.color_jitter > 0:
+            raise ValueError("the colour prior needs data.input_factor 1 and no colour jitter")
+        batch.color_prior = priors(recs)
+    return batch
 
 
 def build_network(config: TrainConfig, device: torch.device) -> IdolNet:
@@ -165,6 +171,7 @@ def train(config: TrainConfig, records: Optional[Sequence[SubjectRecord]] = None
 
         mv = MultiViewTargets(body, template.samples)
         by_name = {r.name: r for r in records}
+    priors = ColorPriors(template) if net.config.color_prior else None
     end = min(o.max_steps, stop_at) if stop_at is not None else o.max_steps
     last: dict = {}
     log_f = open(out / "log.jsonl", "a") if dist_info.is_main else None
@@ -175,7 +182,7 @@ def train(config: TrainConfig, records: Optional[Sequence[SubjectRecord]] = None
                 lr = o.lr * lr_factor(step, o)
                 for g in opt.param_groups:
                     g["lr"] = lr
-                batch = sample_batch(records, config, step, dist_info.rank).to(dev)
+                batch = sample_batch(records, config, step, dist_info.rank, priors).to(dev)
                 fwd = training_forward(model, template, batch, config.bf16, config.antialias)
                 extra = {}
                 if mv is not None and mv_color_active(config.loss, step):
