@@ -1,9 +1,11 @@
 """`--refine-steps N`: test-time optimisation of an avatar against its input photo.
 
 The avatar, posed as in the photo, is rendered with the fitted camera for IDOL's 640x896
-crop (at half resolution) and its colours and small position offsets are optimised with
-Adam on the MSE to the matted crop (white background), with an L2 penalty on the offsets.
-Only what the photo sees changes; hidden points keep their colours."""
+crop (at most 448 pixels tall: half resolution for the product's crop) and its colours and
+small position offsets are optimised with Adam on the MSE to the matted crop inside the person
+matte (pixels outside it would drag the colours of silhouette-edge Gaussians towards the white
+background), with L2 penalties on the offsets and on the colour change. Only what the photo
+sees (avatar.baseline's visibility rule) changes; hidden points keep their colours."""
 from __future__ import annotations
 
 import numpy as np
@@ -16,10 +18,18 @@ from ..body.model import BodyModelData
 from ..render import Camera, GaussianSet, render
 
 OFFSET_WEIGHT = 10.0
-SCALE = 0.5  # render the crop at half resolution
+# L2 pull of the seen colours to their start: Adam moves every colour at the same pace, so
+# without it barely-covered Gaussians drift to extremes (white seams at the silhouette).
+COLOR_ANCHOR = 10.0
+MAX_HEIGHT = 448  # render the crop at most this tall (half of IDOL's 896)
 
 
-def crop_camera(fit, scale: float = SCALE) -> Camera:
+def render_factor(fit) -> int:
+    """Integer downsampling of the crop for the refine renders."""
+    return max(1, round(fit.crop.image.shape[0] / MAX_HEIGHT))
+
+
+def crop_camera(fit, scale: float = 0.5) -> Camera:
     from ..fit.framing import crop_intrinsics
 
     k = crop_intrinsics(fit.intrinsics, fit.crop.affine)
@@ -33,31 +43,54 @@ def _downsample(img: np.ndarray, f: int) -> np.ndarray:
     return img[:h, :w].reshape(h // f, f, w // f, f, -1).mean((1, 3))
 
 
+def _seen_by_camera(d: AvatarDeformer, pose, transl, cam: Camera, mask: np.ndarray) -> np.ndarray:
+    """[N] bool: Gaussians the photo sees (avatar.baseline's rule; normal = each Gaussian's local z)."""
+    from ..avatar.baseline import visible_points
+    from ..rotations import quat_to_matrix
+
+    with torch.no_grad():
+        out = d(pose, transl=transl)
+        normals = quat_to_matrix(out.quats[0])[..., :, 2]
+    vis, _ = visible_points(out.means[0].double().numpy(), normals.double().numpy(), cam.K.double().numpy(),
+                            cam.world_to_camera.double().numpy(), mask)
+    return vis
+
+
 def refine_avatar(avatar: Avatar, body: BodyModelData, fit, photo: np.ndarray, steps: int, lr: float = 0.02) -> Avatar:
     from ..fit.api import full_pose_from_params
 
-    cam = crop_camera(fit)
-    target = torch.as_tensor(_downsample(fit.crop.image, round(1 / SCALE)), dtype=torch.float32)[: cam.height, : cam.width]
+    f = render_factor(fit)
+    cam = crop_camera(fit, 1.0 / f)
+    target = torch.as_tensor(_downsample(fit.crop.image, f), dtype=torch.float32)[: cam.height, : cam.width]
+    matte = torch.as_tensor(_downsample(np.asarray(fit.crop.alpha, np.float32)[..., None], f),
+                            dtype=torch.float32)[: cam.height, : cam.width]
+    matte_sum = matte.sum().clamp_min(1.0) * 3
     d = AvatarDeformer(avatar, BodyModel(body))
     pose = full_pose_from_params(fit.params)
     transl = torch.as_tensor(np.asarray(fit.params["trans"], np.float32))[None]
-    logit = torch.logit(torch.as_tensor(avatar.colors, dtype=torch.float32).clamp(0.01, 0.99)).requires_grad_()
+    seen = torch.as_tensor(_seen_by_camera(d, pose, transl, cam, matte[..., 0].numpy()))[:, None]
+    c0 = torch.as_tensor(avatar.colors, dtype=torch.float32)
+    logit = torch.logit(c0.clamp(0.01, 0.99)).requires_grad_()
     offset = torch.zeros(avatar.num_gaussians, 3, requires_grad=True)
     base = d.means.clone()
-    opt = torch.optim.Adam([{"params": [logit], "lr": lr * 5}, {"params": [offset], "lr": lr * 0.01}])
+    opt = torch.optim.Adam([{"params": [logit], "lr": lr}, {"params": [offset], "lr": lr * 0.01}])
     losses = []
     for _ in range(steps):
         d.means = base + offset
         out = d(pose, transl=transl)
         g = GaussianSet(means=out.means[0], quats=out.quats[0], scales=out.scales, opacities=out.opacities,
-                        colors=torch.sigmoid(logit))
+                        colors=torch.where(seen, torch.sigmoid(logit), c0))
         img = render(g, cam).image
-        loss = torch.mean((img - target) ** 2) + OFFSET_WEIGHT * offset.square().sum(1).mean()
+        anchor = (torch.sigmoid(logit) - c0).square().sum(1)[seen[:, 0]].sum() / len(c0)
+        loss = ((img - target) ** 2 * matte).sum() / matte_sum + OFFSET_WEIGHT * offset.square().sum(1).mean() \
+            + COLOR_ANCHOR * anchor
         opt.zero_grad()
         loss.backward()
         opt.step()
-        losses.append(float(loss))
+        losses.append(float(loss.detach()))
     d.means = base
-    meta = {**avatar.meta, "refine": {"steps": steps, "loss_first": losses[0], "loss_last": losses[-1]}}
-    return Avatar(**{**vars(avatar), "colors": torch.sigmoid(logit).detach().double().numpy(),
+    meta = {**avatar.meta, "refine": {"steps": steps, "loss_first": losses[0], "loss_last": losses[-1],
+                                      "seen_fraction": float(seen.float().mean())}}
+    colors = torch.where(seen, torch.sigmoid(logit), c0).detach()
+    return Avatar(**{**vars(avatar), "colors": colors.double().numpy(),
                      "means": (base + offset).detach().double().numpy(), "meta": meta})
