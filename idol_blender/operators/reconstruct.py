@@ -15,6 +15,7 @@ import bpy
 from ..background import BackgroundJob
 from ..errors import IDOLError
 from .base import IDOLOperator
+from .modal import ModalProgress
 
 _jobs: dict[str, BackgroundJob] = {}  # scene name -> running job (one per scene)
 
@@ -73,14 +74,13 @@ def build_in_scene(context, settings: ReconstructSettings, result) -> tuple:
     return rig, splats
 
 
-class IDOL_OT_reconstruct(IDOLOperator, bpy.types.Operator):
+class IDOL_OT_reconstruct(ModalProgress, IDOLOperator, bpy.types.Operator):
     """Reconstruct an animatable Gaussian avatar from the photo (runs in the background; Esc cancels)"""
 
     bl_idname = "idol.reconstruct"
     bl_label = "Reconstruct"
     bl_options = {'REGISTER', 'UNDO'}
 
-    _timer = None
 
     @classmethod
     def poll(cls, context):
@@ -126,10 +126,7 @@ class IDOL_OT_reconstruct(IDOLOperator, bpy.types.Operator):
         def start():
             self._settings = self.to_settings(context)
             self._job = self._start(self._settings, context.scene)
-            wm = context.window_manager
-            self._timer = wm.event_timer_add(0.2, window=context.window)
-            wm.progress_begin(0, 100)
-            wm.modal_handler_add(self)
+            self._modal_begin(context, 0.2)
             return {'RUNNING_MODAL'}
 
         return self.guarded(context, start)
@@ -140,23 +137,14 @@ class IDOL_OT_reconstruct(IDOLOperator, bpy.types.Operator):
         if event.type != 'TIMER':
             return {'PASS_THROUGH'}
         st = self._job.state()
-        context.window_manager.progress_update(round(100 * st.fraction))
-        context.workspace.status_text_set(f"IDOL: {st.stage} ({100 * st.fraction:.0f} %) - Esc to cancel")
-        for area in context.screen.areas:
-            if area.type == 'VIEW_3D':
-                area.tag_redraw()
+        self._modal_status(context, st.fraction, f"IDOL: {st.stage} ({100 * st.fraction:.0f} %) - Esc to cancel")
         if not st.done:
             return {'RUNNING_MODAL'}
         self._cleanup(context)
         return self.guarded(context, lambda: self._finish(context, self._settings, self._job))
 
     def _cleanup(self, context) -> None:
-        wm = context.window_manager
-        if self._timer is not None:
-            wm.event_timer_remove(self._timer)
-            self._timer = None
-        wm.progress_end()
-        context.workspace.status_text_set(None)
+        self._modal_end(context)
         _jobs.pop(context.scene.name, None)
 
     def _finish(self, context, settings: ReconstructSettings, job: BackgroundJob) -> set:

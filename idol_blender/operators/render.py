@@ -21,6 +21,7 @@ import numpy as np
 from ..background import BackgroundJob
 from ..errors import IDOLError
 from .base import IDOLOperator
+from .modal import ModalProgress
 
 IMAGE_NAME = "IDOL Render"
 _running: dict[str, "IDOL_OT_render_splats"] = {}  # scene name -> running modal render
@@ -227,7 +228,7 @@ def running_render(scene) -> RenderLoop | None:
     return _running.get(scene.name)
 
 
-class IDOL_OT_render_splats(IDOLOperator, bpy.types.Operator):
+class IDOL_OT_render_splats(ModalProgress, IDOLOperator, bpy.types.Operator):
     """Render the IDOL avatars as Gaussian splats (idol_core's rasterizer) from the active camera,
     to the Image "IDOL Render" and/or PNG files (Esc cancels)"""
 
@@ -254,7 +255,6 @@ class IDOL_OT_render_splats(IDOLOperator, bpy.types.Operator):
     blocking: bpy.props.BoolProperty(name="Wait", default=False, options={'HIDDEN', 'SKIP_SAVE'},
                                      description="Render in the foreground (scripts); default with no window")
 
-    _timer = None
 
     @classmethod
     def poll(cls, context):
@@ -306,10 +306,7 @@ class IDOL_OT_render_splats(IDOLOperator, bpy.types.Operator):
             self.report({'INFO'}, loop.deliver(context))
             return {'FINISHED'}
         self._loop = loop
-        wm = context.window_manager
-        self._timer = wm.event_timer_add(0.1, window=context.window)
-        wm.progress_begin(0, 100)
-        wm.modal_handler_add(self)
+        self._modal_begin(context, 0.1)
         _running[context.scene.name] = loop
         self._status(context)
         return {'RUNNING_MODAL'}
@@ -350,22 +347,11 @@ class IDOL_OT_render_splats(IDOLOperator, bpy.types.Operator):
     def _status(self, context) -> None:
         loop = self._loop
         n, total = len(loop.settings.frames), loop.total_fraction
-        context.window_manager.progress_update(round(100 * total))
-        if context.workspace is not None:
-            context.workspace.status_text_set(f"IDOL Render Splats: {loop.stage} ({min(loop.index + 1, n)}/{n}, "
-                                              f"{100 * total:.0f} %) - Esc to cancel")
-        for area in (context.screen.areas if context.screen else ()):
-            if area.type == 'VIEW_3D':
-                area.tag_redraw()
+        self._modal_status(context, total, f"IDOL Render Splats: {loop.stage} ({min(loop.index + 1, n)}/{n}, "
+                                           f"{100 * total:.0f} %) - Esc to cancel")
 
     def _cleanup(self, context) -> None:
-        wm = context.window_manager
-        if self._timer is not None:
-            wm.event_timer_remove(self._timer)
-            self._timer = None
-        wm.progress_end()
-        if context.workspace is not None:
-            context.workspace.status_text_set(None)
+        self._modal_end(context)
         _running.pop(context.scene.name, None)
 
 

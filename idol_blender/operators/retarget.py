@@ -11,6 +11,7 @@ import bpy
 
 from ..errors import IDOLError
 from .base import IDOLOperator
+from .modal import ModalProgress
 
 _running: dict = {}  # scene name -> {"stage": str, "fraction": float, "cancel": bool}
 
@@ -109,14 +110,13 @@ class IDOL_OT_retarget_detect(IDOLOperator, bpy.types.Operator):
         return {'FINISHED'}
 
 
-class IDOL_OT_retarget_bake(IDOLOperator, bpy.types.Operator):
+class IDOL_OT_retarget_bake(ModalProgress, IDOLOperator, bpy.types.Operator):
     """Retarget the motion onto the avatar rig and bake it as an Action (<rig>_<clip>); Esc cancels"""
 
     bl_idname = "idol.retarget_bake"
     bl_label = "Bake"
     bl_options = {'REGISTER', 'UNDO'}
 
-    _timer = None
     _gen = None
 
     @classmethod
@@ -167,10 +167,7 @@ class IDOL_OT_retarget_bake(IDOLOperator, bpy.types.Operator):
 
         def start():
             self._begin(context, self.to_settings(context))
-            wm = context.window_manager
-            self._timer = wm.event_timer_add(0.05, window=context.window)
-            wm.progress_begin(0, 100)
-            wm.modal_handler_add(self)
+            self._modal_begin(context, 0.05)
             return {'RUNNING_MODAL'}
 
         return self.guarded(context, start)
@@ -186,11 +183,8 @@ class IDOL_OT_retarget_bake(IDOLOperator, bpy.types.Operator):
         def step():
             out = self._step(0.08)
             st = self._state
-            context.window_manager.progress_update(round(100 * st["fraction"]))
-            context.workspace.status_text_set(f"IDOL retarget: {st['stage']} ({100 * st['fraction']:.0f} %) - Esc to cancel")
-            for area in context.screen.areas:
-                if area.type == 'VIEW_3D':
-                    area.tag_redraw()
+            self._modal_status(context, st["fraction"],
+                               f"IDOL retarget: {st['stage']} ({100 * st['fraction']:.0f} %) - Esc to cancel")
             if out is None:
                 return {'RUNNING_MODAL'}
             self._cleanup(context)
@@ -204,12 +198,7 @@ class IDOL_OT_retarget_bake(IDOLOperator, bpy.types.Operator):
     def _cleanup(self, context) -> None:
         if self._gen is not None:
             self._gen.close()  # a half-built action is removed by the bake's own clean-up
-        wm = context.window_manager
-        if self._timer is not None:
-            wm.event_timer_remove(self._timer)
-            self._timer = None
-        wm.progress_end()
-        context.workspace.status_text_set(None)
+        self._modal_end(context)
         _running.pop(context.scene.name, None)
 
     def _finish(self, context, action, result) -> set:

@@ -1,0 +1,49 @@
+"""The modal plumbing the long operators share (operators/modal.py), driven with a recording
+stand-in for Blender's window manager: the real modal path needs a window, which headless
+Blender does not have."""
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+from idol_blender.operators.modal import ModalProgress
+
+
+class _Recorder:
+    def __init__(self):
+        self.calls = []
+
+    def __getattr__(self, name):
+        def record(*args, **kwargs):
+            self.calls.append((name, args, kwargs))
+            return f"timer-{len(self.calls)}" if name == "event_timer_add" else None
+        return record
+
+
+def _context():
+    wm, ws, area = _Recorder(), _Recorder(), _Recorder()
+    area.type = 'VIEW_3D'
+    return SimpleNamespace(window_manager=wm, workspace=ws, window="win", screen=SimpleNamespace(areas=[area])), wm, ws, area
+
+
+def test_begin_status_end_in_order_and_end_is_idempotent():
+    ctx, wm, ws, area = _context()
+    op = ModalProgress()
+    op._modal_begin(ctx, 0.2)
+    assert [c[0] for c in wm.calls] == ["event_timer_add", "progress_begin", "modal_handler_add"]
+    assert wm.calls[0][1] == (0.2,) and wm.calls[0][2] == {"window": "win"} and op._timer is not None
+    op._modal_status(ctx, 1.7, "IDOL: fitting (50 %)")
+    assert wm.calls[-1] == ("progress_update", (100,), {})  # clamped
+    assert ws.calls[-1] == ("status_text_set", ("IDOL: fitting (50 %)",), {})
+    assert area.calls[-1][0] == "tag_redraw"
+    op._modal_end(ctx)
+    op._modal_end(ctx)  # cancel() after a finished job: nothing more
+    names = [c[0] for c in wm.calls]
+    assert names.count("event_timer_remove") == 1 and names.count("progress_end") == 1
+    assert ws.calls[-1] == ("status_text_set", (None,), {}) and op._timer is None
+
+
+def test_status_without_workspace_or_screen():
+    op = ModalProgress()
+    ctx = SimpleNamespace(window_manager=_Recorder(), workspace=None, screen=None, window=None)
+    op._modal_status(ctx, 0.5, "x")  # e.g. while Blender closes the file
+    op._modal_end(ctx)

@@ -1,0 +1,36 @@
+"""The modal half shared by the long-running operators (Reconstruct, Render Splats, Retarget
+bake): a window timer that drives modal(), Blender's progress cursor, the status-bar line and
+viewport redraws, all set up and torn down in one place."""
+from __future__ import annotations
+
+_TIMER_ATTR = "_timer"
+
+
+class ModalProgress:
+    """Mixin for a bpy.types.Operator. `_modal_begin` in invoke/run, `_modal_status` on each
+    TIMER event, `_modal_end` when the job ends (safe to call twice)."""
+
+    _timer = None
+
+    def _modal_begin(self, context, interval: float) -> None:
+        wm = context.window_manager
+        self._timer = wm.event_timer_add(interval, window=context.window)
+        wm.progress_begin(0, 100)
+        wm.modal_handler_add(self)
+
+    def _modal_status(self, context, fraction: float, text: str) -> None:
+        context.window_manager.progress_update(round(100 * max(0.0, min(1.0, fraction))))
+        if context.workspace is not None:
+            context.workspace.status_text_set(text)
+        for area in (context.screen.areas if context.screen else ()):
+            if area.type == 'VIEW_3D':
+                area.tag_redraw()
+
+    def _modal_end(self, context) -> None:
+        wm = context.window_manager
+        if self._timer is not None:
+            wm.event_timer_remove(self._timer)
+            self._timer = None
+            wm.progress_end()
+            if context.workspace is not None:
+                context.workspace.status_text_set(None)
