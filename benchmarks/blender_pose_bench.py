@@ -8,8 +8,12 @@
     baseline. Target <= 40 ms at 200K Gaussians. Wall time (median, min) and process CPU time
     (all threads) are both printed: on a shared machine the wall time mostly measures the
     neighbours; the load average is printed too. Viewport drawing is NOT included.
+(c) with --photo: reconstruct-to-scene, what the Reconstruct button does without its worker
+    thread: idol_core's reconstruct (default model, the add-on's default Gaussian count) + the
+    objects built and posed to the photo, in seconds per stage.
 
-    python benchmarks/blender_pose_bench.py [--gaussians 200000] [--frames 20] [--json out.json]
+    python benchmarks/blender_pose_bench.py [--gaussians 200000] [--frames 20] [--photo JPG]
+        [--model tiny] [--json out.json]
 
 The avatar is built with idol_core (UV-sampled surface, computed skinning weights, a shape) on
 the free body when its asset exists, else on the synthetic body of addon_tests/test_scene_build.py.
@@ -71,6 +75,8 @@ def main() -> None:
     ap.add_argument("--gaussians", type=int, default=200_000)
     ap.add_argument("--frames", type=int, default=20)
     ap.add_argument("--json", type=Path)
+    ap.add_argument("--photo", type=Path, help="also time reconstruct-to-scene on this photo")
+    ap.add_argument("--model", default="tiny", help="model for --photo (default: the embedded tiny network)")
     args = ap.parse_args()
 
     import bpy
@@ -104,10 +110,42 @@ def main() -> None:
     print(f"{'per new pose':18s} {'wall median':>12s} {'wall min':>10s} {'CPU median':>11s}   (target <= 40 ms)")
     for label, r in results.items():
         print(f"{label:18s} {r['wall_median_ms']:9.1f} ms {r['wall_min_ms']:7.1f} ms {r['cpu_median_ms']:8.1f} ms")
+    to_scene = _reconstruct_to_scene(args.photo, args.model) if args.photo else None
     if args.json:
         args.json.write_text(json.dumps({"gaussians": av.num_gaussians, "body": source, "build": build, "first_eval_s": first_eval,
                                          "per_frame": results, "load_average": load, "cpus": os.cpu_count(),
-                                         "blender": bpy.app.version_string}, indent=2))
+                                         "blender": bpy.app.version_string, "reconstruct_to_scene": to_scene}, indent=2))
+
+
+def _reconstruct_to_scene(photo: Path, model: str) -> dict:
+    """(c): reconstruct + build_avatar_objects + pose to the photo, as the operator runs them."""
+    import tempfile
+
+    import bpy
+
+    from idol_blender.preferences import DEFAULTS
+    from idol_blender.scene import build_avatar_objects, smplx_pose_to_pose_bones
+    from idol_core.body import load_body
+    from idol_core.fit.api import full_pose_from_params
+    from idol_core.pipeline.reconstruct import ReconstructOptions, reconstruct
+
+    n = DEFAULTS.num_gaussians
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    with tempfile.TemporaryDirectory() as tmp:
+        reconstruct(photo, Path(tmp) / "warm", ReconstructOptions(model=model, num_gaussians=n))  # imports, graphs
+        t0 = time.perf_counter()
+        res = reconstruct(photo, Path(tmp) / "run", ReconstructOptions(model=model, num_gaussians=n))
+        t1 = time.perf_counter()
+        rig, _ = build_avatar_objects(res.avatar, "photo", bpy.context.collection, body=load_body("free"))
+        smplx_pose_to_pose_bones(rig, full_pose_from_params(res.fit.params)[0].numpy(), None)
+        bpy.context.evaluated_depsgraph_get().update()
+        t2 = time.perf_counter()
+    out = {"gaussians": n, "model": res.avatar.meta.get("model"), "reconstruct_s": t1 - t0, "scene_s": t2 - t1,
+           "total_s": t2 - t0, "stages_s": res.timings}
+    print(f"reconstruct-to-scene ({photo.name}, {out['model']}, {n} Gaussians): {out['total_s']:.1f} s = "
+          f"reconstruct {out['reconstruct_s']:.1f} s (" + ", ".join(f"{k} {v:.2f}" for k, v in res.timings.items())
+          + f") + objects, pose, first evaluation {out['scene_s']:.1f} s")
+    return out
 
 
 if __name__ == "__main__":
