@@ -2,7 +2,9 @@
 
 (a) synthetic renders with known parameters (random A-pose-like poses and shapes, exact
     silhouette + projected landmarks with noise as the "detection"): MPJPE (mm, pelvis-aligned,
-    22 body joints) and silhouette IoU. Targets: IoU >= 0.9, MPJPE <= 60 mm.
+    22 body joints) and silhouette IoU. Targets: IoU >= 0.9, MPJPE <= 60 mm. Also the shape's
+    fullness error (volume / height^3 vs the truth), on the exact mask and on a mask dilated
+    by 2 % of the height (loose clothes: a clothing-robust fit stays near the true fullness).
 (b) the real photos in examples/photos: keypoint reprojection error (px) and IoU of the
     rendered fitted body vs the mediapipe mask. Target IoU >= 0.8 for full-body photos.
 (c) seconds per photo (warm: mediapipe and torch already loaded), target <= 3 s; CPU seconds too.
@@ -25,7 +27,7 @@ from idol_core.body import load_body  # noqa: E402
 from idol_core.fit import render  # noqa: E402
 from idol_core.fit.api import body_vertices, fit_image, preview_image  # noqa: E402
 from idol_core.fit.smplify import CAM_R, FitBody, FitConfig  # noqa: E402
-from idol_core.fit.synthetic import make_case, mpjpe_mm  # noqa: E402
+from idol_core.fit.synthetic import loose_clothes, make_case, mpjpe_mm, shape_fullness  # noqa: E402
 from idol_core.io.images import read_image, write_image  # noqa: E402
 
 PHOTOS = ROOT / "examples" / "photos"
@@ -45,9 +47,16 @@ def synthetic(body, cfg: FitConfig, n: int, with_hands: bool) -> list[dict]:
         cam = verts @ CAM_R.T
         w, h = res.image_size
         sil = render.rasterize_silhouette(render.project(cam, res.intrinsics), body.faces, w, h, cam[:, 2])
+        # the same person in loose clothes (mask dilated by 2 % of the height): the body must not fill them
+        loose = loose_clothes(case)
+        res_l = fit_image(loose.image, body, cfg, detection=loose.detection, make_crop=False, evaluate=False, fit_body=fb)
+        full = shape_fullness(body, case.params)
         rows.append({"mpjpe": mpjpe_mm(body, res.params, case.joints),
                      "pa_mpjpe": mpjpe_mm(body, res.params, case.joints, procrustes=True), "iou": render.iou(sil, case.mask),
-                     "focal_err": abs(res.camera["focal"][0] / case.k[0, 0] - 1.0), "wall": wall, "cpu": cpu})
+                     "focal_err": abs(res.camera["focal"][0] / case.k[0, 0] - 1.0), "wall": wall, "cpu": cpu,
+                     "fullness": shape_fullness(body, res.params) / full - 1.0,
+                     "loose_fullness": shape_fullness(body, res_l.params) / full - 1.0,
+                     "loose_mpjpe": mpjpe_mm(body, res_l.params, case.joints)})
     return rows
 
 
@@ -83,6 +92,12 @@ def _print_synthetic(syn: list[dict]) -> None:
     print(f"    PA-MPJPE (mm, Procrustes)    {pa.mean():6.1f}  {np.median(pa):6.1f}  {pa.max():6.1f}")
     print(f"    silhouette IoU               {iou.mean():6.3f}  {np.median(iou):6.3f}  {iou.min():6.3f}   >= 0.9")
     print(f"    focal error (relative)       {col('focal_err').mean():6.3f}")
+    fu, lf = 100 * col("fullness"), 100 * col("loose_fullness")
+    print(f"    fullness error (%, vol/h^3)  {fu.mean():+6.1f}  {np.median(fu):+6.1f}  {fu[np.abs(fu).argmax()]:+6.1f}")
+    print(f"    loose clothes (mask +2 % of height):")
+    print(f"      fullness error (%)         {lf.mean():+6.1f}  {np.median(lf):+6.1f}  {lf[np.abs(lf).argmax()]:+6.1f}")
+    lm = col("loose_mpjpe")
+    print(f"      MPJPE (mm)                 {lm.mean():6.1f}  {np.median(lm):6.1f}  {lm.max():6.1f}")
     print(f"    fit seconds (wall / CPU)     {col('wall').mean():6.2f} / {col('cpu').mean():.2f}")
 
 

@@ -213,6 +213,42 @@ def test_fit_recovers_synthetic_pose_and_shape(free_body, synthetic_fit):
     assert not res.upper_body_only and res.timings["fit"] < 30
 
 
+def test_loose_clothes_do_not_inflate_the_body(free_body):
+    """A mask dilated by 2 % of the height (loose clothes): the fitted shape's fullness (volume /
+    height^3) stays within 20 % of the truth (the old mask-filling fit made it 28 % fuller)."""
+    from idol_core.fit.api import fit_image
+    from idol_core.fit.synthetic import loose_clothes, make_case, shape_fullness
+
+    case = loose_clothes(make_case(free_body, seed=3, width=480, height=640))
+    res = fit_image(case.image, free_body, detection=case.detection, make_crop=False, evaluate=False)
+    assert abs(shape_fullness(free_body, res.params) / shape_fullness(free_body, case.params) - 1.0) < 0.2
+
+
+def test_sphere_proxies_penalise_interpenetration_only(free_body):
+    import torch
+
+    from idol_core.body import joints as J
+    from idol_core.fit.collision import SphereProxies
+    from idol_core.fit.smplify import FitBody, forward_kinematics
+    from idol_core.rotations import axis_angle_to_matrix
+
+    sp, fb = SphereProxies(free_body), FitBody(free_body, sil_points=10)
+    shoulder = J.JOINT_INDEX["left_shoulder"]
+
+    def pen(z: torch.Tensor) -> torch.Tensor:
+        pose = torch.zeros(J.NUM_JOINTS, 3)
+        pose = pose.index_put((torch.tensor([shoulder]), torch.tensor([2])), z.reshape(1))
+        return sp.penetration(*forward_kinematics(axis_angle_to_matrix(pose), fb.j_rest))
+
+    # T-pose, A-pose, arm hanging at the side: no cost; the arm swung through the torso: a cost
+    assert float(pen(torch.tensor(0.0))) == 0.0 and float(pen(torch.tensor(-0.9))) == 0.0
+    assert float(pen(torch.tensor(-1.45))) == 0.0
+    z = torch.tensor(-2.0, requires_grad=True)
+    p = pen(z)
+    p.backward()
+    assert float(p) > 1e-3 and float(z.grad) < 0  # descent raises z: the arm swings back out
+
+
 def test_fit_json_roundtrip_and_keys(tmp_path, synthetic_fit):
     from idol_core.fit import load_fit_json, save_fit_json
 

@@ -4,7 +4,8 @@ Optimised: shape (the body's first `num_betas` components), global orientation, 
 hand poses (when hands were detected), translation and the focal length (within a
 full-frame-equivalent range). Losses: Geman-McClure keypoint reprojection weighted by
 confidence, bone directions from mediapipe's metric landmarks, a chamfer silhouette
-term against the mask (silhouette.py), pose prior with joint limits, shape prior, focal prior.
+term against the mask (silhouette.py), pose prior with joint limits, limb interpenetration
+(collision.py), shape prior (strong enough that loose clothes do not inflate the body), focal prior.
 Stages: camera + global orientation, then pose, then shape + silhouette + hands.
 
 Camera: OpenCV, fixed at the world origin, level, looking along world -z (the SMPL-X body
@@ -26,6 +27,7 @@ from ..body.lbs import skin_points, transform_chain
 from ..body.model import BodyModelData
 from ..rotations import axis_angle_to_matrix
 from . import render
+from .collision import SphereProxies
 from .silhouette import SilhouetteTarget
 from .landmarks import MP_BONES, MP_HAND_NAMES, MP_POSE_INDEX, MP_POSE_NAMES, POSE_TARGETS, correspondence, hand_targets
 
@@ -38,7 +40,7 @@ LHAND, RHAND = J.POSE_GROUP["left_hand_pose"], J.POSE_GROUP["right_hand_pose"]
 @dataclass
 class FitConfig:
     num_betas: int = 10  # shape components fitted (at most the body's)
-    iters: tuple[int, int, int] = (30, 50, 50)  # camera+global, pose, shape+silhouette+hands
+    iters: tuple[int, int, int] = (30, 60, 80)  # camera+global, pose, shape+silhouette+hands
     lr: float = 0.05
     focal_mm: float | None = None  # fixed full-frame-equivalent focal; None: estimate in range
     focal_mm_range: tuple[float, float] = (35.0, 80.0)
@@ -48,15 +50,17 @@ class FitConfig:
     w_hand: float = 0.5
     w_bone3d: float = 3.0
     w_sil: float = 1.5
-    w_cover: float = 0.5  # mask-coverage half of the silhouette term (masks include clothes and hair)
+    w_cover: float = 0.2  # mask-coverage half of the silhouette term: weak (masks include clothes and hair)
     sil_sigma: float = 0.05  # Geman-McClure scale of silhouette distances, fraction of person size
+    cover_sigma: float = 0.03  # the same for the coverage half: mask far outside the body (clothes) stops pulling
     w_pose: float = 0.02
     w_limits: float = 5.0
-    w_shape: float = 0.01
+    w_shape: float = 0.05  # with w_cover / cover_sigma: loose clothes do not inflate the body (docs/FIT.md)
     w_hand_prior: float = 0.01
     w_focal: float = 0.5
+    w_collision: float = 1.0  # limb-vs-torso / leg-vs-leg sphere interpenetration (collision.py)
     sil_grid: int = 256  # long side of the mask distance-transform grid (cells)
-    sil_points: int = 3000  # body surface samples projected for the silhouette term
+    sil_points: int = 2000  # body surface samples projected for the silhouette term
     seed: int = 0
 
 
@@ -133,7 +137,7 @@ class FitBody:
     """The arrays of one body model that the optimiser needs, as torch tensors: rest joints
     and their shape directions, landmark vertices, silhouette surface samples."""
 
-    def __init__(self, body: BodyModelData, num_betas: int = 10, sil_points: int = 3000, seed: int = 0):
+    def __init__(self, body: BodyModelData, num_betas: int = 10, sil_points: int = 2000, seed: int = 0):
         t = lambda a: torch.as_tensor(np.asarray(a), dtype=torch.float32)  # noqa: E731
         self.data = body
         s = min(num_betas, body.num_betas)
@@ -164,20 +168,21 @@ class FitBody:
         self.sil_w = t(mix(np.asarray(body.lbs_weights, np.float64)))
         mean, pw, lo, hi = _pose_weights()
         self.pose_mean, self.pose_w, self.pose_lo, self.pose_hi = t(mean), t(pw), t(lo), t(hi)
+        self.spheres = SphereProxies(body)
 
     def lm_row(self, vertex_ids: np.ndarray) -> np.ndarray:
         return np.searchsorted(self.lm_vertex, vertex_ids)
 
     def forward(self, betas: Tensor, full_pose: Tensor, trans: Tensor, silhouette: bool = False):
         """betas [S], full_pose [J, 3], trans [3] -> (joints [J, 3], landmark vertices [L, 3],
-        silhouette samples [N, 3] or None), world frame."""
+        silhouette samples [N, 3] or None, interpenetration (m^2, scalar)), world frame."""
         rest_j = self.j_rest + self.j_dirs @ betas
         rw, pj = forward_kinematics(axis_angle_to_matrix(full_pose), rest_j)
         lm = skin(self.lm_rest + self.lm_dirs @ betas, self.lm_w, rw, pj, rest_j) + trans
         sil = None
         if silhouette:
             sil = skin(self.sil_rest + self.sil_dirs @ betas, self.sil_w, rw, pj, rest_j) + trans
-        return pj + trans, lm, sil
+        return pj + trans, lm, sil, self.spheres.penetration(rw, pj)
 
 
 class _Adam:
@@ -357,7 +362,7 @@ def _fit(body: BodyModelData | FitBody, obs: Observation, cfg: FitConfig, focal_
                 p_.grad = None
             betas = z_betas * fb.beta_scale
             pose = full_pose()
-            joints, lm, sil = fb.forward(betas, pose, trans, silhouette=stage == 2 and sil_target is not None)
+            joints, lm, sil, pen = fb.forward(betas, pose, trans, silhouette=stage == 2 and sil_target is not None)
             f = f_prior * torch.exp(log_f)
             pts = world_to_cam(tg.points(joints, lm))
             uv = render.project_t(pts, f, f, cx, cy)
@@ -373,8 +378,9 @@ def _fit(body: BodyModelData | FitBody, obs: Observation, cfg: FitConfig, focal_
                 e_lim = cfg.w_limits * (lim ** 2).sum() * 100
                 if obs.upper_body_only:
                     e_pose = e_pose + 1.0 * ((jp - fb.pose_mean[1:BODY.joints.stop])[legs] ** 2).sum()
-                terms.update(pose=e_pose, limits=e_lim)
-                loss = loss + e_pose + e_lim
+                e_col = cfg.w_collision * pen * 1e4  # 1 cm overlap of one pair ~ a 1 % keypoint error
+                terms.update(pose=e_pose, limits=e_lim, collision=e_col)
+                loss = loss + e_pose + e_lim + e_col
                 if len(bones) and cfg.w_bone3d > 0:
                     d = world_to_cam(joints[bone_b] - joints[bone_a])
                     # only the depth part of each bone direction: x, y are the 2-D keypoints' job
@@ -392,7 +398,7 @@ def _fit(body: BodyModelData | FitBody, obs: Observation, cfg: FitConfig, focal_
                     outside, cover = sil_target.distances(render.project_t(world_to_cam(sil), f, f, cx, cy))
                     o2, c2 = (outside / person_px) ** 2, (cover / person_px) ** 2
                     sg = cfg.sil_sigma
-                    e_sil = cfg.w_sil * (_gm(o2, sg).mean() + cfg.w_cover * _gm(c2, sg).mean()) / 1e-4
+                    e_sil = cfg.w_sil * (_gm(o2, sg).mean() + cfg.w_cover * _gm(c2, cfg.cover_sigma).mean()) / 1e-4
                     terms["sil"] = e_sil
                     loss = loss + e_sil
             if fit_focal:

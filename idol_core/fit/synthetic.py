@@ -3,7 +3,7 @@ seen by a known camera; the "detection" is the exact silhouette plus projected l
 (with pixel noise). Used by tests/test_fit.py and benchmarks/fit_bench.py."""
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -103,3 +103,26 @@ def mpjpe_mm(body: BodyModelData, fitted: dict, truth_joints: np.ndarray, joints
         r = u @ vt  # rotation taking a onto b: a @ r
         a = (s.sum() / (a ** 2).sum()) * a @ r
     return float(np.linalg.norm(a - b, axis=1).mean() * 1000.0)
+
+
+def shape_fullness(body: BodyModelData, params: dict) -> float:
+    """Volume / height^3 of the shaped body in the zero pose: how full (thin or fat) a shape is,
+    independent of its size (which one photo cannot tell)."""
+    zero = {k: np.zeros(J.POSE_GROUP[g].size) for k, g in J.IDOL_JSON_POSE_KEYS.items()}
+    verts, _ = body_vertices(body, {**params, **zero, "trans": np.zeros(3)})
+    tri = verts[body.faces]
+    volume = abs(np.einsum("ij,ij->i", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])).sum()) / 6.0
+    return float(volume / (verts[:, 1].max() - verts[:, 1].min()) ** 3)
+
+
+def loose_clothes(case: SyntheticCase, fraction: float = 0.02) -> SyntheticCase:
+    """The same case with its mask dilated by `fraction` of the person's height, a stand-in for
+    loose clothes (the keypoints stay on the body)."""
+    import cv2
+
+    ys, _ = np.nonzero(case.mask)
+    r = max(1, round(fraction * (ys.max() - ys.min())))
+    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
+    mask = cv2.dilate(case.mask.astype(np.uint8), kernel) > 0
+    det = replace(case.detection, mask=mask.astype(np.float32))
+    return replace(case, detection=det, mask=mask)
