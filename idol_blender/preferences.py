@@ -11,7 +11,7 @@ from bpy.props import BoolProperty, EnumProperty, IntProperty, StringProperty
 
 from . import deps
 
-EMBEDDED_DEFAULT_LABEL = "Embedded default"
+EMBEDDED_DEFAULT_LABEL = "Embedded default (tiny network)"
 DEFAULT_NUM_GAUSSIANS_CPU = 50_000
 
 DEVICE_ITEMS = (

@@ -25,7 +25,7 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p = sub.add_parser("demo", help="reconstruct the bundled photo and animate it (the main job)")
     p.add_argument("-o", "--output", default="out/demo")
     p.add_argument("--photo", default=str(DEMO_PHOTO))
-    p.add_argument("--model", default="baseline")
+    p.add_argument("--model", default="tiny", help="tiny (the shipped network) | baseline | paper | checkpoint")
     p.add_argument("--frames", type=int, default=48, help="animation frames to render")
     return p
 

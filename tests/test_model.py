@@ -497,8 +497,19 @@ def test_knn_scale_matches_brute_force():
 def test_inference_entry_point(tmp_path):
     from idol_core.errors import IdolError
     from idol_core.model.inference import predict_attributes
-    with pytest.raises(IdolError, match="no trained weights"):
-        predict_attributes("tiny", np.zeros((896, 640, 3)), np.zeros((4, 2)))
+    from idol_core.model import inference
+    inference._VERIFIED.clear()
+    real = inference.DEFAULT_WEIGHTS["tiny"]
+    try:
+        inference.DEFAULT_WEIGHTS["tiny"] = tmp_path / "missing.safetensors"
+        with pytest.raises(IdolError, match="no trained weights"):
+            predict_attributes("tiny", np.zeros((896, 640, 3)), np.zeros((4, 2)))
+        inference.DEFAULT_WEIGHTS["tiny"] = tmp_path / "swapped.safetensors"
+        save_checkpoint(IdolNet(C.paper_shaped_config()), tmp_path / "swapped.safetensors")
+        with pytest.raises(IdolError, match="sha256"):
+            predict_attributes("tiny", np.zeros((896, 640, 3)), np.zeros((4, 2)))
+    finally:
+        inference.DEFAULT_WEIGHTS["tiny"] = real
     path = save_checkpoint(IdolNet(C.paper_shaped_config()), tmp_path / "n.safetensors")
     a = predict_attributes(str(path), np.random.rand(896, 640, 3), np.random.rand(30, 2))
     assert a.offsets.shape == a.colors.shape == a.rotation_aa.shape == (30, 3) and a.offsets.dtype == np.float32
@@ -509,6 +520,19 @@ def test_inference_entry_point(tmp_path):
     prior = np.random.rand(30, 4).astype(np.float32)
     a = predict_attributes(str(prior_net), np.random.rand(896, 640, 3), np.random.rand(30, 2), color_prior=prior)
     assert np.allclose(a.colors, prior[:, :3])
+
+
+def test_shipped_tiny_weights():
+    """The embedded default: <= 25 MB, the tiny preset's config, loads strictly, reads the prior."""
+    from idol_core.model.inference import DEFAULT_WEIGHTS, load_model, predict_attributes
+    path = DEFAULT_WEIGHTS["tiny"]
+    assert path.stat().st_size <= 25 * 2**20
+    net = load_model("tiny")
+    assert net.config == C.tiny_config()
+    uv = np.random.default_rng(0).random((50, 2))
+    prior = np.concatenate([np.full((50, 3), 0.5), np.ones((50, 1))], 1)
+    a = predict_attributes("tiny", np.ones((896, 640, 3)) * 0.5, uv, color_prior=prior)
+    assert a.model_name == "tiny" and np.isfinite(a.colors).all() and np.abs(a.radius).max() <= 1
 
 
 def test_checkpoints_without_later_config_keys_load(tmp_path, shaped_cfg):

@@ -32,12 +32,22 @@ def test_reconstruct_writes_every_file(recon):
     ply = read_ply(recon / "avatar.ply")
     assert len(ply.means) == 5000 and np.isfinite(ply.means).all()
     report = json.loads((recon / "report.json").read_text())
-    assert report["model"] == "baseline" and report["num_gaussians"] == 5000
+    assert report["model"] == "tiny" and report["num_gaussians"] == 5000  # the shipped network by default
     assert {"fit", "model", "preview", "total"} <= set(report["seconds"])
-    # the baseline takes the photo's colours: skin and dark shorts, not a flat grey
+    # the photo's colours come through (skin and dark shorts, not a flat grey) and the network's
+    # scales are its own (not all the knn distance)
     assert avatar.colors.std(0).mean() > 0.05
+    assert np.abs(avatar.radius).mean() > 0.05
     fit = json.loads((recon / "smplx.json").read_text())
     assert {"root_pose", "body_pose", "lhand_pose", "rhand_pose", "betas", "trans", "camera"} <= set(fit)
+
+
+def test_reconstruct_baseline_model(tmp_path):
+    out = tmp_path / "base"
+    assert main(["reconstruct", str(PHOTO), "-o", str(out), "--num-gaussians", "3000", "--model", "baseline"]) == 0
+    report = json.loads((out / "report.json").read_text())
+    avatar = load_avatar(out / "avatar.npz")
+    assert report["model"] == "baseline" and np.all(avatar.radius == 0) and avatar.colors.std(0).mean() > 0.05
 
 
 def test_animate_turntable_and_motion(recon, tmp_path):

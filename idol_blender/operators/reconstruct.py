@@ -96,7 +96,7 @@ class IDOL_OT_reconstruct(ModalProgress, IDOLOperator, bpy.types.Operator):
         name = s.avatar_name.strip() or "avatar"
         return ReconstructSettings(
             image_path=photo_path(s.image), name=name, output_dir=output_folder(name),
-            model=str(prefs.checkpoint) if prefs.checkpoint else "baseline",
+            model=str(prefs.checkpoint) if prefs.checkpoint else "tiny",
             body="smplx" if prefs.smplx_dir else "free", smplx_dir=str(prefs.smplx_dir) if prefs.smplx_dir else None,
             device=prefs.device, num_gaussians=prefs.num_gaussians, pose_to_photo=s.pose_to_photo,
         )

@@ -3,7 +3,8 @@
 
 Model specs:
 - "tiny": the default weights trained by this project and shipped in the package
-  (idol_core/assets/models/tiny.safetensors; how they were made: docs/TRAINING.md);
+  (idol_core/assets/models/tiny.safetensors, sha256 pinned below; how they were made:
+  docs/TRAINING.md);
 - "paper": the paper-size network; no weights ship (they would be ~3 GB and are trained on
   GPUs): set IDOL_PAPER_CHECKPOINT to a checkpoint file, or pass the file itself;
 - a path: any checkpoint in our format (idol_core.model.checkpoint; `idol train` writes them).
@@ -24,6 +25,8 @@ from .network import IdolNet
 
 ASSET_DIR = Path(__file__).resolve().parent.parent / "assets" / "models"
 DEFAULT_WEIGHTS = {"tiny": ASSET_DIR / "tiny.safetensors"}
+# sha256 of the shipped files (docs/TRAINING.md says how they were made); checked on first load.
+DEFAULT_SHA256 = {"tiny": "8faca9826d46513f93a1c1edf6a2be05ebe4d41817ea14a0daa4fa5b38c4ebbf"}
 PAPER_ENV = "IDOL_PAPER_CHECKPOINT"
 
 
@@ -53,11 +56,31 @@ def resolve_model(model: Union[str, Path]) -> Path:
         if not path.is_file():
             raise IdolError(f"no trained weights for the default '{spec}' network in this installation ({path}); "
                             "reinstall idol_core or pass --model PATH")
+        _check_shipped(spec, path)
         return path
     path = Path(spec)
     if not path.is_file():
         raise IdolError(f"model checkpoint not found: {spec} (use tiny, paper or a .safetensors file)")
     return path
+
+
+_VERIFIED: set[str] = set()
+
+
+def _check_shipped(spec: str, path: Path) -> None:
+    """The shipped weights are the ones documented (a damaged or swapped file is refused)."""
+    if spec in _VERIFIED:
+        return
+    import hashlib
+
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    if h.hexdigest() != DEFAULT_SHA256[spec]:
+        raise IdolError(f"the shipped '{spec}' weights ({path}) do not match their sha256 "
+                        f"{DEFAULT_SHA256[spec][:12]}...; reinstall idol_core")
+    _VERIFIED.add(spec)
 
 
 _LOADED: dict[tuple[str, str], IdolNet] = {}
@@ -101,6 +124,7 @@ def predict_attributes(model: Union[str, Path, IdolNet], image: np.ndarray, uv: 
         a = net(x, u, color_prior=prior).attributes
     to = lambda t: t[0].float().cpu().numpy()  # noqa: E731
     spec = name if name is not None else (None if isinstance(model, IdolNet) else model)
-    label = net.config.name if spec is None else f"{net.config.name}:{model_display_name(spec)}"
+    label = net.config.name if spec is None else \
+        str(spec) if str(spec) in DEFAULT_WEIGHTS else f"{net.config.name}:{model_display_name(spec)}"
     return PredictedAttributes(offsets=to(a.offsets), colors=to(a.colors), radius=to(a.radius),
                                rotation_aa=to(a.rotation_aa), model_name=label)

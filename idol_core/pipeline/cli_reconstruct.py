@@ -12,7 +12,8 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p = sub.add_parser("reconstruct", help="photo -> animatable Gaussian avatar (avatar.npz, .ply, preview)")
     p.add_argument("image", help="photo of one person (any format OpenImageIO reads)")
     p.add_argument("-o", "--output", required=True, help="output folder")
-    p.add_argument("--model", default="baseline", help="baseline | tiny | paper | path to a checkpoint (.safetensors)")
+    p.add_argument("--model", default="tiny",
+                   help="tiny (default: the shipped network) | baseline | paper | path to a checkpoint (.safetensors)")
     p.add_argument("--body", default="free", choices=["free", "smplx"], help="body model (default: the embedded free body)")
     p.add_argument("--smplx-dir", help="folder with SMPLX_NEUTRAL.npz (for --body smplx)")
     p.add_argument("--device", default="cpu", choices=["cpu", "cuda"])

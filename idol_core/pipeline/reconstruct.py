@@ -29,7 +29,7 @@ MODELS = ("baseline", "tiny", "paper")
 
 @dataclass(frozen=True)
 class ReconstructOptions:
-    model: str = "baseline"  # baseline | tiny | paper | path to a checkpoint
+    model: str = "tiny"  # tiny (the shipped network) | baseline | paper | path to a checkpoint
     body: str = "free"  # free | smplx
     smplx_dir: str | None = None
     device: str = "cpu"
