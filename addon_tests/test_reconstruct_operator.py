@@ -86,13 +86,17 @@ def test_background_job_progress_and_cancel():
     assert isinstance(bad.state().error, ZeroDivisionError)
 
 
-def test_ctrl_z_undoes_a_reconstruct(photo_scene):
-    assert 'UNDO' in bpy.types.IDOL_OT_reconstruct.bl_options
+def test_ctrl_z_undoes_a_reconstruction_and_redo_restores_it(photo_scene):
+    """Reconstruct is ONE undo step (bl_options UNDO; called with undo=True as the UI calls it):
+    undo removes rig + splats and nothing before them, redo brings them back whole."""
+    photo_scene.frame_current = 7  # an edit just before: it must survive the undo
     bpy.ops.ed.undo_push(message="before reconstruct")
     before = _objects()
-    assert bpy.ops.idol.reconstruct() == {'FINISHED'}
-    assert "pose2sim_rig" in _objects()
-    # From a script Blender does not push the step itself (the UI does for UNDO operators).
-    bpy.ops.ed.undo_push(message="Reconstruct")
-    bpy.ops.ed.undo()
-    assert _objects() == before
+    assert bpy.ops.idol.reconstruct('EXEC_DEFAULT', True) == {'FINISHED'}  # undo=True: as from the UI
+    assert {"pose2sim_rig", "pose2sim_splats"} <= set(_objects())
+    assert bpy.ops.ed.undo() == {'FINISHED'}
+    assert _objects() == before and bpy.context.scene.frame_current == 7
+    assert bpy.ops.ed.redo() == {'FINISHED'}
+    assert {"pose2sim_rig", "pose2sim_splats"} <= set(_objects())
+    splats = bpy.data.objects["pose2sim_splats"]
+    assert splats.modifiers[0].object == bpy.data.objects["pose2sim_rig"]  # the restored objects are whole
