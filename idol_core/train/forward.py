@@ -1,7 +1,8 @@
 """The differentiable training forward (IDOL-FACTS "Network as implemented" post-processing,
 "Skinning" chain, "Rendering"):
 
-  ref image [B,3,H,W] -> IdolNet -> UV maps -> attributes at N fixed UV samples
+  ref image [B,3,H,W] (+ the colour prior [B,N,4] for color_prior networks: ColorPriors)
+  -> IdolNet -> UV maps -> attributes at N fixed UV samples
   -> canonical Gaussians: template point + offset (hand offsets clamped to 2 cm),
      rotation = surface frame * Rodrigues(rotation_aa), opacity 1
   -> shape + pose deformation with the subject's betas / pose / translation (host-face mean of
