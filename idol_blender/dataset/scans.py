@@ -28,7 +28,7 @@ from idol_core.data.cameras import huge100k_ring
 from idol_core.data.sheet import subject_sheet
 from idol_core.data.synthetic import Lighting
 from idol_core.errors import IdolError
-from idol_core.io.images import read_image, write_image
+from idol_core.io.images import write_image
 
 from .generate import _read_rgba, clean_stale_temps, temp_dir_name
 from .scene import RenderScene

@@ -22,6 +22,7 @@ from ..body.sampling import SurfaceSamples, sample_surface_by_uv
 from ..errors import IdolError
 from ..io.images import read_image, write_image
 from ..io.ply import PlyGaussians, write_ply
+from ..progress import Progress
 from ..skinning import compute_skinning_weights, weight_volume_for
 
 MODELS = ("baseline", "tiny", "paper")

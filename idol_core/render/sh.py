@@ -1,7 +1,6 @@
 """Real spherical harmonics up to degree 3, graphdeco's basis and sign convention."""
 from __future__ import annotations
 
-import torch
 from torch import Tensor
 
 C0 = 0.28209479177387814

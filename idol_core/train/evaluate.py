@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import json
 import time
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Optional, Sequence
 
@@ -25,64 +24,15 @@ import torch
 from ..avatar.avatar import Avatar
 from ..avatar.build import build_avatar
 from ..avatar.preview import gaussians_from_arrays
-from ..body import joints as J
 from ..body.model import BodyModelData
 from ..body.sampling import sample_surface_by_uv
 from ..io.atomic import write_text_atomic
 from ..render import Camera, render
 from .losses import image_metrics, mean
 from .plots import grid_image, label_grid
-from .records import SubjectRecord
+from .records import KnownFit, SubjectRecord, known_fit, params_from_record, person_mask  # noqa: F401 (re-exported)
 
 GRID_VIEWS_DEG = (45, 90, 180, 270)
-
-
-@dataclass
-class _Crop:
-    image: np.ndarray  # [H, W, 3]
-    alpha: np.ndarray  # [H, W]
-    affine: np.ndarray  # [2, 3] identity: the dataset view is the crop
-
-
-@dataclass
-class KnownFit:
-    """What the baseline / refine / posing need from a FitResult, from a dataset's known values."""
-
-    params: dict  # IDOL JSON keys (absolute hand poses)
-    mask: np.ndarray  # [H, W] person mask of the input view
-    K: np.ndarray  # [3, 3]
-    w2c: np.ndarray  # [4, 4]
-    crop: _Crop
-
-    @property
-    def intrinsics(self) -> np.ndarray:
-        return self.K
-
-    @property
-    def world_to_camera(self) -> np.ndarray:
-        return self.w2c
-
-
-def params_from_record(rec: SubjectRecord) -> dict:
-    """full pose [J, 3] + betas + transl -> the IDOL JSON parameter dict."""
-    pose = np.asarray(rec.full_pose, np.float64).reshape(J.NUM_JOINTS, 3)
-    out = {key: pose[list(J.POSE_GROUP[g].joints)].reshape(-1) for key, g in J.IDOL_JSON_POSE_KEYS.items()}
-    out.update(betas=np.asarray(rec.betas, np.float64), trans=np.asarray(rec.transl, np.float64), expr=np.zeros(10))
-    return out
-
-
-def person_mask(img: np.ndarray, tol: float = 0.03) -> np.ndarray:
-    """[H, W] 0/1: pixels that are not the white background."""
-    return (np.asarray(img).min(-1) < 1 - tol).astype(np.float32)
-
-
-def known_fit(rec: SubjectRecord) -> KnownFit:
-    front = rec.view(rec.front_view)
-    cam = rec.cameras[rec.front_view]
-    mask = person_mask(front)
-    return KnownFit(params=params_from_record(rec), mask=mask, K=cam.K.double().numpy(),
-                    w2c=cam.world_to_camera.double().numpy(),
-                    crop=_Crop(front, mask, np.array([[1.0, 0, 0], [0, 1.0, 0]])))
 
 
 def untrained_network(seed: int = 0, preset: str = "tiny"):

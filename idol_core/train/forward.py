@@ -184,7 +184,7 @@ class ColorPriors:
     def __call__(self, records) -> Tensor:
         """records (SubjectRecord) -> [B, N, 4]."""
         from ..pipeline.reconstruct import photo_color_prior
-        from .evaluate import known_fit
+        from .records import known_fit
 
         for r in records:
             if r.name not in self.cache:

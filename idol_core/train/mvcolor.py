@@ -25,7 +25,7 @@ def multiview_colors(body: BodyModelData, samples: SurfaceSamples, rec: SubjectR
                      views: list[int] | None = None) -> tuple[np.ndarray, np.ndarray]:
     """-> colours [N, 3] in [0, 1] and the number of views that saw each point [N]."""
     from ..pipeline.reconstruct import _posed_surface
-    from .evaluate import known_fit, person_mask
+    from .records import known_fit, person_mask
 
     fit = known_fit(rec)
     posed, normals = _posed_surface(body, samples, fit)

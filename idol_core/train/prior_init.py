@@ -24,7 +24,6 @@ import math
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 
 from ..body.model import BodyModelData
 from ..body.sampling import SurfaceSamples

@@ -15,6 +15,7 @@ from typing import Callable, Optional, Sequence, Union
 import numpy as np
 import torch
 
+from ..body import joints as J
 from ..render import Camera
 from .forward import SubjectBatch
 
@@ -88,3 +89,52 @@ def make_batch(records: Sequence[SubjectRecord], views: Sequence[Sequence[int]],
         betas=f32([r.betas for r in records]), full_pose=f32([r.full_pose for r in records]),
         transl=f32([r.transl for r in records]), targets=f32(tgts), cameras=cams,
         names=[r.name for r in records])
+
+
+# ------------------------------------------------- a record as the pipeline's FitResult
+@dataclass
+class _Crop:
+    image: np.ndarray  # [H, W, 3]
+    alpha: np.ndarray  # [H, W]
+    affine: np.ndarray  # [2, 3] identity: the dataset view is the crop
+
+
+@dataclass
+class KnownFit:
+    """What the baseline / refine / posing need from a FitResult, from a dataset's known values."""
+
+    params: dict  # IDOL JSON keys (absolute hand poses)
+    mask: np.ndarray  # [H, W] person mask of the input view
+    K: np.ndarray  # [3, 3]
+    w2c: np.ndarray  # [4, 4]
+    crop: _Crop
+
+    @property
+    def intrinsics(self) -> np.ndarray:
+        return self.K
+
+    @property
+    def world_to_camera(self) -> np.ndarray:
+        return self.w2c
+
+
+def params_from_record(rec: SubjectRecord) -> dict:
+    """full pose [J, 3] + betas + transl -> the IDOL JSON parameter dict."""
+    pose = np.asarray(rec.full_pose, np.float64).reshape(J.NUM_JOINTS, 3)
+    out = {key: pose[list(J.POSE_GROUP[g].joints)].reshape(-1) for key, g in J.IDOL_JSON_POSE_KEYS.items()}
+    out.update(betas=np.asarray(rec.betas, np.float64), trans=np.asarray(rec.transl, np.float64), expr=np.zeros(10))
+    return out
+
+
+def person_mask(img: np.ndarray, tol: float = 0.03) -> np.ndarray:
+    """[H, W] 0/1: pixels that are not the white background."""
+    return (np.asarray(img).min(-1) < 1 - tol).astype(np.float32)
+
+
+def known_fit(rec: SubjectRecord) -> KnownFit:
+    front = rec.view(rec.front_view)
+    cam = rec.cameras[rec.front_view]
+    mask = person_mask(front)
+    return KnownFit(params=params_from_record(rec), mask=mask, K=cam.K.double().numpy(),
+                    w2c=cam.world_to_camera.double().numpy(),
+                    crop=_Crop(front, mask, np.array([[1.0, 0, 0], [0, 1.0, 0]])))
