@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import threading
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Any, Callable, Generator
 
 
 class JobCancelled(Exception):
@@ -64,3 +64,15 @@ class BackgroundJob:
             done = not self._thread.is_alive() and self._thread.ident is not None
             cancelled = isinstance(self._error, JobCancelled)
             return JobState(self._stage, self._fraction, done, self._result, None if cancelled else self._error, cancelled)
+
+
+def run_to_end(gen: Generator[Any, None, Any], each: Callable[[Any], None] | None = None) -> Any:
+    """Run a step generator (the iter_* functions the modal operators advance a bit per timer
+    tick) to the end on this thread: `each(item)` for every yielded item, then its return value."""
+    while True:
+        try:
+            item = next(gen)
+        except StopIteration as stop:
+            return stop.value
+        if each is not None:
+            each(item)

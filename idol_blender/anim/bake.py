@@ -119,11 +119,7 @@ def bake_result(rig, result, name: str | None = None, frame_start: float = 1.0, 
     (default name `<rig>_<clip>`), keys at frame_start + k * frame_step (frame_step =
     scene fps / result.fps keeps the motion's speed), assigned to the rig. Returns the Action.
     A failure leaves the rig as it was (the partial action is removed)."""
-    gen = iter_bake(rig, result, name or action_name(rig, "motion"), frame_start, frame_step, meta)
-    while True:
-        try:
-            f = next(gen)
-        except StopIteration as stop:
-            return stop.value
-        if progress is not None:
-            progress(f)
+    from ..background import run_to_end
+
+    return run_to_end(iter_bake(rig, result, name or action_name(rig, "motion"), frame_start, frame_step, meta),
+                      progress)

@@ -173,14 +173,9 @@ def iter_retarget(scene, request: RetargetRequest) -> Generator[tuple[str, float
 
 def run_request(scene, request: RetargetRequest, progress: Callable[[str, float], None] | None = None) -> tuple:
     """iter_retarget to the end -> (action, result)."""
-    gen = iter_retarget(scene, request)
-    while True:
-        try:
-            stage, f = next(gen)
-        except StopIteration as stop:
-            return stop.value
-        if progress is not None:
-            progress(stage, f)
+    from ..background import run_to_end
+
+    return run_to_end(iter_retarget(scene, request), None if progress is None else lambda item: progress(*item))
 
 
 def retarget_to_rig(rig, motion, fps: float | None = None, bone_map: dict | None = None, foot_cleanup: bool = False,

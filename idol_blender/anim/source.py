@@ -120,14 +120,9 @@ def animation_from_armature(obj, scene=None, fps: float | None = None, units: st
     per frame (not the avatar's splats) and the user's scene keeps its current frame.
     Units: "auto" (person-sized, see armature_units), a name of idol_core's BVH UNITS or
     metres per Blender unit."""
-    gen = iter_armature_samples(obj, scene, fps, units)
-    while True:
-        try:
-            f = next(gen)
-        except StopIteration as stop:
-            return stop.value
-        if progress is not None:
-            progress(f)
+    from ..background import run_to_end
+
+    return run_to_end(iter_armature_samples(obj, scene, fps, units), progress)
 
 
 def iter_armature_samples(obj, scene=None, fps: float | None = None, units: str | float = "auto", chunk: int = 64):

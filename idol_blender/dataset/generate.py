@@ -207,12 +207,7 @@ def render_one(scene, ring, body, model, cfg: RecipeConfig, s: DatasetSettings, 
         shutil.rmtree(tmp)
     raw = tmp / ".raw"
     raw.mkdir(parents=True)
-    views, masks = [], []
-    for path in scene.render_all(raw):
-        rgb, alpha = H.composite_on_white(_read_rgba(path), s.ss)
-        views.append(rgb)
-        masks.append(alpha)
-    shutil.rmtree(raw)
+    views, masks = render_on_white(scene, raw, s.ss)
     t2 = time.perf_counter()
     meta = {"name": recipe.name, "index": k, "seed": s.seed, "layout": "ours", "front_view": ring.front_view,
             "resolution": [ring.width, ring.height], "renderer": s.renderer, "supersample": s.ss,
@@ -238,6 +233,18 @@ def render_one(scene, ring, body, model, cfg: RecipeConfig, s: DatasetSettings, 
         if H.read_meta(final) is None:
             raise
     return {"name": recipe.name, "build_s": t1 - t0, "render_s": t2 - t1, "write_s": t3 - t2, "pose_kind": recipe.pose_kind}
+
+
+def render_on_white(scene, raw: Path, supersample: int) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """Render every ring view of `scene` (RenderScene) into the folder `raw`, composite each on
+    white and box-filter the supersampling away -> (views [H, W, 3], masks [H, W]); `raw` is removed."""
+    views, masks = [], []
+    for path in scene.render_all(raw):
+        rgb, alpha = H.composite_on_white(_read_rgba(path), supersample)
+        views.append(rgb)
+        masks.append(alpha)
+    shutil.rmtree(raw)
+    return views, masks
 
 
 def _read_rgba(path: Path) -> np.ndarray:

@@ -30,7 +30,7 @@ from idol_core.data.synthetic import Lighting
 from idol_core.errors import IdolError
 from idol_core.io.images import write_image
 
-from .generate import _read_rgba, clean_stale_temps, temp_dir_name
+from .generate import _read_rgba, clean_stale_temps, render_on_white, temp_dir_name
 from .scene import RenderScene
 
 NEUTRAL_LIGHT = Lighting(key_azimuth_deg=20.0, key_elevation_deg=40.0, key_strength=1.0, ambient=1.0, warmth=0.0,
@@ -232,12 +232,7 @@ def render_scan(scan: Path, ring, s: ScanSettings, root: Path, fit_path: Path | 
         params_from = "idol fit on the front view"
     t1 = time.perf_counter()
     raw = tmp / ".raw"
-    views, masks = [], []
-    for path in scene.render_all(raw):
-        rgb, alpha = H.composite_on_white(_read_rgba(path), s.ss)
-        views.append(rgb)
-        masks.append(alpha)
-    shutil.rmtree(raw)
+    views, masks = render_on_white(scene, raw, s.ss)
     t2 = time.perf_counter()
     meta = {"name": scan.stem, "index": 0, "layout": "ours", "source": "scan", "scan": str(scan), "front_view": ring.front_view,
             "resolution": [ring.width, ring.height], "renderer": s.renderer, "supersample": s.ss, "colours": colours,

@@ -50,9 +50,6 @@ def finetune_config(args: argparse.Namespace):
 
 
 def run(args: argparse.Namespace) -> int:
-    from .loop import train
+    from .cli_train import train_and_report
 
-    cfg = finetune_config(args)
-    result = train(cfg, device=args.device, resume=not args.no_resume, stop_at=args.stop_at)
-    print(f"step {result['step']}: {result['out_dir']}")
-    return 0
+    return train_and_report(finetune_config(args), args)

@@ -5,8 +5,12 @@ from __future__ import annotations
 
 import argparse
 import json
+from typing import TYPE_CHECKING
 
 from ..errors import IdolError
+
+if TYPE_CHECKING:
+    from .config import TrainConfig
 
 
 def add_common(p: argparse.ArgumentParser) -> None:
@@ -70,9 +74,13 @@ def config_from_args(args: argparse.Namespace):
 
 
 def run(args: argparse.Namespace) -> int:
+    return train_and_report(config_from_args(args), args)
+
+
+def train_and_report(cfg: TrainConfig, args: argparse.Namespace) -> int:
+    """Train `cfg` with the command line's --device / --no-resume / --stop-at; print where it ended."""
     from .loop import train
 
-    cfg = config_from_args(args)
     result = train(cfg, device=args.device, resume=not args.no_resume, stop_at=args.stop_at)
     print(f"step {result['step']}: {result['out_dir']}")
     return 0
