@@ -313,7 +313,7 @@ def test_apply_shape_rebinds_and_keeps_pose(free_built):
     # probes moved with the joints
     co = np.empty(len(sp.data.vertices) * 3, dtype=np.float32)
     sp.data.vertices.foreach_get("co", co)
-    np.testing.assert_allclose(co.reshape(-1, 3)[av.num_gaussians:], L.probe_vertices(heads), atol=1e-5)
+    np.testing.assert_allclose(co.reshape(-1, 3)[-L.num_probe_verts():], L.probe_vertices(heads), atol=1e-5)
 
 
 def test_apply_shape_refuses_without_avatar_file(free_built):

@@ -206,14 +206,17 @@ def test_objects_bones_and_groups(built, avatar, body):
     # Vertex groups: the 55 joints, in order, holding the avatar's weights.
     assert [g.name for g in sp.vertex_groups] == list(J.JOINT_NAMES)
     n = avatar.num_gaussians
-    assert len(sp.data.vertices) == n + L.num_probe_verts() and S.num_gaussians(sp) == n
+    r = S.num_records(sp.data)
+    assert 0 < r < n and len(sp.data.vertices) == n + r + L.num_probe_verts() and S.num_gaussians(sp) == n
     dense = avatar.dense_weights()
     for i in (0, 1, n // 2, n - 1):
         got = np.zeros(J.NUM_JOINTS)
         for g in sp.data.vertices[i].groups:
             got[g.group] = g.weight
         np.testing.assert_allclose(got, dense[i], atol=1e-6)
-    probe = sp.data.vertices[n + 3 * 20 + 1]
+    record = sp.data.vertices[n]
+    assert len(record.groups) == 0 and record.hide  # rotation records: no weights, hidden
+    probe = sp.data.vertices[n + r + 3 * 20 + 1]
     assert [(g.group, g.weight) for g in probe.groups] == [(20, 1.0)]
     assert [m.type for m in sp.modifiers] == ['ARMATURE', 'NODES']
     assert sp.modifiers[0].object == rig and sp.parent == rig
@@ -375,7 +378,7 @@ def test_sync_rotation_weights_from_groups(built, avatar):
     _, sp = built
     n = avatar.num_gaussians
     for name in L.ATTR_WEIGHT_VALUE:
-        S._set_attribute(sp.data, name, 'FLOAT', np.zeros(n + L.num_probe_verts()))
+        S._set_attribute(sp.data, name, 'FLOAT', np.zeros(len(sp.data.vertices)))
     S.sync_rotation_weights(sp)
     idx, val = S.top_k(avatar.weight_idx, avatar.weight_val)
     got_v = np.stack([S.read_attribute(sp.data, a, 1, n) for a in L.ATTR_WEIGHT_VALUE], 1)
@@ -385,6 +388,41 @@ def test_sync_rotation_weights_from_groups(built, avatar):
     np.add.at(dense_want, (rows, idx.ravel()), val.ravel())
     np.add.at(dense_got, (rows, got_j.astype(int).ravel()), got_v.ravel())
     np.testing.assert_allclose(dense_got, dense_want, atol=1e-6)
+
+
+def test_painted_weights_move_and_turn_after_sync(built, avatar, body):
+    """Weights painted onto the vertex groups: positions follow at once; after
+    sync_rotation_weights the rotation records are rebuilt (their count changes) and the
+    display turns the repainted Gaussians with their new joint, as idol_core does."""
+    import dataclasses
+
+    rig, sp = built
+    n, r0 = avatar.num_gaussians, S.num_records(sp.data)
+    elbow = J.JOINT_INDEX["left_elbow"]
+    painted = np.arange(0, n, 7)  # every 7th Gaussian: all weight to the left elbow
+    groups = sp.vertex_groups
+    for i in painted.tolist():
+        for g in list(sp.data.vertices[i].groups):
+            groups[g.group].remove([i])
+        groups[elbow].add([i], 1.0, 'REPLACE')
+    S.sync_rotation_weights(sp)
+    assert S.num_gaussians(sp) == n and S.num_records(sp.data) != r0
+    assert len(sp.data.vertices) == n + S.num_records(sp.data) + L.num_probe_verts()
+    probe = sp.data.vertices[n + S.num_records(sp.data) + 3 * 20 + 1]
+    assert [(g.group, g.weight) for g in probe.groups] == [(20, 1.0)]
+    np.testing.assert_allclose(S.read_attribute(sp.data, L.ATTR_SCALE, 3, n), avatar.scales, rtol=1e-6)
+    widx, wval = avatar.weight_idx.copy(), avatar.weight_val.copy()
+    others = [j for j in range(J.NUM_JOINTS) if j != elbow][: widx.shape[1] - 1]
+    widx[painted], wval[painted] = [elbow, *others], 0.0  # distinct joints: dense_weights() scatters
+    wval[painted, 0] = 1.0
+    repainted = dataclasses.replace(avatar, weight_idx=widx, weight_val=wval)
+    pose = test_pose()
+    smplx_pose_to_pose_bones(rig, pose, TEST_TRANSL)
+    want_p, want_q = posed_by_idol_core(repainted, body, pose, TEST_TRANSL)
+    got = evaluated_instances(sp)
+    assert np.linalg.norm(got["positions"] - want_p, axis=1).max() * 1000 < 1.0
+    assert quat_angle_deg(got["rotations"][painted], want_q[painted]).max() < 1.0
+    assert quat_angle_deg(got["rotations"], want_q).mean() < 0.5
 
 
 def test_cycles_render_shows_the_avatar_colour(factory_scene, body, tmp_path):

@@ -5,7 +5,7 @@
 (b) seconds per frame for the depsgraph to evaluate a NEW pose of the splat object (a random
     SMPL-X pose set on the rig, then depsgraph.update()), for both display modes (splats =
     oriented instanced ellipsoids, points = point cloud), plus the Armature-modifier-only
-    baseline. Target <= 40 ms at 200K Gaussians. Wall time (median, min) and process CPU time
+    baseline. Target <= 40 ms at 200K Gaussians (rotation records: docs/BLENDER_SCENE.md). Wall time (median, min) and process CPU time
     (all threads) are both printed: on a shared machine the wall time mostly measures the
     neighbours; the load average is printed too. Viewport drawing is NOT included.
 (c) with --photo: reconstruct-to-scene, what the Reconstruct button does without its worker
@@ -82,6 +82,7 @@ def main() -> None:
     import bpy
 
     from idol_blender.scene import build_avatar_objects, nodes
+    from idol_blender.scene.splats import num_records
 
     bpy.ops.wm.read_factory_settings(use_empty=True)
     t = time.perf_counter()
@@ -106,7 +107,8 @@ def main() -> None:
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     print(f"avatar: {av.num_gaussians} Gaussians on the {source} (made in {t_avatar:.1f} s, not timed below); "
           f"bpy {bpy.app.version_string}, {os.cpu_count()} CPUs, load average {load:.1f}")
-    print(f"build_avatar_objects: {build['wall_s']:.2f} s wall, {build['cpu_s']:.2f} s CPU; first evaluation {first_eval:.2f} s")
+    print(f"build_avatar_objects: {build['wall_s']:.2f} s wall, {build['cpu_s']:.2f} s CPU; first evaluation {first_eval:.2f} s; "
+          f"{num_records(sp.data)} rotation records")
     print(f"{'per new pose':18s} {'wall median':>12s} {'wall min':>10s} {'CPU median':>11s}   (target <= 40 ms)")
     for label, r in results.items():
         print(f"{label:18s} {r['wall_median_ms']:9.1f} ms {r['wall_min_ms']:7.1f} ms {r['cpu_median_ms']:8.1f} ms")

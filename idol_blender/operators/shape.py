@@ -8,7 +8,7 @@ joints) and writes it into the scene:
   ROTATIONS (direction and roll) kept exactly. A pose bone's basis means the same SMPL-X local
   rotation only for the same rest rotation (conventions.bone_basis_from_smplx), so keeping
   them keeps the current pose and every keyframed action valid;
-- the splat mesh: the Gaussians' rest centres and the joint frame probes.
+- the splat mesh: the Gaussians' rest centres and the joint frame probes (rotation records stay).
 Colours, scales, orientations, weights and the pose stay. Needs the avatar file
 (rig["idol_avatar_file"]) and its body (the free body, or SMPL-X from the preferences), and
 all of the avatar's Gaussians (none deleted).
@@ -158,19 +158,21 @@ class IDOL_OT_apply_shape(IDOLOperator, bpy.types.Operator):
 
 def rebind(context, rig, splats, heads: np.ndarray, centres: np.ndarray) -> None:
     """Blender-frame rest joints [55, 3] and Gaussian centres [N, 3] -> the rig's edit bones
-    (rotations kept) and the splat mesh (Gaussians + probes)."""
+    (rotations kept) and the splat mesh (Gaussians, rotation records as they are, probes)."""
     from mathutils import Vector
 
     from ..scene import layout as L
     from ..scene.rig import _edit_mode
+    from ..scene.splats import num_records, read_positions
 
     J = L.joints()
     mesh = splats.data
     if splats.mode == 'EDIT':
         raise IDOLError(f"leave Edit Mode on {splats.name} first")
-    verts = np.concatenate([np.asarray(centres, dtype=np.float64), L.probe_vertices(heads)])
+    n, r = len(centres), num_records(mesh)
+    verts = np.concatenate([np.asarray(centres, dtype=np.float64), read_positions(mesh)[n:n + r], L.probe_vertices(heads)])
     if len(verts) != len(mesh.vertices):
-        raise IDOLError(f"{splats.name}: {len(mesh.vertices)} vertices, expected {len(verts)} (Gaussians + probes)")
+        raise IDOLError(f"{splats.name}: {len(mesh.vertices)} vertices, expected {len(verts)} (Gaussians + records + probes)")
     lengths = np.linalg.norm(L.bone_tails(heads) - heads, axis=1)
     prev_active = context.view_layer.objects.active
     prev_mode = prev_active.mode if prev_active is not None else 'OBJECT'

@@ -25,7 +25,7 @@ import numpy as np
 
 from ..errors import IDOLError
 from ..scene import layout as L
-from ..scene.splats import num_gaussians, read_attribute
+from ..scene.splats import num_gaussians, read_attribute, read_positions
 
 FRAMES = ("SMPLX", "BLENDER")
 
@@ -116,13 +116,6 @@ def _read_static(mesh, n: int) -> tuple[np.ndarray, ...]:
     return quats, scales, opac, colors
 
 
-def rest_positions(mesh) -> np.ndarray:
-    """[V, 3] all vertex positions of the splat mesh (Gaussians then probes), object space."""
-    co = np.empty(len(mesh.vertices) * 3, dtype=np.float32)
-    mesh.vertices.foreach_get("co", co)
-    return co.reshape(-1, 3).astype(np.float64)
-
-
 def _rotation_weights(mesh, n: int) -> tuple[np.ndarray, np.ndarray]:
     idx = np.stack([read_attribute(mesh, a, 1, n) for a in L.ATTR_WEIGHT_JOINT], 1).astype(np.int64)
     val = np.stack([read_attribute(mesh, a, 1, n) for a in L.ATTR_WEIGHT_VALUE], 1)
@@ -201,7 +194,7 @@ def gaussian_arrays(depsgraph, splats, posed: bool = True, frame: str = "SMPLX",
     if n <= 0:
         raise IDOLError(f"{splats.name} has no Gaussians")
     quats_b, scales, opac, colors = _read_static(mesh, n)
-    co = rest_positions(mesh)[:n]
+    co = read_positions(mesh)[:n]
     if not posed:
         means_b, orient_s = co, C.orientation_quat_blender_to_smplx(quats_b)
     else:

@@ -3,12 +3,19 @@ tree and readers (exporters, tests). bpy-free: plain constants and numpy.
 
 `<name>_splats` mesh, vertices in this order (no edges, no faces):
   0 .. N-1                 one vertex per Gaussian, at its canonical (shaped T-pose) centre
-  N + 3j + (0, 1, 2)       the frame probe of joint j: its rest head, head + PROBE_EPS * x,
+  N .. N+R-1               rotation records: no vertex groups, at the origin, hidden; record r
+                           holds the (quantised, averaged) top-K weights shared by a group of
+                           Gaussians with nearly the same weights
+  N + R + 3j + (0, 1, 2)   the frame probe of joint j: its rest head, head + PROBE_EPS * x,
                            head + PROBE_EPS * y (Blender world axes), weight 1 in joint j only
 The probes ride the Armature modifier with everything else; the display node tree reads
-their deformed edges as each joint's skinning rotation and blends them with the Gaussian's
-own top-K weights (attributes idol_j*, idol_w*), so Gaussians turn with the bones without
-baking anything.
+their deformed edges as each joint's skinning rotation, blends them once per RECORD with the
+record's top-K weights (attributes idol_j*, idol_w*) and gives each Gaussian the rotation of
+its record (attribute idol_rot_record), so Gaussians turn with the bones without baking
+anything, at the cost of R (~7 % of N) blends instead of N. Gaussians keep their own exact
+top-K weights in idol_j*/idol_w* too (exports and renders use those). idol_rot_record on the
+records and probes holds R, so the node tree finds the split from the last vertex.
+Layout 1 (files from before): no records, no idol_rot_record.
 """
 from __future__ import annotations
 
@@ -37,6 +44,8 @@ ATTR_OPACITY = "opacity"  # FLOAT in [0, 1]
 ROTATION_WEIGHTS = 8  # top-K weights the display blends rotations with
 ATTR_WEIGHT_JOINT = tuple(f"idol_j{k}" for k in range(ROTATION_WEIGHTS))  # INT joint index
 ATTR_WEIGHT_VALUE = tuple(f"idol_w{k}" for k in range(ROTATION_WEIGHTS))  # FLOAT weight
+ATTR_ROT_RECORD = "idol_rot_record"  # INT: a Gaussian's rotation record; R on records and probes
+RECORD_STEPS = 32  # weights are grouped by rounding to multiples of 1 / RECORD_STEPS
 
 # What the display geometry (instances / points) carries for the material: own names, so a
 # shader lookup can never fall back to Object.color ("color") or other built-in names.
@@ -55,13 +64,38 @@ def num_probe_verts() -> int:
 PROP_NUM_GAUSSIANS = "idol_num_gaussians"  # on the splat mesh data
 PROP_AVATAR = "idol_avatar"  # base name, on both objects
 PROP_LAYOUT_VERSION = "idol_layout_version"
-LAYOUT_VERSION = 1
+LAYOUT_VERSION = 2
 
 # Bones: the child a bone points at when a joint has several.
 PRIMARY_CHILD = {
     "pelvis": "spine1", "spine3": "neck", "left_wrist": "left_middle1", "right_wrist": "right_middle1",
 }
 LEAF_LENGTH = (0.6, 0.01, 0.15)  # leaf bones: fraction of the parent's length, clamped to [min, max] m
+
+
+def rotation_records(
+    weight_idx: np.ndarray,  # [N, K] joint indices
+    weight_val: np.ndarray,  # [N, K] weights (rows sum to 1; zero entries are padding)
+    num_joints: int,
+    steps: int = RECORD_STEPS,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Group Gaussians whose weights round to the same multiples of 1/steps.
+    -> (record of each Gaussian [N] int, the records' dense mean weights [R, num_joints]).
+    The display blends rotations once per record; with steps=32 that is ~14K records for
+    200K Gaussians and at most ~1.6 deg off the per-Gaussian blend (docs/BLENDER_SCENE.md)."""
+    idx = np.asarray(weight_idx, dtype=np.int64)
+    val = np.asarray(weight_val, dtype=np.float32)
+    n = len(idx)
+    dense = np.zeros((n, num_joints), dtype=np.float32)
+    np.add.at(dense, (np.repeat(np.arange(n), idx.shape[1]), idx.ravel()), val.ravel())
+    key = np.ascontiguousarray(np.rint(dense * steps).astype(np.int16))
+    _, record = np.unique(key.view(np.dtype((np.void, key.shape[1] * 2))).ravel(), return_inverse=True)
+    record = record.ravel()
+    r = int(record.max()) + 1 if n else 0
+    mean = np.zeros((r, num_joints), dtype=np.float64)
+    np.add.at(mean, record, dense)
+    mean /= np.maximum(np.bincount(record, minlength=r), 1)[:, None]
+    return record, mean
 
 
 def probe_vertices(heads: np.ndarray) -> np.ndarray:

@@ -2,10 +2,12 @@
 
 Group "IDOL Splats" (modifier inputs: Points Mode, Splat Size, Sphere Detail, Realize), after the
 Armature modifier:
-  N = point count - probe vertices; Gaussians are the points with index < N (layout.py).
+  R = idol_rot_record of the last vertex, N = point count - R - probe vertices; Gaussians are
+    the points with index < N, then R rotation records, then the probes (layout.py).
   Joint rotation axes: the deformed probe edges (x and y) of each joint.
-  Gaussian rotation = Axes to Rotation(sum_k w_k x_{j_k}, sum_k w_k y_{j_k}) (linear blend of the
-    skinning matrices' first two columns, Gram-Schmidt), applied to the canonical `rotation`.
+  Record rotation = Axes to Rotation(sum_k w_k x_{j_k}, sum_k w_k y_{j_k}) (linear blend of the
+    skinning matrices' first two columns, Gram-Schmidt) with the record's top-K weights;
+    Gaussian rotation = its record's (idol_rot_record), applied to the canonical `rotation`.
   Splats: an ico sphere instanced per Gaussian, scaled by `scale` * Splat Size, rotated.
   Points Mode: Mesh to Points, radius = mean(scale) * Splat Size (no rotation work at all).
 Material "IDOL Splat": emission of the display colour (the `color` attribute, carried to the
@@ -20,7 +22,7 @@ from . import layout as L
 
 GROUP_NAME = "IDOL Splats"
 MATERIAL_NAME = "IDOL Splat"
-VERSION = 1  # bump when the group/material change; older files keep their own copy
+VERSION = 2  # bump when the group/material change; older files keep their own copy
 
 
 class _Builder:
@@ -97,13 +99,20 @@ def build_group(rotation_weights: int = L.ROTATION_WEIGHTS) -> bpy.types.NodeTre
     material = ensure_material()
 
     count = b.node('GeometryNodeAttributeDomainSize', {"Geometry": geo}, component='MESH').outputs["Point Count"]
-    n_gauss = _math(b, 'SUBTRACT', count, float(L.num_probe_verts()))
     index = b.node('GeometryNodeInputIndex').outputs[0]
-    is_splat = b.node('FunctionNodeCompare', {"A_INT": index, "B_INT": n_gauss}, data_type='INT', operation='LESS_THAN').outputs[0]
+    rot_record = _named(b, L.ATTR_ROT_RECORD, 'INT')
+    last = _math(b, 'SUBTRACT', count, 1.0)
+    records = b.node('GeometryNodeSampleIndex', {"Geometry": geo, "Value": rot_record, "Index": last},
+                     data_type='INT', domain='POINT').outputs[0]
+    first_probe = _math(b, 'SUBTRACT', count, float(L.num_probe_verts()))
+    n_gauss = _math(b, 'SUBTRACT', first_probe, records)
+
+    def less(a, c):
+        return b.node('FunctionNodeCompare', {"A_INT": a, "B_INT": c}, data_type='INT', operation='LESS_THAN').outputs[0]
 
     # The probes alone (3 vertices per joint), each joint's deformed x / y axis stored on its head
     # vertex, then the 55 heads alone: point j = joint j.
-    probes = b.node('GeometryNodeDeleteGeometry', {"Geometry": geo, "Selection": is_splat}, domain='POINT').outputs[0]
+    probes = b.node('GeometryNodeDeleteGeometry', {"Geometry": geo, "Selection": less(index, first_probe)}, domain='POINT').outputs[0]
     pos = b.node('GeometryNodeInputPosition').outputs[0]
     for k, name in ((1, "idol_axis_x"), (2, "idol_axis_y")):
         at = b.node('GeometryNodeSampleIndex', {"Geometry": probes, "Value": pos, "Index": _math(b, 'ADD', index, float(k))},
@@ -114,7 +123,12 @@ def build_group(rotation_weights: int = L.ROTATION_WEIGHTS) -> bpy.types.NodeTre
     heads = b.node('GeometryNodeDeleteGeometry', {"Geometry": probes, "Selection": not_head}, domain='POINT').outputs[0]
     axes = [_named(b, "idol_axis_x", 'FLOAT_VECTOR'), _named(b, "idol_axis_y", 'FLOAT_VECTOR')]
 
-    # Blend the joints' axes with the Gaussian's top-K weights: sum_k w_k * axis[j_k].
+    # The rotation records alone (vertices N .. N+R-1): point r = record r.
+    outside = b.node('FunctionNodeBooleanMath', {0: less(index, n_gauss), 1: b.node(
+        'FunctionNodeBooleanMath', {0: less(index, first_probe)}, operation='NOT').outputs[0]}, operation='OR').outputs[0]
+    record_geo = b.node('GeometryNodeDeleteGeometry', {"Geometry": geo, "Selection": outside}, domain='POINT').outputs[0]
+
+    # Per record: blend the joints' axes with its top-K weights, sum_k w_k * axis[j_k].
     blended = [None, None]
     for k in range(rotation_weights):
         joint = _named(b, L.ATTR_WEIGHT_JOINT[k], 'INT')
@@ -126,10 +140,11 @@ def build_group(rotation_weights: int = L.ROTATION_WEIGHTS) -> bpy.types.NodeTre
                 blended[a] = _math(b, 'SCALE', s, weight, vector=True)
             else:
                 blended[a] = b.node('ShaderNodeVectorMath', {0: s, 1: weight, 2: blended[a]}, operation='MULTIPLY_ADD').outputs[0]
-    # Gram-Schmidt (x first). The single most expensive node here (~16 ms CPU per 200K); the
-    # 16 gathers + 15 multiply-adds above cost about as much together.
-    skin_rot = b.node('FunctionNodeAxesToRotation', {"Primary Axis": blended[0], "Secondary Axis": blended[1]},
-                      primary_axis='X', secondary_axis='Y').outputs[0]
+    # Gram-Schmidt (x first), on the R records only; each Gaussian then reads its record's.
+    record_rot = b.node('FunctionNodeAxesToRotation', {"Primary Axis": blended[0], "Secondary Axis": blended[1]},
+                        primary_axis='X', secondary_axis='Y').outputs[0]
+    skin_rot = b.node('GeometryNodeSampleIndex', {"Geometry": record_geo, "Value": record_rot, "Index": rot_record},
+                      data_type='QUATERNION', domain='POINT').outputs[0]
     canonical = _named(b, L.ATTR_ROTATION, 'QUATERNION')
     posed = b.node('FunctionNodeRotateRotation', {"Rotation": canonical, "Rotate By": skin_rot},
                    rotation_space='GLOBAL').outputs[0]
