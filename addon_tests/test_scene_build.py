@@ -402,8 +402,8 @@ def test_painted_weights_move_and_turn_after_sync(built, avatar, body):
     painted = np.arange(0, n, 7)  # every 7th Gaussian: all weight to the left elbow
     groups = sp.vertex_groups
     for i in painted.tolist():
-        for g in list(sp.data.vertices[i].groups):
-            groups[g.group].remove([i])
+        for gid in [g.group for g in sp.data.vertices[i].groups]:  # indices first: removing invalidates the elements
+            groups[gid].remove([i])
         groups[elbow].add([i], 1.0, 'REPLACE')
     S.sync_rotation_weights(sp)
     assert S.num_gaussians(sp) == n and S.num_records(sp.data) != r0

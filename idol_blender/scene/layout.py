@@ -86,15 +86,16 @@ def rotation_records(
     idx = np.asarray(weight_idx, dtype=np.int64)
     val = np.asarray(weight_val, dtype=np.float32)
     n = len(idx)
-    dense = np.zeros((n, num_joints), dtype=np.float32)
-    np.add.at(dense, (np.repeat(np.arange(n), idx.shape[1]), idx.ravel()), val.ravel())
+    flat = (np.arange(n)[:, None] * num_joints + idx).ravel()  # scatter-add by bincount (np.add.at is slow)
+    dense = np.bincount(flat, weights=val.ravel(), minlength=n * num_joints).reshape(n, num_joints)
     key = np.ascontiguousarray(np.rint(dense * steps).astype(np.int16))
     _, record = np.unique(key.view(np.dtype((np.void, key.shape[1] * 2))).ravel(), return_inverse=True)
     record = record.ravel()
     r = int(record.max()) + 1 if n else 0
-    mean = np.zeros((r, num_joints), dtype=np.float64)
-    np.add.at(mean, record, dense)
-    mean /= np.maximum(np.bincount(record, minlength=r), 1)[:, None]
+    order = np.argsort(record, kind="stable")
+    starts = np.searchsorted(record[order], np.arange(r))
+    mean = np.add.reduceat(dense[order], starts, axis=0) if n else np.zeros((0, num_joints))
+    mean /= np.bincount(record, minlength=r)[:, None]
     return record, mean
 
 
