@@ -374,6 +374,20 @@ def test_second_avatar_gets_unique_names_and_shares_display(built, avatar, body)
     assert [m.name for m in bpy.data.materials].count(nodes.MATERIAL_NAME) == 1
 
 
+def test_file_with_an_older_display_gets_one_new_copy(built, avatar, body):
+    """A file from an older add-on holds version-1 'IDOL Splats': new avatars share ONE current
+    copy (not one each), the old avatar keeps its own group, the material stays shared."""
+    _, sp = built
+    old = sp.modifiers["IDOL Splats"].node_group
+    old["idol_version"] = 1
+    _, a = build_avatar_objects(avatar, "second", body=body)
+    _, b = build_avatar_objects(avatar, "third", body=body)
+    new = a.modifiers["IDOL Splats"].node_group
+    assert new is not old and new.get("idol_version") == nodes.VERSION
+    assert b.modifiers["IDOL Splats"].node_group is new and sp.modifiers["IDOL Splats"].node_group is old
+    assert len(bpy.data.node_groups) == 2 and [m.name for m in bpy.data.materials].count(nodes.MATERIAL_NAME) == 1
+
+
 def test_sync_rotation_weights_from_groups(built, avatar):
     _, sp = built
     n = avatar.num_gaussians

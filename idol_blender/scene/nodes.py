@@ -22,7 +22,8 @@ from . import layout as L
 
 GROUP_NAME = "IDOL Splats"
 MATERIAL_NAME = "IDOL Splat"
-VERSION = 2  # bump when the group/material change; older files keep their own copy
+VERSION = 2  # of the node group (2: rotation records); bump on changes, older files keep their own copy
+MATERIAL_VERSION = 1  # of the material, likewise
 
 
 class _Builder:
@@ -179,19 +180,27 @@ def build_group(rotation_weights: int = L.ROTATION_WEIGHTS) -> bpy.types.NodeTre
     return tree
 
 
+def _current(collection, name: str, version: int):
+    """This version's copy (`name` or `name.001`... when a file also holds an older one)."""
+    for item in collection:
+        if (item.name == name or item.name.startswith(name + ".")) and item.get("idol_version") == version:
+            return item
+    return None
+
+
 def ensure_group() -> bpy.types.NodeTree:
-    tree = bpy.data.node_groups.get(GROUP_NAME)
-    if tree is not None and tree.bl_idname == 'GeometryNodeTree' and tree.get("idol_version") == VERSION:
+    tree = _current(bpy.data.node_groups, GROUP_NAME, VERSION)
+    if tree is not None and tree.bl_idname == 'GeometryNodeTree':
         return tree
     return build_group()
 
 
 def ensure_material() -> bpy.types.Material:
-    mat = bpy.data.materials.get(MATERIAL_NAME)
-    if mat is not None and mat.get("idol_version") == VERSION:
+    mat = _current(bpy.data.materials, MATERIAL_NAME, MATERIAL_VERSION)
+    if mat is not None:
         return mat
     mat = bpy.data.materials.new(MATERIAL_NAME)
-    mat["idol_version"] = VERSION
+    mat["idol_version"] = MATERIAL_VERSION
     if bpy.app.version < (5, 0, 0):
         mat.use_nodes = True  # always on (and deprecated) from 5.0
     nt = mat.node_tree
