@@ -20,7 +20,7 @@ def test_every_required_module_is_found_in_this_venv():
     torch = next(m for m in report.modules if m.module == "torch")
     assert torch.version and torch.version.startswith("2.13.0")
     assert {m.module for m in report.modules} == {
-        "torch", "numpy", "safetensors", "scipy", "OpenImageIO", "mediapipe", "trimesh"}
+        "torch", "numpy", "safetensors", "scipy", "OpenImageIO", "mediapipe", "trimesh", "tqdm"}
 
 
 def test_missing_modules_are_reported_not_raised():

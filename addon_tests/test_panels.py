@@ -43,3 +43,13 @@ def test_install_progress_is_drawn_while_a_job_runs(addon, monkeypatch):
     (args, kw), = layout.calls("progress")
     assert kw["factor"] == 0.4 and kw["text"] == "Collecting torch==2.13.0"
     assert "idol.cancel_dependency_install" in [a[0] for a, _ in layout.calls("operator")]
+
+
+def test_python_version_warning_fits_the_sidebar(addon, monkeypatch):
+    # Debian's Blender 4.3 runs Python 3.13 (docs/BLENDER_GUI.md): one long label was cut in
+    # the middle ("This Blender's Py...ls may not install") at the sidebar's default width.
+    monkeypatch.setattr(deps, "python_matches_pins", lambda: False)
+    layout = FakeLayout()
+    panels.draw_main(layout, bpy.context)
+    warning = [t for t in layout.texts() if "not 3.11" in t or "pinned wheels" in t]
+    assert len(warning) == 2 and all(len(t) <= 36 for t in warning), warning

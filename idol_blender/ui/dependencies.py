@@ -1,4 +1,6 @@
 """Draws the dependency status (shared by the preferences and the sidebar panel)."""
+import sys
+
 from .. import deps, paths
 from ..operators import dependencies as ops
 
@@ -21,9 +23,12 @@ def draw_dependencies(layout, context, *, detailed: bool) -> deps.DependencyRepo
     running = draw_install_progress(layout)
 
     if not deps.python_matches_pins():
+        # Two short lines: one long label is cut in the middle at the sidebar's default width.
         v = ".".join(map(str, deps.PINNED_PYTHON))
-        layout.label(text=f"This Blender's Python is not {v}: the pinned wheels may not install",
-                     icon='ERROR')
+        here = ".".join(map(str, sys.version_info[:2]))
+        col = layout.column(align=True)
+        col.label(text=f"Blender's Python is {here}, not {v}:", icon='ERROR')
+        col.label(text="the pinned wheels may not install", icon='BLANK1')
 
     if detailed:
         col = layout.column(align=True)

@@ -1,0 +1,299 @@
+"""Blender-side half of scripts/blender_gui_screenshots.sh: drive a REAL Blender window and
+save screenshots of the IDOL add-on (a developer tool; not run by CI or the tests).
+
+    blender SCENE.blend --python scripts/blender_gui_screenshots.py -- --out DIR --photo PHOTO \
+        [--frame 459] [--shots prefs,sidebar,viewport,reconstruct,prefs_again] [--shading MATERIAL]
+
+Needs an X display (Xvfb is fine), xwd + ImageMagick's convert, xdotool, and the add-on
+installed and enabled as an extension. Everything runs from a timer on Blender's main loop, so
+the window really draws between steps (shots in this order, each optional):
+
+- prefs:       Preferences > Add-ons, search "IDOL", the add-on expanded (dependency status);
+- sidebar:     the avatar posed by its baked clip at --frame, the N sidebar on the IDOL tab
+               (clicked with xdotool: Region.active_panel_category is read-only), photo picked;
+- viewport:    the same view, sidebar closed, bones as wires;
+- reconstruct: Reconstruct pressed (INVOKE_DEFAULT) with the photo, shot after 3 x --settle;
+- prefs_again: the Preferences page once more (Blender computes the extension policy warnings
+               on the first display, so this one lists what the session imported meanwhile).
+
+Shots are the X server's framebuffer (xwd): bpy.ops.screen.screenshot reads the GL front
+buffer, which is black with Mesa llvmpipe on Xvfb. Blender quits when done; exit code 1 on
+failure (the log is DIR/gui_shots.log).
+
+The IDOL sub-panels are registered DEFAULT_CLOSED (collapsed). For the sidebar shot they are
+re-registered without that flag before the sidebar first draws them, which is what clicking
+their headers would do (Blender has no Python API for a panel's open state).
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import shlex
+import subprocess
+import sys
+import time
+import traceback
+from pathlib import Path
+
+import bpy
+from mathutils import Matrix, Vector
+
+
+def parse_args():
+    argv = sys.argv[sys.argv.index("--") + 1:] if "--" in sys.argv else []
+    p = argparse.ArgumentParser(prog="blender_gui_screenshots.py")
+    p.add_argument("--out", required=True)
+    p.add_argument("--photo", required=True)
+    p.add_argument("--frame", type=int, default=459)
+    p.add_argument("--shots", default="prefs,sidebar,viewport",
+                   help="comma list of prefs, sidebar, viewport, reconstruct, prefs_again (run in this order)")
+    p.add_argument("--prefix", default="blender_gui_")
+    p.add_argument("--shading", default="SOLID", choices=("SOLID", "MATERIAL"))
+    p.add_argument("--view-yaw", type=float, default=-30.0, help="degrees about Z from the avatar's front")
+    p.add_argument("--zoom", type=float, default=1.4, help="view distance / avatar height")
+    p.add_argument("--settle", type=float, default=8.0, help="seconds of redraws before each shot")
+    return p.parse_args(argv)
+
+
+ARGS = parse_args()
+OUT = Path(ARGS.out)
+OUT.mkdir(parents=True, exist_ok=True)
+LOG = []
+
+
+def log(msg: str) -> None:
+    line = f"[gui-shots {time.strftime('%H:%M:%S')}] {msg}"
+    LOG.append(line)
+    print(line, flush=True)
+
+
+def addon_module() -> str:
+    for name in bpy.context.preferences.addons.keys():
+        if name.endswith("idol_blender"):
+            return name
+    raise RuntimeError("the IDOL add-on is not enabled (install it as an extension first)")
+
+
+def main_window_and_view():
+    win = bpy.context.window_manager.windows[0]
+    for area in win.screen.areas:
+        if area.type == 'VIEW_3D':
+            region = next(r for r in area.regions if r.type == 'WINDOW')
+            return win, area, region
+    raise RuntimeError("no 3D viewport in the first window")
+
+
+def open_idol_subpanels() -> None:
+    """Re-register the IDOL sub-panels without DEFAULT_CLOSED (= clicking their headers)."""
+    mod = sys.modules[addon_module()]
+    from importlib import import_module
+
+    reg = import_module(mod.__name__ + ".registration")
+    panels = [c for c in reg.classes if issubclass(c, bpy.types.Panel) and getattr(c, "bl_parent_id", "")]
+    for cls in reversed(panels):
+        bpy.utils.unregister_class(cls)
+    for cls in panels:
+        cls.bl_options = set(cls.bl_options) - {'DEFAULT_CLOSED'}
+        bpy.utils.register_class(cls)
+    log(f"sub-panels opened: {[c.__name__ for c in panels]}")
+
+
+def frame_avatar(area, region) -> None:
+    """3/4 front view of the posed avatar, the sidebar open on the IDOL tab."""
+    scene = bpy.context.scene
+    scene.frame_set(ARGS.frame)
+    rig = next(o for o in scene.objects if o.type == 'ARMATURE')
+    splats = next(o for o in scene.objects if o.type == 'MESH' and o.name.endswith("_splats"))
+    heads = [rig.matrix_world @ pb.head for pb in rig.pose.bones]
+    lo = Vector((min(h.x for h in heads), min(h.y for h in heads), min(h.z for h in heads)))
+    hi = Vector((max(h.x for h in heads), max(h.y for h in heads), max(h.z for h in heads)))
+    centre = (lo + hi) / 2
+    space = area.spaces.active
+    space.show_region_ui = True
+    space.overlay.show_bones = True
+    space.shading.type = ARGS.shading
+    if ARGS.shading == 'SOLID':
+        space.shading.light = 'FLAT'  # the splat colours already contain the lighting
+        space.shading.color_type = 'OBJECT'  # = the avatar's mean colour (docs/BLENDER_SCENE.md)
+    r3d = space.region_3d
+    r3d.view_perspective = 'PERSP'
+    # Look at the avatar's front from its front-left, slightly above. Facing = left x up (the
+    # SMPL-X body's left is its +X; at rest that gives Blender's front, -Y).
+    pb = rig.pose.bones
+    left = (rig.matrix_world @ pb["left_hip"].head) - (rig.matrix_world @ pb["right_hip"].head)
+    left.z = 0.0
+    front = left.normalized().cross(Vector((0.0, 0.0, 1.0)))
+    eye_dir = Matrix.Rotation(math.radians(ARGS.view_yaw), 3, 'Z') @ front
+    eye_dir.z = math.tan(math.radians(8))
+    r3d.view_rotation = eye_dir.normalized().to_track_quat('Z', 'Y')
+    r3d.view_location = centre
+    r3d.view_distance = max(2.2, ARGS.zoom * (hi.z - lo.z + 0.3))
+    for o in scene.objects:
+        o.select_set(False)
+    rig.select_set(True)
+    bpy.context.view_layer.objects.active = rig
+    log(f"frame {ARGS.frame}, rig {rig.name}, splats {splats.name}, view centre {tuple(round(c, 2) for c in centre)}")
+
+
+def pick_photo() -> None:
+    img = bpy.data.images.load(str(Path(ARGS.photo).resolve()), check_existing=True)
+    bpy.context.scene.idol.image = img
+    img.preview_ensure()
+    log(f"photo: {img.name} {tuple(img.size)}")
+
+
+def screenshot(name: str) -> None:
+    """The X server's framebuffer (xwd | convert): bpy.ops.screen.screenshot reads back the GL
+    front buffer, which is black with Mesa llvmpipe on Xvfb."""
+    path = OUT / f"{ARGS.prefix}{name}.png"
+    subprocess.run(f"xwd -root -silent | convert xwd:- png:{shlex.quote(str(path))}", shell=True, check=True)
+    log(f"screenshot {path}")
+
+
+def xdotool(*args: str) -> None:
+    subprocess.run(["xdotool", *args], check=True)
+
+
+def region_x11(win, region, fx: float, fy_from_top: float) -> tuple[int, int]:
+    """A point in a region as X11 root coordinates (the window sits at 0,0 on the bare Xvfb)."""
+    x = region.x + fx
+    y = win.height - (region.y + region.height) + fy_from_top
+    return int(x), int(y)
+
+
+def park_mouse(win) -> None:
+    """Over the status bar's empty middle: no tooltip or hover highlight in the shots."""
+    xdotool("mousemove", str(win.width // 3), str(win.height - 4))
+
+
+def select_sidebar_tab(win, area, category: str = "IDOL"):
+    """Region.active_panel_category is read-only in 4.3: click down the sidebar's tab strip
+    (real X events through xdotool) until the IDOL tab is the active one."""
+    ui = next(r for r in area.regions if r.type == 'UI')
+    scale = bpy.context.preferences.system.ui_scale
+    for dy in range(int(12 * scale), int(420 * scale), int(16 * scale)):
+        if ui.active_panel_category == category:
+            log(f"sidebar tab: {category}")
+            return
+        x, y = region_x11(win, ui, ui.width - 10 * scale, dy)
+        xdotool("mousemove", str(x), str(y), "click", "1")
+        yield 0.5
+    if ui.active_panel_category != category:
+        raise RuntimeError(f"could not reach the sidebar tab {category!r} (now {ui.active_panel_category!r})")
+
+
+def show_preferences(win) -> None:
+    """Turn the 3D viewport area into the Preferences editor, Add-ons section, IDOL expanded."""
+    module = addon_module()
+    _, area, _ = main_window_and_view()
+    area.ui_type = 'PREFERENCES'
+    prefs = bpy.context.preferences
+    prefs.active_section = 'ADDONS'
+    wm = bpy.context.window_manager
+    wm.addon_search = "IDOL"
+    with bpy.context.temp_override(window=win, area=area):
+        try:
+            bpy.ops.preferences.addon_expand(module=module)
+        except Exception as e:  # noqa: BLE001 - report and go on with a collapsed entry
+            log(f"addon_expand failed: {e}")
+    # Maximise the Preferences area so the whole add-on entry fits.
+    with bpy.context.temp_override(window=win, area=area):
+        bpy.ops.screen.screen_full_area()
+    log(f"preferences: Add-ons, search 'IDOL', {module} expanded")
+
+
+def press_reconstruct(win, area, region) -> None:
+    with bpy.context.temp_override(window=win, area=area, region=region):
+        r = bpy.ops.idol.reconstruct('INVOKE_DEFAULT')
+    log(f"idol.reconstruct -> {r}")
+
+
+def leave_preferences(win) -> None:
+    """Back to Previous, then the Preferences area is a 3D viewport again (its view kept)."""
+    area = next(a for a in win.screen.areas if a.ui_type == 'PREFERENCES')
+    with bpy.context.temp_override(window=win, area=area):
+        bpy.ops.screen.back_to_previous()
+    area = next(a for a in win.screen.areas if a.ui_type == 'PREFERENCES')
+    area.ui_type = 'VIEW_3D'
+
+
+def steps():
+    """Generator of (seconds to wait before the next step). Order: preferences (as after
+    installing the extension), sidebar, viewport, Reconstruct pressed, preferences again."""
+    win, area, region = main_window_and_view()
+    log(f"Blender {bpy.app.version_string}, window {win.width}x{win.height}, add-on {addon_module()}")
+    shots = ARGS.shots.split(",")
+    if "prefs" in shots:
+        show_preferences(win)
+        park_mouse(win)
+        yield ARGS.settle
+        screenshot("preferences")
+        leave_preferences(win)
+        win, area, region = main_window_and_view()
+    if "sidebar" in shots:
+        open_idol_subpanels()
+        frame_avatar(area, region)
+        pick_photo()
+        yield 2.0
+        yield from select_sidebar_tab(win, area)
+        park_mouse(win)
+        yield ARGS.settle
+        bpy.context.scene.idol.image.preview_ensure()
+        yield ARGS.settle
+        screenshot("sidebar")
+    if "viewport" in shots:
+        frame_avatar(area, region)
+        area.spaces.active.show_region_ui = False
+        for o in bpy.context.scene.objects:  # the bones as thin wires, nothing selected
+            o.select_set(False)
+            if o.type == 'ARMATURE':
+                o.data.display_type = 'WIRE'
+        park_mouse(win)
+        yield ARGS.settle
+        screenshot("viewport")
+    if "reconstruct" in shots:
+        space = area.spaces.active
+        space.show_region_ui = True
+        rig = next(o for o in bpy.context.scene.objects if o.type == 'ARMATURE')
+        rig.data.display_type = 'OCTAHEDRAL'
+        press_reconstruct(win, area, region)
+        park_mouse(win)
+        yield 3 * ARGS.settle
+        screenshot("reconstruct")
+    if "prefs_again" in shots:
+        show_preferences(win)
+        park_mouse(win)
+        yield ARGS.settle
+        screenshot("preferences_again")
+
+
+_GEN = None
+FAILED = False
+
+
+def tick():
+    global _GEN, FAILED
+    try:
+        if _GEN is None:
+            _GEN = steps()
+        return next(_GEN)
+    except StopIteration:
+        log("done")
+    except Exception:  # noqa: BLE001 - a developer tool: print and quit with code 1
+        FAILED = True
+        log("FAILED:\n" + traceback.format_exc())
+    (OUT / "gui_shots.log").write_text("\n".join(LOG) + "\n", encoding="utf-8")
+    bpy.app.timers.register(_quit, first_interval=0.5)
+    return None
+
+
+def _quit():
+    if FAILED:
+        import os
+
+        os._exit(1)
+    bpy.ops.wm.quit_blender()
+    return None
+
+
+bpy.app.timers.register(tick, first_interval=3.0)

@@ -1,0 +1,115 @@
+#!/usr/bin/env bash
+# Screenshots of the IDOL add-on in a REAL Blender window (issue #6; a developer tool, not run by
+# CI or the tests). Debian bookworm's Blender is 3.4, so this makes a Debian trixie chroot with
+# Debian's Blender 4.3, runs it on Xvfb with Mesa's software OpenGL (llvmpipe) and drives it with
+# scripts/blender_gui_screenshots.py. What is shown and what does not work there: docs/BLENDER_GUI.md.
+#
+#   sudo scripts/blender_gui_screenshots.sh            # -> docs/images/blender_gui_*.png
+#
+# Needs: root, a Debian/Ubuntu host with network to deb.debian.org and PyPI, ~3 GB disk for the
+# chroot, and out/demo/avatar.npz + .venv (`make demo`). Environment: CHROOT (default /work/trixie,
+# outside the repo), DISPLAY_NUM (99), RAW (the full-size shots, default $CHROOT/tmp/idol_gui).
+# Run time: ~10 min once the chroot exists (software GL: Material Preview takes ~1 min to draw).
+set -euo pipefail
+
+REPO=$(cd "$(dirname "$0")/.." && pwd)
+CHROOT=${CHROOT:-/work/trixie}
+DISPLAY_NUM=${DISPLAY_NUM:-99}
+RAW_IN=/tmp/idol_gui                      # inside the chroot
+RAW=${RAW:-$CHROOT$RAW_IN}
+IMAGES=$REPO/docs/images
+PHOTO=/repo/examples/photos/pose2sim_cam01_frame000.jpg
+FRAME=${FRAME:-459}
+
+[ "$(id -u)" = 0 ] || { echo "run as root (debootstrap, chroot, mounts)" >&2; exit 2; }
+[ -f "$REPO/out/demo/avatar.npz" ] || { echo "out/demo/avatar.npz missing: run \`make demo\` first" >&2; exit 2; }
+
+# ------------------------------------------------------------------ the chroot
+if [ ! -x "$CHROOT/usr/bin/apt-get" ]; then
+  command -v debootstrap >/dev/null || apt-get install -y debootstrap
+  debootstrap --variant=minbase trixie "$CHROOT" http://deb.debian.org/debian
+fi
+MOUNTED=()
+cleanup() {
+  [ -n "${XVFB_PID:-}" ] && kill "$XVFB_PID" 2>/dev/null || true
+  for ((i=${#MOUNTED[@]}-1; i>=0; i--)); do umount "${MOUNTED[$i]}" || true; done
+}
+trap cleanup EXIT
+bind() {  # bind SRC DST (once)
+  mkdir -p "$2"
+  if ! mountpoint -q "$2"; then mount --bind "$1" "$2"; MOUNTED+=("$2"); fi
+}
+for d in proc sys dev dev/pts; do bind "/$d" "$CHROOT/$d"; done
+bind "$REPO" "$CHROOT/repo"
+cp /etc/resolv.conf "$CHROOT/etc/resolv.conf"
+in_chroot() { chroot "$CHROOT" env HOME=/root PYTHONDONTWRITEBYTECODE=1 DISPLAY=":$DISPLAY_NUM" PATH=/usr/sbin:/usr/bin:/sbin:/bin bash -c "$1"; }
+
+# Blender + X + screenshot tools, then the add-on's dependencies as far as Debian has them
+# (torch 2.6 CPU, scipy, trimesh, safetensors, OpenImageIO 2.5, tqdm: Python 3.13 builds).
+in_chroot 'export DEBIAN_FRONTEND=noninteractive; apt-get update -q && apt-get install -y -q --no-install-recommends \
+  blender xvfb xauth xdotool x11-apps imagemagick libgl1-mesa-dri libglx-mesa0 \
+  python3-numpy python3-torch python3-scipy python3-trimesh python3-safetensors python3-openimageio python3-tqdm \
+  python3-pip python3-matplotlib python3-absl python3-cffi python3-certifi libportaudio2'
+VER=$(in_chroot 'blender --version 2>/dev/null' | sed -n 's/^Blender \([0-9]*\.[0-9]*\).*/\1/p' | head -1)
+echo "Blender $VER"
+SITE=/root/.config/blender/$VER/extensions/.user/user_default/idol_blender/site-packages
+
+# ------------------------------------------------------------------ the add-on as an extension
+in_chroot 'cd /repo && python3 build_addon.py --output-dir /tmp/idol_dist'
+ZIP=$(in_chroot 'ls /tmp/idol_dist/idol_blender-*.zip' | tail -1)
+# Remove first (this also empties the extension's private site-packages), then install + enable.
+in_chroot 'blender --command extension remove user_default.idol_blender >/dev/null 2>&1 || true'
+in_chroot "blender --command extension install-file -r user_default -e $ZIP"
+
+# ------------------------------------------------------------------ the scene, built by Blender 4.3
+# out/demo/scene.blend (bpy 5.0) does not open in 4.3 ("incomplete header, may be from a newer
+# version of Blender"), so the add-on's own runner builds it again here: rig + splats + the
+# bundled CMU clip retargeted and baked.
+mkdir -p "$RAW"
+in_chroot "cd /repo && blender --background --factory-startup --python-exit-code 1 --python idol_blender/runner.py -- \
+  build-scene --avatar out/demo/avatar.npz --name demo --motion examples/motion/cmu_01_01.bvh --fps 30 \
+  -o $RAW_IN/scene_43.blend"
+
+# ------------------------------------------------------------------ X server
+chroot "$CHROOT" Xvfb ":$DISPLAY_NUM" -screen 0 1920x1080x24 -nolisten tcp >/dev/null 2>&1 &
+XVFB_PID=$!
+sleep 3
+
+shots() {  # shots OUT_SUBDIR SHOTS [more args]
+  local sub=$1 list=$2; shift 2
+  in_chroot "cd /tmp && timeout 900 blender $RAW_IN/scene_43.blend --python /repo/scripts/blender_gui_screenshots.py -- \
+    --out $RAW_IN/$sub --photo $PHOTO --frame $FRAME --shots $list $*"
+}
+
+# A: Debian's packages only: everything but mediapipe is found (the pinned mediapipe 0.10.21 has
+# no Python 3.13 wheel), so the panel shows the dependency box only.
+shots before prefs,sidebar --settle 10
+
+# B: the newest mediapipe on PyPI (0.10.35, py3-none) in the extension's private folder: every
+# required module is found, so the full panel draws; Reconstruct then fails in the body fit
+# (0.10.35 no longer has the legacy `mediapipe.solutions` API that idol_core.fit.detect uses).
+# Downloaded by the project venv's pip for Python 3.13 (the chroot's Python 3.13 rejects some
+# TLS-inspecting proxies' CA certificates: VERIFY_X509_STRICT), installed offline in the chroot.
+WHEELS=$CHROOT/tmp/idol_wheels
+rm -rf "$WHEELS"
+"$REPO/.venv/bin/python" -m pip download -q --no-deps --only-binary :all: --python-version 3.13 \
+  --platform manylinux_2_28_x86_64 --platform manylinux_2_17_x86_64 --platform manylinux2014_x86_64 \
+  -d "$WHEELS" mediapipe==0.10.35 'flatbuffers~=25.9' 'sounddevice~=0.5' opencv-contrib-python==4.11.0.86
+in_chroot "python3 -m pip install -q --root-user-action=ignore --break-system-packages --no-index --no-deps \
+  --target $SITE /tmp/idol_wheels/*.whl"
+shots after sidebar,viewport,reconstruct,prefs_again --shading MATERIAL --settle 30
+
+# ------------------------------------------------------------------ docs/images (<= ~300 KB each)
+# Full window 1920x1080 -> 1600 px wide, 256 colours; the panel/status crops stay 1:1.
+png() { in_chroot "convert $1 $2 -strip +dither -colors 256 PNG8:$3"; }
+png "$RAW_IN/after/blender_gui_sidebar.png" "-resize 1600x" /repo/docs/images/blender_gui_sidebar.png
+png "$RAW_IN/after/blender_gui_viewport.png" "-resize 1600x" /repo/docs/images/blender_gui_viewport.png
+png "$RAW_IN/before/blender_gui_preferences.png" "-crop 1920x860+0+0 +repage -resize 1600x" \
+  /repo/docs/images/blender_gui_preferences.png
+png "$RAW_IN/before/blender_gui_sidebar.png" "-crop 640x300+1280+80 +repage" \
+  /repo/docs/images/blender_gui_sidebar_missing_mediapipe.png
+png "$RAW_IN/after/blender_gui_reconstruct.png" "-crop 1920x100+0+980 +repage -resize 1600x" \
+  /repo/docs/images/blender_gui_reconstruct_error.png
+png "$RAW_IN/after/blender_gui_preferences_again.png" "-crop 1000x520+0+60 +repage" \
+  /repo/docs/images/blender_gui_preferences_policy_warnings.png
+ls -la "$IMAGES"/blender_gui_*.png
