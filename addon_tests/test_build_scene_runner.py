@@ -33,6 +33,10 @@ def test_build_scene_with_baked_motion(tmp_path):
     assert {"me_rig", "me_splats", "me_camera"} <= set(bpy.data.objects.keys()) and scene.camera.name == "me_camera"
     rig = bpy.data.objects["me_rig"]
     assert rig.animation_data and rig.animation_data.action.name == summary["action"]
+    # Edit Shape / Texture find the avatar file through the rig, relative to the .blend
+    from idol_blender.operators.shape import avatar_file
+
+    assert rig["idol_avatar_file"] == "//avatar.npz" and avatar_file(rig) == str(tmp_path / "avatar.npz")
     # the camera sees the avatar: the pelvis projects inside the frame at several frames
     from bpy_extras.object_utils import world_to_camera_view
 

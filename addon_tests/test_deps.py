@@ -30,6 +30,21 @@ def test_missing_modules_are_reported_not_raised():
     assert report.as_dict()["idol_no_such_module"]["found"] is False
 
 
+def test_a_mediapipe_without_the_legacy_solutions_is_not_usable(tmp_path, monkeypatch):
+    """Newer mediapipe releases import but lack mediapipe.solutions (seen in Blender 4.3 with
+    0.10.35): reported as not found, with its location and version, not passed as OK."""
+    fake = tmp_path / "site" / "mediapipe"
+    fake.mkdir(parents=True)
+    (fake / "__init__.py").write_text("")
+    monkeypatch.syspath_prepend(str(tmp_path / "site"))
+    monkeypatch.delitem(sys.modules, "mediapipe", raising=False)
+    import importlib
+    importlib.invalidate_caches()
+    report = deps.detect((("mediapipe", "mediapipe"),))
+    assert report.missing == ("mediapipe",)
+    assert report.modules[0].location == str(fake / "__init__.py")
+
+
 def test_detection_does_not_import_anything(tmp_path):
     code = ("import sys; from idol_blender import deps; r = deps.detect(); "
             "assert r.ok, r.missing; "

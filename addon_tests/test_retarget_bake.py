@@ -385,7 +385,9 @@ def test_runner_retarget_subcommand(world, tmp_path):
     """Last: it opens and saves .blend files in this process."""
     from idol_blender import runner
 
-    blend, out = tmp_path / "avatar.blend", tmp_path / "animated.blend"
+    blend, out = tmp_path / "avatar.blend", tmp_path / "elsewhere" / "animated.blend"
+    (tmp_path / "avatar.npz").write_bytes(b"")
+    bpy.data.objects["free_rig"]["idol_avatar_file"] = "//avatar.npz"
     bpy.ops.wm.save_as_mainfile(filepath=str(blend))
     code = runner.main(["retarget", "--blend", str(blend), "--rig", "free_rig", "--motion", str(BVH), "--fps", "30",
                         "--action", "walk", "-o", str(out)])
@@ -393,6 +395,9 @@ def test_runner_retarget_subcommand(world, tmp_path):
     bpy.ops.wm.open_mainfile(filepath=str(out))
     rig = bpy.data.objects["free_rig"]
     assert rig.animation_data.action.name == "walk"
+    # the avatar-file path still finds the file from the new folder
+    assert rig["idol_avatar_file"] == "//../avatar.npz"
+    assert Path(bpy.path.abspath(rig["idol_avatar_file"])).resolve() == (tmp_path / "avatar.npz").resolve()
     assert len(_fcurves(rig)) == 223 and len(_fcurves(rig)[0].keyframe_points) == 688
     assert runner.main(["retarget", "--blend", str(blend), "--rig", "nobody_rig", "--motion", str(BVH),
                         "-o", str(tmp_path / "x.blend")]) == 1

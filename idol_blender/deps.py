@@ -58,8 +58,8 @@ FALLBACK_SITE_SUBDIR = "idol_blender_data/site-packages"
 class ModuleStatus:
     module: str                  # import name, e.g. "OpenImageIO"
     distribution: str            # pip name, e.g. "OpenImageIO"
-    found: bool
-    version: str | None = None   # from package metadata, when available
+    found: bool                  # importable AND usable (see REQUIRED_FILES)
+    version: str | None = None   # from package metadata, when available (also when unusable)
     location: str | None = None  # where find_spec found it
 
 
@@ -101,12 +101,23 @@ def _version(distribution: str) -> str | None:
         return None
 
 
+# Files a module must have for what idol_core uses (checked without importing): mediapipe
+# releases after the pinned one dropped the legacy `mediapipe.solutions` (pose, hands).
+REQUIRED_FILES: dict[str, str] = {"mediapipe": "python/solutions/pose.py"}
+
+
+def _lacks_required_file(module: str, where: str) -> bool:
+    rel = REQUIRED_FILES.get(module)
+    return rel is not None and not (Path(where).parent / rel).is_file()
+
+
 def detect(required: Sequence[tuple[str, str]] = REQUIRED) -> DependencyReport:
     statuses = []
     for module, dist in required:
         where = _find(module)
-        statuses.append(ModuleStatus(module, dist, where is not None,
-                                     _version(dist) if where is not None else None, where))
+        version = _version(dist) if where is not None else None
+        usable = where is not None and not _lacks_required_file(module, where)
+        statuses.append(ModuleStatus(module, dist, usable, version, where))
     return DependencyReport(tuple(statuses))
 
 

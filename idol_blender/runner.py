@@ -172,6 +172,19 @@ def _add_render_args(p: argparse.ArgumentParser) -> None:
 
 # --------------------------------------------------------------------------- retarget
 
+def _rebase_avatar_files(new_dir: Path) -> None:
+    """Rigs' "//"-relative avatar-file paths, re-relativised for a .blend saved into `new_dir`
+    (Blender remaps its own file paths on Save As, not custom properties)."""
+    import bpy
+
+    from .scene import layout as L
+
+    for obj in bpy.data.objects:
+        path = obj.get(L.PROP_AVATAR_FILE)
+        if isinstance(path, str) and path:
+            obj[L.PROP_AVATAR_FILE] = bpy.path.relpath(bpy.path.abspath(path), start=str(new_dir))
+
+
 def cmd_retarget(args: argparse.Namespace) -> int:
     """Mocap onto an avatar rig in a .blend: retarget + bake an Action, save a new .blend."""
     from . import paths
@@ -198,6 +211,7 @@ def cmd_retarget(args: argparse.Namespace) -> int:
     action, result = run_request(scene, req)
     out = Path(args.output).resolve()
     out.parent.mkdir(parents=True, exist_ok=True)
+    _rebase_avatar_files(out.parent)
     bpy.ops.wm.save_as_mainfile(filepath=str(out))
     summary = {"action": action.name, "frames": result.num_frames, "fps": result.fps, "root_scale": result.root_scale,
                "bone_map_preset": result.bone_map.preset, "mapped": len(result.bone_map.mapping), "output": str(out)}
@@ -228,6 +242,7 @@ def cmd_build_scene(args: argparse.Namespace) -> int:
     from idol_core.body import load_body
 
     from .scene import build_avatar_objects
+    from .scene import layout as L
 
     avatar = load_avatar(args.avatar)
     kind = "free" if avatar.body_name == "free" else "smplx"
@@ -259,6 +274,9 @@ def cmd_build_scene(args: argparse.Namespace) -> int:
     scene.view_settings.view_transform = 'Standard'  # the photo's colours, not AgX's
     out = Path(args.output).resolve()
     out.parent.mkdir(parents=True, exist_ok=True)
+    # Edit Shape / Texture find the avatar through the rig, relative to the .blend ("//...").
+    rig[L.PROP_AVATAR_FILE] = str(Path(args.avatar).resolve())
+    _rebase_avatar_files(out.parent)
     bpy.ops.wm.save_as_mainfile(filepath=str(out))
     summary["output"] = str(out)
     print(json.dumps(summary) if args.json else f"{out}: " + ", ".join(f"{k}={v}" for k, v in summary.items() if k != "output"))

@@ -14,6 +14,7 @@ import bpy
 
 from ..background import BackgroundJob
 from ..errors import IDOLError
+from ..scene import layout as L
 from .base import IDOLOperator
 from .modal import ModalProgress
 
@@ -66,7 +67,7 @@ def build_in_scene(context, settings: ReconstructSettings, result) -> tuple:
 
         pose = full_pose_from_params(result.fit.params)[0].numpy()
         smplx_pose_to_pose_bones(rig, pose, None)
-    rig["idol_avatar_file"] = result.files.get("avatar.npz", "")
+    rig[L.PROP_AVATAR_FILE] = result.files.get("avatar.npz", "")
     for obj in context.view_layer.objects.selected:
         obj.select_set(False)
     rig.select_set(True)

@@ -21,11 +21,12 @@ import bpy
 import numpy as np
 
 from ..errors import IDOLError
+from ..scene import layout as L
 from .base import IDOLOperator
 
 PROP_BETAS = "idol_betas"  # on the rig: the sliders (float array, one per shape component)
 PROP_BETAS_APPLIED = "idol_betas_applied"  # on the rig: the shape baked into the rest pose now
-PROP_AVATAR_FILE = "idol_avatar_file"
+PROP_AVATAR_FILE = L.PROP_AVATAR_FILE
 SLIDERS_SHOWN = 10  # the panel shows the first ten, the rest under "More"
 
 
@@ -130,7 +131,7 @@ class IDOL_OT_apply_shape(IDOLOperator, bpy.types.Operator):
         from idol_core import conventions as C
         from idol_core.avatar.avatar import load_avatar
 
-        from ..scene import layout as L
+
         from ..scene.build import shaped_rest
         from ..scene.splats import num_gaussians
 
@@ -161,7 +162,7 @@ def rebind(context, rig, splats, heads: np.ndarray, centres: np.ndarray) -> None
     (rotations kept) and the splat mesh (Gaussians, rotation records as they are, probes)."""
     from mathutils import Vector
 
-    from ..scene import layout as L
+
     from ..scene.rig import _edit_mode
     from ..scene.splats import num_records, read_positions
 

@@ -64,6 +64,7 @@ def num_probe_verts() -> int:
 PROP_NUM_GAUSSIANS = "idol_num_gaussians"  # on the splat mesh data
 PROP_AVATAR = "idol_avatar"  # base name, on both objects
 PROP_LAYOUT_VERSION = "idol_layout_version"
+PROP_AVATAR_FILE = "idol_avatar_file"  # on the rig: the avatar.npz (Edit Shape, Texture), "//"-relative when saved
 LAYOUT_VERSION = 2
 
 # Bones: the child a bone points at when a joint has several.

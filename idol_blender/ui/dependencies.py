@@ -33,7 +33,12 @@ def draw_dependencies(layout, context, *, detailed: bool) -> deps.DependencyRepo
     if detailed:
         col = layout.column(align=True)
         for m in report.modules:
-            text = f"{m.module} {m.version or ''}".strip() if m.found else f"{m.module}: missing"
+            if m.found:
+                text = f"{m.module} {m.version or ''}".strip()
+            elif m.location:
+                text = f"{m.module} {m.version or ''}: wrong version (needs the pinned one)"
+            else:
+                text = f"{m.module}: missing"
             col.label(text=text, icon='CHECKMARK' if m.found else 'ERROR')
     elif report.missing:
         layout.label(text="Missing Python modules:", icon='ERROR')
