@@ -3,22 +3,35 @@
 
     python build_addon.py                       # -> dist/idol_blender-0.1.0.zip
     python build_addon.py --output-dir out/     # elsewhere
+    python build_addon.py --wheel               # only dist/idol_core-0.1.0-py3-none-any.whl
     python build_addon.py --update-requirements # regenerate idol_blender/requirements-blender.txt
 
 Zip layout (what Blender's "Install from Disk" expects: the manifest at the top):
 
     blender_manifest.toml, __init__.py, ...   the idol_blender/ folder's files
-    vendor/idol_core/...                      idol_core, found via idol_blender/paths.py
+    wheels/idol_core-<version>-py3-none-any.whl
+                                              idol_core (+ its assets) as a pure-Python wheel
     LICENSE                                   the repo's licence file, if there is one
 
-No __pycache__, *.pyc or tests. The zip is deterministic: sorted entries, fixed
-timestamps (SOURCE_DATE_EPOCH if set, else 1980-01-01), fixed permissions.
+The manifest lists the wheel (`wheels = ["./wheels/idol_core-<version>-py3-none-any.whl"]`),
+so Blender installs idol_core into its extensions site-packages
+(<extensions>/.local/lib/pythonX.Y/site-packages) when the extension is installed or
+enabled and removes it with the extension: idol_core is then a normal top-level package
+outside the extension's folder (no "Policy violation" warnings in Preferences > Add-ons).
+
+No __pycache__, *.pyc or tests. Zip and wheel are deterministic: sorted entries, fixed
+timestamps (SOURCE_DATE_EPOCH if set, else 1980-01-01), fixed permissions. The wheel is
+written here with zipfile per the wheel spec (PEP 427 / 491: WHEEL, METADATA, RECORD with
+sha256 hashes), so every file of idol_core/ ships, assets and configs included.
 Only the standard library is needed, except --update-requirements (needs the project
 venv: it walks the installed packages' metadata).
 """
 from __future__ import annotations
 
 import argparse
+import base64
+import hashlib
+import io
 import os
 import re
 import sys
@@ -142,22 +155,34 @@ def _included(path: Path, base: Path) -> bool:
     return path.is_file() and not path.is_symlink()
 
 
-def zip_entries() -> list[tuple[str, Path]]:
-    """(name in the zip, file on disk), sorted by name."""
+def wheel_name(version: str) -> str:
+    return f"idol_core-{version}-py3-none-any.whl"
+
+
+def manifest_wheel_path(version: str) -> str:
+    """The `wheels` entry blender_manifest.toml must hold for this version."""
+    return f"./wheels/{wheel_name(version)}"
+
+
+def addon_entries() -> list[tuple[str, Path]]:
+    """(name in the zip, file on disk) of the add-on folder and the licence, sorted by name."""
     entries: dict[str, Path] = {}
     for p in ADDON.rglob("*"):
         rel = p.relative_to(ADDON)
-        if rel.parts[0] == "vendor":      # a stale local vendor/ never ships
+        if rel.parts[0] in ("vendor", "wheels"):  # stale local build outputs never ship
             continue
         if _included(p, ADDON):
             entries[rel.as_posix()] = p
-    for p in CORE.rglob("*"):
-        if _included(p, CORE):
-            entries["vendor/idol_core/" + p.relative_to(CORE).as_posix()] = p
     for name in ("LICENSE", "LICENSE.txt", "COPYING"):  # the GPL text, once the repo has it
         if (ROOT / name).is_file():
             entries[name] = ROOT / name
     return sorted(entries.items())
+
+
+def core_entries(core: Path = CORE) -> list[tuple[str, Path]]:
+    """(name in the wheel, file on disk) of idol_core/, sorted by name."""
+    return sorted(("idol_core/" + p.relative_to(core).as_posix(), p)
+                  for p in core.rglob("*") if _included(p, core))
 
 
 def _timestamp() -> tuple[int, int, int, int, int, int]:
@@ -168,24 +193,102 @@ def _timestamp() -> tuple[int, int, int, int, int, int]:
     return (1980, 1, 1, 0, 0, 0)
 
 
+def _zipinfo(name: str, stamp, compress: int) -> zipfile.ZipInfo:
+    info = zipfile.ZipInfo(name, date_time=stamp)
+    info.compress_type = compress
+    info.external_attr = 0o100644 << 16   # regular file, rw-r--r--
+    info.create_system = 3                # unix, so external_attr is honoured
+    return info
+
+
+def _record_hash(data: bytes) -> str:
+    digest = hashlib.sha256(data).digest()
+    return "sha256=" + base64.urlsafe_b64encode(digest).rstrip(b"=").decode("ascii")
+
+
+def wheel_metadata(version: str) -> str:
+    """METADATA (core metadata 2.1) of the idol_core wheel. Requires-Dist documents what
+    idol_core imports; Blender installs no dependencies from it (the add-on's Install
+    Dependencies button does, from requirements-blender.txt)."""
+    with open(PYPROJECT, "rb") as f:
+        project = tomllib.load(f)["project"]
+    lines = [
+        "Metadata-Version: 2.1",
+        "Name: idol-core",
+        f"Version: {version}",
+        "Summary: IDOL core library (one photo -> animatable 3D Gaussian avatar), "
+        "shipped inside the IDOL Avatars Blender extension",
+        f"License: {project.get('license', 'GPL-3.0-or-later')}",
+        # The code runs on 3.11+; requirements-blender.txt pins the 3.11 closure.
+        "Requires-Python: >=3.11",
+    ]
+    lines += [f"Requires-Dist: {d}" for d in project.get("dependencies", [])]
+    return "\n".join(lines) + "\n"
+
+
+def wheel_bytes(version: str | None = None) -> bytes:
+    """The idol_core wheel (py3-none-any), deterministic: idol_core/** then the dist-info
+    (METADATA, WHEEL, top_level.txt, licence, RECORD last)."""
+    version = version or core_version()
+    dist_info = f"idol_core-{version}.dist-info"
+    files: list[tuple[str, bytes]] = [(n, p.read_bytes()) for n, p in core_entries()]
+    if not any(n == "idol_core/__init__.py" for n, _ in files):
+        raise BuildError("idol_core/__init__.py missing from the wheel")
+    meta = [
+        (f"{dist_info}/METADATA", wheel_metadata(version).encode()),
+        (f"{dist_info}/WHEEL", ("Wheel-Version: 1.0\nGenerator: build_addon.py\n"
+                                "Root-Is-Purelib: true\nTag: py3-none-any\n").encode()),
+        (f"{dist_info}/top_level.txt", b"idol_core\n"),
+    ]
+    for name in ("LICENSE", "LICENSE.txt", "COPYING"):
+        if (ROOT / name).is_file():
+            meta.append((f"{dist_info}/{name}", (ROOT / name).read_bytes()))
+    files += meta
+    record = "".join(f"{n},{_record_hash(d)},{len(d)}\n" for n, d in files) + f"{dist_info}/RECORD,,\n"
+    files.append((f"{dist_info}/RECORD", record.encode()))
+    stamp = _timestamp()
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w") as zf:
+        for name, data in files:
+            zf.writestr(_zipinfo(name, stamp, zipfile.ZIP_DEFLATED), data, compresslevel=9)
+    return buf.getvalue()
+
+
+def check_manifest_wheels(version: str) -> None:
+    want = [manifest_wheel_path(version)]
+    have = manifest().get("wheels")
+    if have != want:
+        raise BuildError(f"blender_manifest.toml wheels = {have!r}, expected {want!r}")
+
+
+def build_wheel(output_dir: Path = ROOT / "dist") -> Path:
+    version = check_versions()
+    output_dir.mkdir(parents=True, exist_ok=True)
+    out = output_dir / wheel_name(version)
+    out.write_bytes(wheel_bytes(version))
+    return out
+
+
 def build(output_dir: Path = ROOT / "dist") -> Path:
     version = check_versions()
+    check_manifest_wheels(version)
     if not REQUIREMENTS.is_file():
         raise BuildError(f"{REQUIREMENTS.name} missing: run `python build_addon.py --update-requirements`")
-    entries = zip_entries()
-    if "blender_manifest.toml" not in dict(entries) or "vendor/idol_core/__init__.py" not in dict(entries):
-        raise BuildError("manifest or idol_core missing from the zip")
+    entries: list[tuple[str, bytes]] = [(n, p.read_bytes()) for n, p in addon_entries()]
+    if "blender_manifest.toml" not in dict(entries):
+        raise BuildError("manifest missing from the zip")
+    entries.append((manifest_wheel_path(version)[2:], wheel_bytes(version)))
+    entries.sort()
     output_dir.mkdir(parents=True, exist_ok=True)
     out = output_dir / f"{manifest()['id']}-{version}.zip"
     tmp = out.with_suffix(".zip.tmp")
     stamp = _timestamp()
-    with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=9) as zf:
-        for name, path in entries:
-            info = zipfile.ZipInfo(name, date_time=stamp)
-            info.compress_type = zipfile.ZIP_DEFLATED
-            info.external_attr = 0o100644 << 16   # regular file, rw-r--r--
-            info.create_system = 3                # unix, so external_attr is honoured
-            zf.writestr(info, path.read_bytes(), compresslevel=9)
+    with zipfile.ZipFile(tmp, "w") as zf:
+        for name, data in entries:
+            if name.endswith(".whl"):   # already compressed
+                zf.writestr(_zipinfo(name, stamp, zipfile.ZIP_STORED), data)
+            else:
+                zf.writestr(_zipinfo(name, stamp, zipfile.ZIP_DEFLATED), data, compresslevel=9)
     tmp.replace(out)
     return out
 
@@ -193,6 +296,8 @@ def build(output_dir: Path = ROOT / "dist") -> Path:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--output-dir", type=Path, default=ROOT / "dist")
+    ap.add_argument("--wheel", action="store_true",
+                    help="only write the idol_core wheel (idol_core-<version>-py3-none-any.whl) and exit")
     ap.add_argument("--update-requirements", action="store_true",
                     help=f"regenerate {REQUIREMENTS.relative_to(ROOT)} from requirements.lock and exit")
     args = ap.parse_args(argv)
@@ -200,6 +305,9 @@ def main(argv: list[str] | None = None) -> int:
         if args.update_requirements:
             REQUIREMENTS.write_text(blender_requirements(), encoding="utf-8")
             print(REQUIREMENTS)
+            return 0
+        if args.wheel:
+            print(build_wheel(args.output_dir))
             return 0
         print(build(args.output_dir))
         return 0

@@ -2,8 +2,9 @@
 
 Importing this package does nothing (no bpy, no torch), so `python -m idol_blender.runner`
 works in a plain Python too. Blender calls register()/unregister(); the classes live in
-`registration.py`. idol_core is found on the vendored path (the extension zip) or the
-repo checkout, set up by `paths.activate_idol_core()` before anything imports it.
+`registration.py`. idol_core is the wheel the extension zip lists in its manifest (Blender
+installs it into its extensions site-packages) or, from a repo checkout, the checkout root
+put on sys.path by `paths.activate_idol_core()` before anything imports it.
 See README.md in this folder for the layout.
 """
 

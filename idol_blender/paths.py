@@ -1,13 +1,23 @@
-"""sys.path entries the add-on owns: the vendored idol_core, the private and external
-site-packages folders (bpy-free).
+"""sys.path entries the add-on owns: the repo checkout's idol_core (development only), the
+private and external site-packages folders (bpy-free).
 
 Every entry added here is remembered so `remove_all()` (called by unregister) takes
 back exactly what was added and nothing else.
+
+Where idol_core comes from:
+- the installed extension: the wheel the zip lists in blender_manifest.toml
+  (`wheels/idol_core-<version>-py3-none-any.whl`), which Blender installs into its extensions
+  site-packages (<extensions>/.local/lib/pythonX.Y/site-packages, already on sys.path). Nothing
+  of the extension's own folder goes on sys.path (Blender's extension policy).
+- a repo checkout (tests, `python -m idol_blender.runner`, `blender --python idol_blender/runner.py`,
+  or the idol_blender/ folder symlinked into an extensions repository): the checkout root,
+  only when idol_core is not importable otherwise.
 """
 from __future__ import annotations
 
 import importlib
 import importlib.util
+import os
 import sys
 from pathlib import Path
 
@@ -15,23 +25,28 @@ from pathlib import Path
 # once installed as an extension. Used for the preferences bl_idname and the user directory.
 PACKAGE: str = __package__ or "idol_blender"
 
+# The folder as Python imported it (inside an extensions repository for an extension) and its
+# real location (the checkout, when that folder is a symlink to it).
+_HERE: Path = Path(os.path.abspath(os.path.dirname(__file__)))
 ADDON_DIR: Path = Path(__file__).resolve().parent
-# build_addon.py copies idol_core here inside the extension zip.
-VENDOR_DIR: Path = ADDON_DIR / "vendor"
 
 _added: list[str] = []
 
 
-def idol_core_root() -> Path | None:
-    """The folder that must be on sys.path for `import idol_core`, or None if it already imports.
+def installed_extension() -> bool:
+    """True when this is the extension installed from the zip: imported as
+    `bl_ext.<repo>.idol_blender` from a real folder (not a symlink to a checkout)."""
+    return PACKAGE.startswith("bl_ext.") and not _HERE.is_symlink()
 
-    Inside the extension: the vendored copy (always preferred, so the add-on runs the
-    idol_core it was built with). From a repo checkout (or a symlink to it): the repo root,
-    only when idol_core is not importable otherwise.
+
+def idol_core_root() -> Path | None:
+    """The folder that must go on sys.path for `import idol_core`, or None (it already imports,
+    or this is the installed extension, whose idol_core is the wheel Blender installed).
+
+    From a repo checkout (or a symlink to it): the checkout root, only when idol_core is not
+    importable otherwise.
     """
-    if (VENDOR_DIR / "idol_core" / "__init__.py").is_file():
-        return VENDOR_DIR
-    if importlib.util.find_spec("idol_core") is not None:
+    if importlib.util.find_spec("idol_core") is not None or installed_extension():
         return None
     repo = ADDON_DIR.parent
     if (repo / "idol_core" / "__init__.py").is_file():
@@ -72,18 +87,28 @@ def added() -> tuple[str, ...]:
 
 
 def activate_idol_core() -> Path | None:
-    """Make `import idol_core` work (vendored copy first); returns the folder added, if any."""
+    """Make `import idol_core` work from a checkout; returns the folder added, if any."""
     root = idol_core_root()
     if root is not None:
         add(root, front=True)
     return root
 
 
-def forget_vendored_modules() -> None:
-    """Drop the vendored idol_core modules from sys.modules (unregister), so an upgraded
-    extension imports its own copy instead of the previous version's."""
-    vendor = str(VENDOR_DIR)
+def forget_idol_core(under: str | Path | None) -> list[str]:
+    """Drop the idol_core modules loaded from files under `under` (Blender's extensions
+    site-packages, where the extension's wheel is installed) from sys.modules (unregister),
+    so an upgraded extension imports its new wheel instead of the previous version's modules.
+    A checkout's idol_core (tests, development) stays loaded. Returns the names dropped."""
+    if not under:
+        return []
+    prefix = os.path.normpath(os.path.abspath(str(under))) + os.sep
+    dropped = []
     for name, mod in list(sys.modules.items()):
         if name == "idol_core" or name.startswith("idol_core."):
-            if str(getattr(mod, "__file__", "") or "").startswith(vendor):
+            f = getattr(mod, "__file__", None) or ""
+            if f and os.path.normpath(os.path.abspath(f)).startswith(prefix):
                 del sys.modules[name]
+                dropped.append(name)
+    if dropped:
+        importlib.invalidate_caches()
+    return dropped

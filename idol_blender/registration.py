@@ -61,5 +61,7 @@ def unregister() -> None:
     for cls in reversed(classes):
         bpy.utils.unregister_class(cls)
     paths.remove_all()
-    paths.forget_vendored_modules()
+    # The extension's idol_core wheel lives in Blender's extensions site-packages
+    # (<extensions>/.local/...): forget those modules so an upgrade imports the new wheel.
+    paths.forget_idol_core(bpy.utils.user_resource('EXTENSIONS', path=".local"))
     deps.invalidate()
