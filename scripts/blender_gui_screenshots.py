@@ -14,7 +14,9 @@ the window really draws between steps (shots in this order, each optional):
 - viewport:    the same view, sidebar closed, bones as wires;
 - reconstruct: Reconstruct pressed (INVOKE_DEFAULT) with the photo, shot after 3 x --settle;
 - prefs_again: the Preferences page once more (Blender computes the extension policy warnings
-               on the first display, so this one lists what the session imported meanwhile).
+               on the first display, so this one lists what the session imported meanwhile);
+               with --import-core idol_core and its sub-modules are imported first (as
+               Reconstruct would) and the warnings Blender computes are written to the log.
 
 Shots are the X server's framebuffer (xwd): bpy.ops.screen.screenshot reads the GL front
 buffer, which is black with Mesa llvmpipe on Xvfb. Blender quits when done; exit code 1 on
@@ -52,6 +54,8 @@ def parse_args():
     p.add_argument("--view-yaw", type=float, default=-30.0, help="degrees about Z from the avatar's front")
     p.add_argument("--zoom", type=float, default=1.4, help="view distance / avatar height")
     p.add_argument("--settle", type=float, default=8.0, help="seconds of redraws before each shot")
+    p.add_argument("--import-core", action="store_true",
+                   help="before prefs_again: import idol_core's modules and log the extension policy warnings")
     return p.parse_args(argv)
 
 
@@ -191,15 +195,44 @@ def show_preferences(win) -> None:
     prefs.active_section = 'ADDONS'
     wm = bpy.context.window_manager
     wm.addon_search = "IDOL"
-    with bpy.context.temp_override(window=win, area=area):
-        try:
-            bpy.ops.preferences.addon_expand(module=module)
-        except Exception as e:  # noqa: BLE001 - report and go on with a collapsed entry
-            log(f"addon_expand failed: {e}")
+    import addon_utils
+
+    addon_utils.modules(refresh=False)  # what addon_expand reads and toggles
+    mod = addon_utils.addons_fake_modules.get(module)
+    expanded = mod is not None and addon_utils.module_bl_info(mod).get("show_expanded", False)
+    if not expanded:  # addon_expand toggles: a second Preferences shot keeps the entry open
+        with bpy.context.temp_override(window=win, area=area):
+            try:
+                bpy.ops.preferences.addon_expand(module=module)
+            except Exception as e:  # noqa: BLE001 - report and go on with a collapsed entry
+                log(f"addon_expand failed: {e}")
     # Maximise the Preferences area so the whole add-on entry fits.
     with bpy.context.temp_override(window=win, area=area):
         bpy.ops.screen.screen_full_area()
     log(f"preferences: Add-ons, search 'IDOL', {module} expanded")
+
+
+def import_core_and_log_policy_warnings() -> None:
+    """Import idol_core and every sub-module that imports here (missing optional modules such as
+    mediapipe are skipped), then log where idol_core came from and Blender's policy warnings."""
+    import importlib
+    import pkgutil
+
+    import addon_utils
+    import idol_core
+
+    done, failed = 0, []
+    for m in pkgutil.walk_packages(idol_core.__path__, "idol_core."):
+        try:
+            importlib.import_module(m.name)
+            done += 1
+        except Exception as e:  # noqa: BLE001 - a missing optional dependency
+            failed.append(f"{m.name} ({type(e).__name__})")
+    log(f"idol_core {idol_core.__version__} from {idol_core.__file__}: {done} modules imported, "
+        f"{len(failed)} not ({', '.join(failed[:6])}{'...' if len(failed) > 6 else ''})")
+    addon_utils._extensions_warnings_get._is_first = True
+    warnings = addon_utils._extensions_warnings_get()
+    log(f"extension policy warnings: {dict(warnings) or 'none'}")
 
 
 def press_reconstruct(win, area, region) -> None:
@@ -261,6 +294,8 @@ def steps():
         yield 3 * ARGS.settle
         screenshot("reconstruct")
     if "prefs_again" in shots:
+        if ARGS.import_core:
+            import_core_and_log_policy_warnings()
         show_preferences(win)
         park_mouse(win)
         yield ARGS.settle

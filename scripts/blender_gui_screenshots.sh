@@ -5,6 +5,11 @@
 # scripts/blender_gui_screenshots.py. What is shown and what does not work there: docs/BLENDER_GUI.md.
 #
 #   sudo scripts/blender_gui_screenshots.sh            # -> docs/images/blender_gui_*.png
+#   sudo POLICY_ONLY=1 scripts/blender_gui_screenshots.sh
+#       # only the Preferences shots and the extension-policy check (~1 min with the chroot):
+#       # install the zip, Preferences > Add-ons, import idol_core's modules in Blender, the page
+#       # again -> docs/images/blender_gui_preferences{,_policy}.png; the warnings Blender computes
+#       # are in $RAW/policy/gui_shots.log
 #
 # Needs: root, a Debian/Ubuntu host with network to deb.debian.org and PyPI, ~3 GB disk for the
 # chroot, and out/demo/avatar.npz + .venv (`make demo`). Environment: CHROOT (default /work/trixie,
@@ -46,10 +51,13 @@ in_chroot() { chroot "$CHROOT" env HOME=/root PYTHONDONTWRITEBYTECODE=1 DISPLAY=
 
 # Blender + X + screenshot tools, then the add-on's dependencies as far as Debian has them
 # (torch 2.6 CPU, scipy, trimesh, safetensors, OpenImageIO 2.5, tqdm: Python 3.13 builds).
+# (POLICY_ONLY reuses an existing chroot's packages as they are.)
+if [ "${POLICY_ONLY:-0}" != 1 ] || [ ! -x "$CHROOT/usr/bin/blender" ]; then
 in_chroot 'export DEBIAN_FRONTEND=noninteractive; apt-get update -q && apt-get install -y -q --no-install-recommends \
   blender xvfb xauth xdotool x11-apps imagemagick libgl1-mesa-dri libglx-mesa0 \
   python3-numpy python3-torch python3-scipy python3-trimesh python3-safetensors python3-openimageio python3-tqdm \
   python3-pip python3-matplotlib python3-absl python3-cffi python3-certifi libportaudio2'
+fi
 VER=$(in_chroot 'blender --version 2>/dev/null' | sed -n 's/^Blender \([0-9]*\.[0-9]*\).*/\1/p' | head -1)
 echo "Blender $VER"
 SITE=/root/.config/blender/$VER/extensions/.user/user_default/idol_blender/site-packages
@@ -61,6 +69,32 @@ ZIP=$(in_chroot 'ls /tmp/idol_dist/idol_blender-*.zip' | tail -1)
 in_chroot 'blender --command extension remove user_default.idol_blender >/dev/null 2>&1 || true'
 in_chroot "blender --command extension install-file -r user_default -e $ZIP"
 
+start_xvfb() {
+  chroot "$CHROOT" Xvfb ":$DISPLAY_NUM" -screen 0 1920x1080x24 -nolisten tcp >/dev/null 2>&1 &
+  XVFB_PID=$!
+  sleep 3
+}
+png() { in_chroot "convert $1 $2 -strip +dither -colors 256 PNG8:$3"; }
+POLICY_CROP="-crop 1000x520+0+60 +repage"
+
+if [ "${POLICY_ONLY:-0}" = 1 ]; then
+  mkdir -p "$RAW"
+  start_xvfb
+  # The scene of an earlier full run if there is one (else the startup file), the add-on enabled
+  # as installed; idol_core's modules imported from the wheel Blender installed, then the
+  # Add-ons page and the policy warnings.
+  BLEND=""; [ -f "$RAW/scene_43.blend" ] && BLEND=$RAW_IN/scene_43.blend
+  in_chroot "cd /tmp && timeout 600 blender $BLEND --python /repo/scripts/blender_gui_screenshots.py -- \
+    --out $RAW_IN/policy --photo $PHOTO --shots prefs,prefs_again --import-core --settle 10"
+  grep -E "idol_core|policy" "$RAW/policy/gui_shots.log"
+  png "$RAW_IN/policy/blender_gui_preferences.png" "-crop 1920x860+0+0 +repage -resize 1600x" \
+    /repo/docs/images/blender_gui_preferences.png
+  png "$RAW_IN/policy/blender_gui_preferences_again.png" "$POLICY_CROP" \
+    /repo/docs/images/blender_gui_preferences_policy.png
+  ls -la "$IMAGES"/blender_gui_preferences*.png
+  exit 0
+fi
+
 # ------------------------------------------------------------------ the scene, built by Blender 4.3
 # out/demo/scene.blend (bpy 5.0) does not open in 4.3 ("incomplete header, may be from a newer
 # version of Blender"), so the add-on's own runner builds it again here: rig + splats + the
@@ -71,9 +105,7 @@ in_chroot "cd /repo && blender --background --factory-startup --python-exit-code
   -o $RAW_IN/scene_43.blend"
 
 # ------------------------------------------------------------------ X server
-chroot "$CHROOT" Xvfb ":$DISPLAY_NUM" -screen 0 1920x1080x24 -nolisten tcp >/dev/null 2>&1 &
-XVFB_PID=$!
-sleep 3
+start_xvfb
 
 shots() {  # shots OUT_SUBDIR SHOTS [more args]
   local sub=$1 list=$2; shift 2
@@ -97,11 +129,10 @@ rm -rf "$WHEELS"
   -d "$WHEELS" mediapipe==0.10.35 'flatbuffers~=25.9' 'sounddevice~=0.5' opencv-contrib-python==4.11.0.86
 in_chroot "python3 -m pip install -q --root-user-action=ignore --break-system-packages --no-index --no-deps \
   --target $SITE /tmp/idol_wheels/*.whl"
-shots after sidebar,viewport,reconstruct,prefs_again --shading MATERIAL --settle 30
+shots after sidebar,viewport,reconstruct,prefs_again --import-core --shading MATERIAL --settle 30
 
 # ------------------------------------------------------------------ docs/images (<= ~300 KB each)
 # Full window 1920x1080 -> 1600 px wide, 256 colours; the panel/status crops stay 1:1.
-png() { in_chroot "convert $1 $2 -strip +dither -colors 256 PNG8:$3"; }
 png "$RAW_IN/after/blender_gui_sidebar.png" "-resize 1600x" /repo/docs/images/blender_gui_sidebar.png
 png "$RAW_IN/after/blender_gui_viewport.png" "-resize 1600x" /repo/docs/images/blender_gui_viewport.png
 png "$RAW_IN/before/blender_gui_preferences.png" "-crop 1920x860+0+0 +repage -resize 1600x" \
@@ -110,6 +141,6 @@ png "$RAW_IN/before/blender_gui_sidebar.png" "-crop 640x300+1280+80 +repage" \
   /repo/docs/images/blender_gui_sidebar_missing_mediapipe.png
 png "$RAW_IN/after/blender_gui_reconstruct.png" "-crop 1920x100+0+980 +repage -resize 1600x" \
   /repo/docs/images/blender_gui_reconstruct_error.png
-png "$RAW_IN/after/blender_gui_preferences_again.png" "-crop 1000x520+0+60 +repage" \
-  /repo/docs/images/blender_gui_preferences_policy_warnings.png
+png "$RAW_IN/after/blender_gui_preferences_again.png" "$POLICY_CROP" \
+  /repo/docs/images/blender_gui_preferences_policy.png
 ls -la "$IMAGES"/blender_gui_*.png
