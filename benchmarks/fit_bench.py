@@ -5,8 +5,11 @@
     22 body joints) and silhouette IoU. Targets: IoU >= 0.9, MPJPE <= 60 mm. Also the shape's
     fullness error (volume / height^3 vs the truth), on the exact mask and on a mask dilated
     by 2 % of the height (loose clothes: a clothing-robust fit stays near the true fullness).
+    The clothing layer (fit/clothing.py): IoU of body + layer, mean |d| (tight bodies: ~0), and
+    MPJPE / IoU without the layer (the body must not change).
 (b) the real photos in examples/photos: keypoint reprojection error (px) and IoU of the
-    rendered fitted body vs the mediapipe mask. Target IoU >= 0.8 for full-body photos.
+    rendered fitted body vs the mediapipe mask, and of body + clothing layer. Target IoU >= 0.8
+    for full-body photos.
 (c) seconds per photo (warm: mediapipe and torch already loaded), target <= 3 s; CPU seconds too.
 
     python benchmarks/fit_bench.py [--body free|smplx --smplx-dir DIR] [--cases 10] [--previews docs/images]
@@ -26,6 +29,7 @@ sys.path.insert(0, str(ROOT))
 from idol_core.body import load_body  # noqa: E402
 from idol_core.fit import render  # noqa: E402
 from idol_core.fit.api import body_vertices, fit_image, preview_image  # noqa: E402
+from idol_core.fit.clothing import clothed_vertices  # noqa: E402
 from idol_core.fit.smplify import CAM_R, FitBody, FitConfig  # noqa: E402
 from idol_core.fit.synthetic import loose_clothes, make_case, mpjpe_mm, shape_fullness  # noqa: E402
 from idol_core.io.images import read_image, write_image  # noqa: E402
@@ -44,15 +48,29 @@ def synthetic(body, cfg: FitConfig, n: int, with_hands: bool) -> list[dict]:
         res = fit_image(case.image, body, cfg, detection=case.detection, make_crop=False, evaluate=False, fit_body=fb)
         wall, cpu = time.perf_counter() - t, time.process_time() - c
         verts, _ = body_vertices(body, res.params)
-        cam = verts @ CAM_R.T
         w, h = res.image_size
-        sil = render.rasterize_silhouette(render.project(cam, res.intrinsics), body.faces, w, h, cam[:, 2])
+
+        def sil(v, r):
+            cam = v @ CAM_R.T
+            return render.rasterize_silhouette(render.project(cam, r.intrinsics), body.faces, w, h, cam[:, 2])
+
         # the same person in loose clothes (mask dilated by 2 % of the height): the body must not fill them
         loose = loose_clothes(case)
         res_l = fit_image(loose.image, body, cfg, detection=loose.detection, make_crop=False, evaluate=False, fit_body=fb)
+        verts_l, _ = body_vertices(body, res_l.params)
         full = shape_fullness(body, case.params)
+        # the body without the layer is the same body: no clothing stage
+        res_n = fit_image(case.image, body, cfg, detection=case.detection, make_crop=False, evaluate=False, fit_body=fb,
+                          clothing=False)
         rows.append({"mpjpe": mpjpe_mm(body, res.params, case.joints),
-                     "pa_mpjpe": mpjpe_mm(body, res.params, case.joints, procrustes=True), "iou": render.iou(sil, case.mask),
+                     "pa_mpjpe": mpjpe_mm(body, res.params, case.joints, procrustes=True),
+                     "iou": render.iou(sil(verts, res), case.mask),
+                     "iou_clothed": render.iou(sil(clothed_vertices(verts, body.faces, res.clothing), res), case.mask),
+                     "d_mean": 1000 * float(np.abs(res.clothing).mean()), "d_max": 1000 * float(np.abs(res.clothing).max()),
+                     "same_body": float(max(np.abs(res.params[k] - res_n.params[k]).max() for k in res.params)),
+                     "loose_iou": render.iou(sil(verts_l, res_l), loose.mask),
+                     "loose_iou_clothed": render.iou(sil(clothed_vertices(verts_l, body.faces, res_l.clothing), res_l), loose.mask),
+                     "loose_d_mean": 1000 * float(res_l.clothing.mean()), "clothing_s": res.timings.get("clothing", 0.0),
                      "focal_err": abs(res.camera["focal"][0] / case.k[0, 0] - 1.0), "wall": wall, "cpu": cpu,
                      "fullness": shape_fullness(body, res.params) / full - 1.0,
                      "loose_fullness": shape_fullness(body, res_l.params) / full - 1.0,
@@ -75,8 +93,10 @@ def photos(body, cfg: FitConfig, previews: Path | None) -> list[dict]:
 
         m = evaluate_fit(res, body)
         rows.append({"photo": p.name, "full_body": FULL_BODY.get(p.name, True), "reproj": m["reproj_px"],
-                     "reproj_rel": m["reproj_px"] / max(res.image_size), "iou": m["mask_iou"], "wall": wall, "cpu": cpu,
-                     "detect": res.timings["detect"], "fit": res.timings["fit"], "warnings": res.warnings})
+                     "reproj_rel": m["reproj_px"] / max(res.image_size), "iou": m["mask_iou"],
+                     "iou_clothed": m.get("mask_iou_clothed", float("nan")), "d_mean": m.get("clothing_mean_mm", 0.0),
+                     "wall": wall, "cpu": cpu, "detect": res.timings["detect"], "fit": res.timings["fit"],
+                     "clothing": res.timings.get("clothing", 0.0), "warnings": res.warnings})
         if previews is not None:
             pic = preview_image(res, body, im.rgb, max_side=560)
             pic = np.round(pic * 31.0) / 31.0  # 5 bits per channel: docs PNGs stay small
@@ -91,6 +111,12 @@ def _print_synthetic(syn: list[dict]) -> None:
     print(f"    MPJPE (mm, pelvis-aligned)   {mp.mean():6.1f}  {np.median(mp):6.1f}  {mp.max():6.1f}   <= 60")
     print(f"    PA-MPJPE (mm, Procrustes)    {pa.mean():6.1f}  {np.median(pa):6.1f}  {pa.max():6.1f}")
     print(f"    silhouette IoU               {iou.mean():6.3f}  {np.median(iou):6.3f}  {iou.min():6.3f}   >= 0.9")
+    ic = col("iou_clothed")
+    print(f"      body + clothing layer      {ic.mean():6.3f}  {np.median(ic):6.3f}  {ic.min():6.3f}")
+    dm = col("d_mean")
+    print(f"    clothing layer mean |d| (mm) {dm.mean():6.1f}  {np.median(dm):6.1f}  {dm.max():6.1f}   (tight body: ~0)")
+    print(f"      max |d| (mm)               {col('d_max').mean():6.1f}  {np.median(col('d_max')):6.1f}  {col('d_max').max():6.1f}")
+    print(f"      body parameters with / without the layer: max difference {col('same_body').max():.1e}")
     print(f"    focal error (relative)       {col('focal_err').mean():6.3f}")
     fu, lf = 100 * col("fullness"), 100 * col("loose_fullness")
     print(f"    fullness error (%, vol/h^3)  {fu.mean():+6.1f}  {np.median(fu):+6.1f}  {fu[np.abs(fu).argmax()]:+6.1f}")
@@ -98,15 +124,22 @@ def _print_synthetic(syn: list[dict]) -> None:
     print(f"      fullness error (%)         {lf.mean():+6.1f}  {np.median(lf):+6.1f}  {lf[np.abs(lf).argmax()]:+6.1f}")
     lm = col("loose_mpjpe")
     print(f"      MPJPE (mm)                 {lm.mean():6.1f}  {np.median(lm):6.1f}  {lm.max():6.1f}")
-    print(f"    fit seconds (wall / CPU)     {col('wall').mean():6.2f} / {col('cpu').mean():.2f}")
+    li, lc, ld = col("loose_iou"), col("loose_iou_clothed"), col("loose_d_mean")
+    print(f"      IoU body                   {li.mean():6.3f}  {np.median(li):6.3f}  {li.min():6.3f}")
+    print(f"      IoU body + clothing layer  {lc.mean():6.3f}  {np.median(lc):6.3f}  {lc.min():6.3f}")
+    print(f"      clothing mean |d| (mm)     {ld.mean():6.1f}  {np.median(ld):6.1f}  {ld.max():6.1f}")
+    print(f"    fit seconds (wall / CPU)     {col('wall').mean():6.2f} / {col('cpu').mean():.2f}  "
+          f"(clothing layer {col('clothing_s').mean():.2f})")
 
 
 def _print_photos(rows: list[dict]) -> None:
-    print("\n(b, c) real photos               reproj px (% of long side)  mask IoU  target   wall s  CPU s  (detect + fit)")
+    print("\n(b, c) real photos               reproj px (% of long side)  mask IoU body / +clothing  mean d mm  target"
+          "   wall s  CPU s  (detect + fit + clothing)")
     for r in rows:
         tgt = ">= 0.8" if r["full_body"] else "(upper)"
-        print(f"    {r['photo']:30s} {r['reproj']:6.1f} ({100 * r['reproj_rel']:4.2f} %)        {r['iou']:.3f}  {tgt:7s} "
-              f"{r['wall']:6.2f} {r['cpu']:6.2f}  ({r['detect']:.2f} + {r['fit']:.2f})")
+        print(f"    {r['photo']:30s} {r['reproj']:6.1f} ({100 * r['reproj_rel']:4.2f} %)        {r['iou']:.3f} / {r['iou_clothed']:.3f}"
+              f"          {r['d_mean']:5.1f}  {tgt:7s} {r['wall']:6.2f} {r['cpu']:6.2f}  "
+              f"({r['detect']:.2f} + {r['fit']:.2f} + {r['clothing']:.2f})")
         for w in r["warnings"]:
             print(f"        warning: {w}")
 

@@ -5,7 +5,9 @@ JSON (IDOL's keys plus ours): root_pose [3], body_pose [63], jaw_pose, leye_pose
 [3], lhand_pose, rhand_pose [45] (absolute axis-angle: the hand mean is NOT added on top),
 expr [10], trans [3], betas [S], camera {R [3x3], t [3], focal [fx, fy], princpt [cx, cy]}
 (OpenCV, world-to-camera, SMPL-X world, photo pixels), crop_camera (the same camera for the
-640x896 crop), body_model {name, num_betas}, image_size [W, H], upper_body_only, warnings.
+640x896 crop), body_model {name, num_betas}, image_size [W, H], upper_body_only, warnings,
+metrics, and (optional, absent in older files) clothing {vertex_offsets [V] metres >= 0 along the
+vertex normals, num_vertices, body_model, cap}: the clothing / hair layer (clothing.py).
 """
 from __future__ import annotations
 
@@ -24,6 +26,7 @@ from ..errors import FitFileError, ImageError
 from ..io.atomic import write_text_atomic
 from ..io.images import LoadedImage, as_rgb, read_image
 from . import render
+from .clothing import ClothingConfig, clothed_vertices, fit_clothing
 from .detect import Detection, detect_person
 from .framing import Framing, crop_intrinsics, frame_person
 from .landmarks import MP_POSE_NAMES, POSE_TARGETS, vertex_landmarks
@@ -48,7 +51,8 @@ class FitResult:
     upper_body_only: bool = False
     warnings: list[str] = field(default_factory=list)
     timings: dict[str, float] = field(default_factory=dict)
-    metrics: dict[str, float] = field(default_factory=dict)  # reprojection px, mask IoU
+    metrics: dict[str, float] = field(default_factory=dict)  # reprojection px, mask IoU (body, body + clothing)
+    clothing: np.ndarray | None = None  # [V] clothing / hair offsets (m) along the posed body's vertex normals
 
     @property
     def intrinsics(self) -> np.ndarray:
@@ -107,9 +111,10 @@ def _to_image(image) -> tuple[np.ndarray, np.ndarray | None, str]:
 
 def fit_image(image, body: BodyModelData, config: FitConfig | None = None, *, focal_px: float | None = None,
               detection: Detection | None = None, make_crop: bool = True, evaluate: bool = True,
-              fit_body: FitBody | None = None) -> FitResult:
+              fit_body: FitBody | None = None, clothing: bool | ClothingConfig = True) -> FitResult:
     """Fit the body to one photo (path, LoadedImage or [H, W, 3] array in [0, 1]).
-    focal_px fixes the focal length (pixels); detection skips mediapipe (e.g. synthetic inputs)."""
+    focal_px fixes the focal length (pixels); detection skips mediapipe (e.g. synthetic inputs).
+    clothing: also fit the clothing / hair layer (clothing.py) on the frozen body (False: skip)."""
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
     rgb, alpha, name = _to_image(image)
@@ -137,6 +142,12 @@ def fit_image(image, body: BodyModelData, config: FitConfig | None = None, *, fo
     res = FitResult(params=params, camera=camera, body_model={"name": body.name, "num_betas": int(len(out.betas))},
                     image_size=(w, h), mask=det.mask, keypoints=det.keypoints, hands=det.hands, crop=None,
                     upper_body_only=det.upper_body_only, warnings=list(det.warnings), timings=timings)
+    if clothing is not False:
+        t = time.perf_counter()
+        verts, _ = body_vertices(body, params)
+        res.clothing, _ = fit_clothing(body, verts, res.intrinsics, res.camera["R"], res.camera["t"], det.mask,
+                                       clothing if isinstance(clothing, ClothingConfig) else None)
+        timings["clothing"] = time.perf_counter() - t
     if make_crop:
         t = time.perf_counter()
         res.crop = frame_person(rgb, det.mask)
@@ -151,29 +162,46 @@ def fit_image(image, body: BodyModelData, config: FitConfig | None = None, *, fo
 
 def evaluate_fit(res: FitResult, body: BodyModelData) -> dict[str, float]:
     """Keypoint reprojection error (px, confidence > 0.5, visible targets) and the IoU of the
-    rendered fitted body against the mask (inside the photo)."""
+    rendered fitted body against the mask (inside the photo); with a clothing layer also the IoU
+    of body + clothing and the layer's mean / max offset (mm)."""
     verts, joints = body_vertices(body, res.params)
     k = res.intrinsics
-    cam = verts @ res.camera["R"].T + res.camera["t"]
     w, h = res.image_size
-    sil = render.rasterize_silhouette(render.project(cam, k), body.faces, w, h, cam[:, 2])
+
+    def silhouette(v):
+        cam = v @ res.camera["R"].T + res.camera["t"]
+        return render.rasterize_silhouette(render.project(cam, k), body.faces, w, h, cam[:, 2])
+
+    sil = silhouette(verts)
     kp3 = model_keypoints(body, verts, joints) @ res.camera["R"].T + res.camera["t"]
     uv = render.project(kp3, k)
     ok = res.keypoints[:, 2] > 0.5
     err = np.linalg.norm(uv - res.keypoints[:, :2], axis=1)
     return {"reproj_px": float(err[ok].mean()) if ok.any() else float("nan"),
             "reproj_px_median": float(np.median(err[ok])) if ok.any() else float("nan"),
-            "mask_iou": render.iou(sil, res.mask > 0.5)}
+            "mask_iou": render.iou(sil, res.mask > 0.5), **clothing_metrics(res, body, verts, silhouette)}
+
+
+def clothing_metrics(res: FitResult, body: BodyModelData, verts: np.ndarray, silhouette) -> dict[str, float]:
+    if res.clothing is None:
+        return {}
+    d = np.asarray(res.clothing)
+    return {"mask_iou_clothed": render.iou(silhouette(clothed_vertices(verts, body.faces, d)), res.mask > 0.5),
+            "clothing_mean_mm": float(1000 * d.mean()), "clothing_max_mm": float(1000 * d.max())}
 
 
 def preview_image(res: FitResult, body: BodyModelData, photo: np.ndarray, max_side: int = 720) -> np.ndarray:
-    """The fitted body shaded over the photo, detected (red) and fitted (green) keypoints."""
+    """The fitted body shaded over the photo, detected (red) and fitted (green) keypoints, the
+    mask (yellow) and, with a clothing layer, the clothed silhouette (cyan)."""
     verts, joints = body_vertices(body, res.params)
     cam = verts @ res.camera["R"].T + res.camera["t"]
     kp3 = model_keypoints(body, verts, joints) @ res.camera["R"].T + res.camera["t"]
     fitted = render.project(kp3, res.intrinsics)[res.keypoints[:, 2] > 0.5]
+    outline = None
+    if res.clothing is not None:
+        outline = clothed_vertices(verts, body.faces, res.clothing) @ res.camera["R"].T + res.camera["t"]
     return render.render_overlay(photo, cam, body.faces, res.intrinsics, res.keypoints, fitted, max_side=max_side,
-                                 mask=res.mask)
+                                 mask=res.mask, outline_cam=outline)
 
 
 def _camera_json(r: np.ndarray, t: np.ndarray, k: np.ndarray) -> dict:
@@ -195,6 +223,11 @@ def fit_to_json(res: FitResult) -> dict:
     d["upper_body_only"] = bool(res.upper_body_only)
     d["warnings"] = list(res.warnings)
     d["metrics"] = {k: float(v) for k, v in res.metrics.items()}
+    if res.clothing is not None:
+        off = np.round(np.asarray(res.clothing, np.float64), 4)
+        d["clothing"] = {"vertex_offsets": [float(x) for x in off], "num_vertices": int(off.size),
+                         "body_model": res.body_model.get("name"), "cap": ClothingConfig.cap,
+                         "direction": "outward along the vertex normals of the shaped body (fit: posed as in the photo)"}
     return d
 
 
@@ -250,6 +283,15 @@ def validate_fit_json(d: dict, name: str = "fit") -> dict:
         raise FitFileError(f"{name}: body_model must be an object with a name")
     if bm is not None and int(bm.get("num_betas", betas.size)) != betas.size:
         raise FitFileError(f"{name}: body_model.num_betas does not match betas")
+    cl = d.get("clothing")
+    if cl is not None:
+        if not isinstance(cl, dict):
+            raise FitFileError(f"{name}: clothing must be an object")
+        off = vec("vertex_offsets", None, cl)
+        if off.ndim != 1 or (off < 0).any() or (off > 1.0).any():
+            raise FitFileError(f"{name}: clothing.vertex_offsets must be a list of offsets in [0, 1] m")
+        if "num_vertices" in cl and int(cl["num_vertices"]) != off.size:
+            raise FitFileError(f"{name}: clothing.num_vertices does not match vertex_offsets")
     return d
 
 
@@ -272,4 +314,6 @@ def load_fit_json(path: str | Path) -> dict:
             f = np.asarray(c["focal"], np.float64).reshape(-1)
             out[ck] = {"R": np.asarray(c["R"], np.float64).reshape(3, 3), "t": np.asarray(c["t"], np.float64),
                        "focal": np.repeat(f, 2) if f.size == 1 else f, "princpt": np.asarray(c["princpt"], np.float64)}
+    if "clothing" in d:
+        out["clothing"] = {**d["clothing"], "vertex_offsets": np.asarray(d["clothing"]["vertex_offsets"], np.float64)}
     return out

@@ -29,6 +29,8 @@ def _arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--gender", default="neutral", choices=("neutral", "male", "female"), help="SMPL-X file to use")
     p.add_argument("--preview", help="PNG: the fitted body over the photo")
     p.add_argument("--crop", help="PNG: IDOL's matted 640x896 reference image for the network")
+    p.add_argument("--no-clothing", action="store_true",
+                   help="skip the clothing / hair layer (per-vertex offsets fitted to the mask after the body)")
     p.add_argument("--focal-mm", type=float, help="fix the full-frame-equivalent focal length (mm); default: estimated")
     p.add_argument("--quiet", action="store_true", help="print nothing but errors")
 
@@ -65,7 +67,7 @@ def _run(args: argparse.Namespace) -> int:
     image = read_image(args.image)
     body = _load_body(args)
     cfg = FitConfig(focal_mm=args.focal_mm)
-    res = fit_image(image, body, cfg, make_crop=True, evaluate=True)
+    res = fit_image(image, body, cfg, make_crop=True, evaluate=True, clothing=not args.no_clothing)
     save_fit_json(res, args.output)
     if args.crop:
         write_image(args.crop, res.crop.image)
@@ -74,7 +76,8 @@ def _run(args: argparse.Namespace) -> int:
     if not args.quiet:
         m = res.metrics
         print(f"fit {Path(args.image).name}: {body.name} body, focal {res.camera['focal'][0]:.0f} px, "
-              f"reprojection {m.get('reproj_px', float('nan')):.1f} px, mask IoU {m.get('mask_iou', float('nan')):.2f}, "
+              f"reprojection {m.get('reproj_px', float('nan')):.1f} px, mask IoU {m.get('mask_iou', float('nan')):.2f}"
+              + (f" (with clothing {m['mask_iou_clothed']:.2f})" if "mask_iou_clothed" in m else "") + ", "
               f"{res.timings.get('total', 0.0):.1f} s -> {args.output}")
         for w in res.warnings:
             print(f"warning: {w}")

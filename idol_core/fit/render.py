@@ -71,10 +71,11 @@ def _lambert(verts_cam: np.ndarray, faces: np.ndarray) -> np.ndarray:
 def render_overlay(photo: np.ndarray, verts_cam: np.ndarray, faces: np.ndarray, k: np.ndarray,
                    detected: np.ndarray | None = None, fitted: np.ndarray | None = None,
                    max_side: int = 720, opacity: float = 0.7, colour=(0.55, 0.75, 1.0),
-                   mask: np.ndarray | None = None) -> np.ndarray:
+                   mask: np.ndarray | None = None, outline_cam: np.ndarray | None = None) -> np.ndarray:
     """Preview: the fitted body, shaded (painter's algorithm, white outline), over photo [H, W, 3];
     the person mask [H, W] as a yellow contour, detected keypoints [K, 3] (x, y, conf) as red
-    dots, the fitted body's keypoints [K, 2] as green dots.
+    dots, the fitted body's keypoints [K, 2] as green dots; outline_cam [V, 3] (camera frame,
+    same faces, e.g. the body + clothing layer) adds that mesh's silhouette as a cyan contour.
     Returns float32 RGB [h, w, 3], downscaled so its long side is <= max_side."""
     import cv2
 
@@ -104,6 +105,10 @@ def render_overlay(photo: np.ndarray, verts_cam: np.ndarray, faces: np.ndarray, 
         small = cv2.resize(np.asarray(mask, np.float32), (out_w, out_h), interpolation=cv2.INTER_AREA) > 0.5
         cs, _ = cv2.findContours(small.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
         cv2.drawContours(img, cs, -1, (1.0, 0.85, 0.1), lw, cv2.LINE_AA)
+    if outline_cam is not None:
+        clothed = rasterize_silhouette(project(outline_cam, ks), faces, out_w, out_h, outline_cam[:, 2])
+        cs, _ = cv2.findContours(clothed.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+        cv2.drawContours(img, cs, -1, (0.1, 0.9, 1.0), lw, cv2.LINE_AA)
     cs, _ = cv2.findContours(cover, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
     cv2.drawContours(img, cs, -1, (1.0, 1.0, 1.0), lw, cv2.LINE_AA)
     r = max(2, round(max(out_w, out_h) / 220))

@@ -26,6 +26,10 @@ from ..progress import Progress
 from ..skinning import compute_skinning_weights, weight_volume_for
 
 MODELS = ("baseline", "tiny", "paper")
+# Clothing offsets up to this are not clothing: the mask's blended edge band and the Gaussians'
+# own overhang beyond the surface (a layer fitted to the mesh silhouette, unreduced, makes the
+# avatar ~1 px fatter in every view: -2 dB on the held-out eval; docs/FIT.md).
+CLOTHING_MARGIN = 0.02  # metres
 
 
 @dataclass(frozen=True)
@@ -37,6 +41,7 @@ class ReconstructOptions:
     num_gaussians: int = 50_000
     refine_steps: int = 0
     seed: int = 0
+    clothing: bool = True  # Gaussians on the fit's clothing / hair layer (fit/clothing.py) when it has one
 
 
 @dataclass
@@ -45,6 +50,31 @@ class ReconstructResult:
     fit: object  # idol_core.fit.api.FitResult
     files: dict[str, str]
     timings: dict[str, float]
+
+
+def _clothing(fit) -> np.ndarray | None:
+    """The fit's clothing / hair offsets [V] (metres along the vertex normals), if it has them."""
+    d = getattr(fit, "clothing", None)
+    if isinstance(d, dict):  # a loaded fit JSON
+        d = d.get("vertex_offsets")
+    return None if d is None else np.asarray(d, np.float64)
+
+
+def clothing_offsets(body: BodyModelData, samples: SurfaceSamples, fit) -> np.ndarray | None:
+    """[N, 3] canonical offsets putting the samples on the fit's clothing layer: the per-vertex
+    offsets less CLOTHING_MARGIN, interpolated at each sample's host face / barycentrics, along the
+    template's (interpolated, unit) vertex normals. None when the fit has no layer."""
+    from ..fit.clothing import vertex_normals
+
+    d = _clothing(fit)
+    if d is None or len(d) != body.num_vertices:
+        return None
+    d = np.maximum(d - CLOTHING_MARGIN, 0.0)
+    if not d.any():
+        return None
+    n = samples.interpolate(vertex_normals(body.v_template, body.faces), body.faces)
+    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
+    return samples.interpolate(d[:, None], body.faces) * n
 
 
 def _posed_surface(body: BodyModelData, samples: SurfaceSamples, fit) -> tuple[np.ndarray, np.ndarray]:
@@ -61,8 +91,13 @@ def _posed_surface(body: BodyModelData, samples: SurfaceSamples, fit) -> tuple[n
 def photo_color_prior(body: BodyModelData, samples: SurfaceSamples, fit, photo: np.ndarray, volume
                       ) -> tuple[np.ndarray, np.ndarray]:
     """The baseline's rule (avatar.baseline) for the N samples -> (prior [N, 4] = projected photo
-    RGB + visible 0/1, template skinning weights [N, J]). The network's colour prior, too."""
+    RGB + visible 0/1, template skinning weights [N, J]). The network's colour prior, too.
+    The colours are projected from the body without the clothing layer (its rim would pick up
+    the mask's blended edge pixels); the skinning weights are taken on the layer."""
     canonical = samples.points(body.v_template, body.faces)
+    off = clothing_offsets(body, samples, fit)
+    if off is not None:
+        canonical = canonical + off
     weights = compute_skinning_weights(body, samples, torch.as_tensor(canonical, dtype=torch.float32), volume).numpy()
     posed, normals = _posed_surface(body, samples, fit)
     colors, vis = baseline_colors(canonical, posed, normals, weights, photo, fit.mask, fit.intrinsics, fit.world_to_camera)
@@ -72,7 +107,8 @@ def photo_color_prior(body: BodyModelData, samples: SurfaceSamples, fit, photo: 
 def _baseline_avatar(body, samples, fit, photo, volume) -> Avatar:
     prior, weights = photo_color_prior(body, samples, fit, photo, volume)
     return build_avatar(body, samples, colors=prior[:, :3].astype(np.float64), betas=np.asarray(fit.params["betas"]),
-                        weights=weights, meta={"model": "baseline", "visible_fraction": float(prior[:, 3].mean())})
+                        offsets=clothing_offsets(body, samples, fit), weights=weights,
+                        meta={"model": "baseline", "visible_fraction": float(prior[:, 3].mean())})
 
 
 def network_avatar(model, body, samples, fit, photo, volume, device: str = "cpu") -> Avatar:
@@ -84,8 +120,10 @@ def network_avatar(model, body, samples, fit, photo, volume, device: str = "cpu"
     prior = photo_color_prior(body, samples, fit, photo, volume)[0] if net.config.color_prior else None
     attrs = predict_attributes(net, fit.crop.image, samples.uv, device=device, color_prior=prior,
                                name=None if net is model else model)
+    off = clothing_offsets(body, samples, fit)
     return build_avatar(body, samples, colors=attrs.colors, betas=np.asarray(fit.params["betas"]),
-                        offsets=attrs.offsets, radius=attrs.radius, rotation_aa=attrs.rotation_aa, volume=volume,
+                        offsets=attrs.offsets if off is None else attrs.offsets + off, radius=attrs.radius,
+                        rotation_aa=attrs.rotation_aa, volume=volume,
                         meta={"model": attrs.model_name})
 
 
@@ -138,7 +176,7 @@ def reconstruct(image_path: str | Path, out_dir: str | Path, options: Reconstruc
     image = timed("read", read_image, image_path)
     body = timed("body", load_body, options.body, options.smplx_dir)
     stage("fitting body to photo", 0.05)
-    fit = timed("fit", fit_image, image, body)
+    fit = timed("fit", fit_image, image, body, clothing=options.clothing)
     stage("placing Gaussians", 0.45)
     samples = timed("sample", sample_surface_by_uv, body, options.num_gaussians, options.seed)
     volume = timed("weight_volume", weight_volume_for, body)
