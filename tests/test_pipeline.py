@@ -48,6 +48,16 @@ def test_reconstruct_baseline_model(tmp_path):
     report = json.loads((out / "report.json").read_text())
     avatar = load_avatar(out / "avatar.npz")
     assert report["model"] == "baseline" and np.all(avatar.radius == 0) and avatar.colors.std(0).mean() > 0.05
+    # --no-clothing: the fit has no layer and the Gaussians sit on the body; with it (default)
+    # some move outwards (the photo's clothes / hair), never inwards, by at most the 0.15 m cap.
+    bare_dir = tmp_path / "bare"
+    assert main(["reconstruct", str(PHOTO), "-o", str(bare_dir), "--num-gaussians", "3000", "--model", "baseline",
+                 "--no-clothing"]) == 0
+    assert "clothing" in json.loads((out / "smplx.json").read_text())
+    assert "clothing" not in json.loads((bare_dir / "smplx.json").read_text())
+    bare = load_avatar(bare_dir / "avatar.npz")
+    moved = np.linalg.norm(avatar.means - bare.means, axis=1)
+    assert (moved > 0.005).mean() > 0.05 and moved.max() < 0.15
 
 
 def test_animate_turntable_and_motion(recon, tmp_path):

@@ -20,12 +20,15 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--num-gaussians", type=int, default=ReconstructOptions.num_gaussians)
     p.add_argument("--refine-steps", type=int, default=0, help="test-time optimisation steps against the photo")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--no-clothing", action="store_true",
+                   help="Gaussians on the fitted body only, without the fit's clothing / hair layer (docs/FIT.md)")
     return p
 
 
 def run(args: argparse.Namespace) -> int:
     opts = ReconstructOptions(model=args.model, body=args.body, smplx_dir=args.smplx_dir, device=args.device,
-                              num_gaussians=args.num_gaussians, refine_steps=args.refine_steps, seed=args.seed)
+                              num_gaussians=args.num_gaussians, refine_steps=args.refine_steps, seed=args.seed,
+                              clothing=not args.no_clothing)
     with tqdm_progress("reconstruct") as progress:
         result = reconstruct(args.image, args.output, opts, progress)
     for name, path in result.files.items():
