@@ -10,7 +10,7 @@ def test_with_dependencies_the_panel_shows_photo_picker_and_options(addon):
     layout = FakeLayout()
     panels.draw_main(layout, bpy.context)
     assert [a[1] for a, _ in layout.calls("template_ID")] == ["image"]
-    assert {a[1] for a, _ in layout.calls("prop")} >= {"avatar_name", "pose_to_photo"}
+    assert {a[1] for a, _ in layout.calls("prop")} >= {"avatar_name", "pose_to_photo", "clothing_layer"}
     assert "Python dependencies found" in layout.texts()
     assert layout.calls("template_icon") == [], "no thumbnail without a photo"
 

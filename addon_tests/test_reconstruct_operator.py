@@ -44,6 +44,13 @@ def test_reconstruct_builds_rig_and_splats(photo_scene, tmp_path):
     col = np.empty(n * 4, dtype=np.float32)
     splats.data.attributes["color"].data.foreach_get("color", col)
     assert col.reshape(n, 4)[:, :3].std(0).mean() > 0.02
+    # the Clothing Layer option reaches idol_core: off, the fit has no layer
+    import json
+
+    assert "clothing" in json.loads((out / "smplx.json").read_text())
+    photo_scene.idol.clothing_layer, photo_scene.idol.avatar_name = False, "bare"
+    assert bpy.ops.idol.reconstruct() == {'FINISHED'}
+    assert "clothing" not in json.loads((tmp_path / "idol_bare" / "smplx.json").read_text())
 
 
 def test_bad_photo_reports_one_line_and_leaves_scene(photo_scene, tmp_path):

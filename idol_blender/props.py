@@ -31,5 +31,11 @@ class IDOL_SceneSettings(bpy.types.PropertyGroup):
         description="Pose the new rig like the person in the photo (otherwise keep the rest T-pose)",
         default=True,
     )
+    clothing_layer: BoolProperty(
+        name="Clothing Layer",
+        description="Put the Gaussians on the fit's clothing / hair layer (outward offsets fitted to the "
+                    "person's outline) instead of the bare body",
+        default=True,
+    )
     retarget: PointerProperty(type=IDOL_RetargetSettings, name="Retarget",
                               description="Retarget panel: mocap source, options, bone map")

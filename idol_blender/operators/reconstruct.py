@@ -32,6 +32,7 @@ class ReconstructSettings:
     device: str
     num_gaussians: int
     pose_to_photo: bool
+    clothing_layer: bool = True
 
 
 def photo_path(image) -> str:
@@ -100,13 +101,15 @@ class IDOL_OT_reconstruct(ModalProgress, IDOLOperator, bpy.types.Operator):
             model=str(prefs.checkpoint) if prefs.checkpoint else "tiny",
             body="smplx" if prefs.smplx_dir else "free", smplx_dir=str(prefs.smplx_dir) if prefs.smplx_dir else None,
             device=prefs.device, num_gaussians=prefs.num_gaussians, pose_to_photo=s.pose_to_photo,
+            clothing_layer=s.clothing_layer,
         )
 
     def _start(self, settings: ReconstructSettings, scene) -> BackgroundJob:
         from idol_core.pipeline.reconstruct import ReconstructOptions, reconstruct
 
         opts = ReconstructOptions(model=settings.model, body=settings.body, smplx_dir=settings.smplx_dir,
-                                  device=settings.device, num_gaussians=settings.num_gaussians)
+                                  device=settings.device, num_gaussians=settings.num_gaussians,
+                                  clothing=settings.clothing_layer)
         job = BackgroundJob(lambda progress: reconstruct(settings.image_path, settings.output_dir, opts, progress))
         _jobs[scene.name] = job
         return job.start()

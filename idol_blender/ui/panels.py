@@ -57,6 +57,7 @@ def draw_options(layout, settings) -> None:
     col.use_property_decorate = False
     col.prop(settings, "avatar_name")
     col.prop(settings, "pose_to_photo")
+    col.prop(settings, "clothing_layer")
 
 
 def draw_reconstruct_section(layout, context) -> None:
