@@ -154,16 +154,6 @@ def test_detection_upper_body_and_blank():
 
 # ---------------------------------------------------------------- the fit
 
-@pytest.fixture(scope="module")
-def free_body():
-    from idol_core.body import load_body
-
-    try:
-        return load_body("free")
-    except FileNotFoundError:
-        pytest.skip("free body asset not built")
-
-
 def test_vertex_landmarks_on_the_free_body(free_body):
     from idol_core.body import joints as J
     from idol_core.fit.landmarks import vertex_landmarks

@@ -11,16 +11,6 @@ from idol_core.errors import FitFileError
 
 
 @pytest.fixture(scope="module")
-def free_body():
-    from idol_core.body import load_body
-
-    try:
-        return load_body("free")
-    except FileNotFoundError:
-        pytest.skip("free body asset not built")
-
-
-@pytest.fixture(scope="module")
 def case(free_body):
     from idol_core.fit.api import body_vertices
     from idol_core.fit.synthetic import make_case
