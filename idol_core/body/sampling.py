@@ -29,6 +29,16 @@ class SurfaceSamples:
         return np.einsum("nkc,nk->nc", per_vertex[faces[self.face]], self.bary)
 
 
+def vertex_normals(verts: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Area-weighted unit vertex normals [V, 3] of a mesh (verts [V, 3], faces [F, 3])."""
+    v = np.asarray(verts, np.float64)
+    fn = np.cross(v[faces[:, 1]] - v[faces[:, 0]], v[faces[:, 2]] - v[faces[:, 0]])
+    n = np.zeros_like(v)
+    for k in range(3):
+        np.add.at(n, faces[:, k], fn)
+    return n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
+
+
 def _rasterize_uv(uv_tri: np.ndarray, res: int, jitter: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """For each UV triangle [F, 3, 2] find the jittered grid points inside it.
     Returns (face [M], bary [M, 3], uv [M, 2]); a grid point is claimed once."""

@@ -12,6 +12,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from . import patterns as PT
+from ..body.sampling import vertex_normals
 from .regions import PART_INDEX, Landmarks
 
 GARMENT_KINDS = ("top", "bottom", "skirt", "dress", "shoes", "socks", "hair")
@@ -297,15 +298,6 @@ def paint_texels(garments: list[Garment], face: dict, skin_rgb, field: PT.Field,
 
 
 # --------------------------------------------------------------------------- geometry
-
-def vertex_normals(v: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """[V, 3] area-weighted unit vertex normals."""
-    fn = np.cross(v[faces[:, 1]] - v[faces[:, 0]], v[faces[:, 2]] - v[faces[:, 0]])
-    n = np.zeros_like(v)
-    for k in range(3):
-        np.add.at(n, faces[:, k], fn)
-    return n / (np.linalg.norm(n, axis=1, keepdims=True) + 1e-12)
-
 
 def garment_offsets(garments: list[Garment], rest: np.ndarray, template: np.ndarray, faces: np.ndarray,
                     part: np.ndarray, lm: Landmarks) -> np.ndarray:

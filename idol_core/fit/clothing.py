@@ -30,6 +30,7 @@ from torch import Tensor
 
 from ..body import joints as J
 from ..body.model import BodyModelData
+from ..body.sampling import vertex_normals
 from . import render
 from .silhouette import SilhouetteTarget
 
@@ -49,17 +50,6 @@ class ClothingConfig:
     sil_grid: int = 256  # long side of the mask distance-transform grid (as the body fit)
     grazing: float = 0.5  # silhouette terms on vertices whose normal is this close to perpendicular to the view (|cos|)
     max_points: int = 3000  # ... at most this many of them (evenly spaced)
-
-
-def vertex_normals(verts: np.ndarray | Tensor, faces: np.ndarray) -> np.ndarray:
-    """Area-weighted unit vertex normals [V, 3] of a mesh (numpy)."""
-    v = np.asarray(verts, np.float64)
-    tri = v[faces]
-    fn = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    n = np.zeros_like(v)
-    for k in range(3):
-        np.add.at(n, faces[:, k], fn)
-    return n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
 
 
 def _smoothstep(x: np.ndarray) -> np.ndarray:

@@ -64,7 +64,7 @@ def clothing_offsets(body: BodyModelData, samples: SurfaceSamples, fit) -> np.nd
     """[N, 3] canonical offsets putting the samples on the fit's clothing layer: the per-vertex
     offsets less CLOTHING_MARGIN, interpolated at each sample's host face / barycentrics, along the
     template's (interpolated, unit) vertex normals. None when the fit has no layer."""
-    from ..fit.clothing import vertex_normals
+    from ..body.sampling import vertex_normals
 
     d = _clothing(fit)
     if d is None or len(d) != body.num_vertices:
