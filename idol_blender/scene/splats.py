@@ -135,19 +135,12 @@ def build_splat_object(
     collection.objects.link(obj)
     _write_vertex_groups(obj, np.asarray(weight_idx, dtype=np.int64), np.asarray(weight_val, dtype=np.float64), rw.num_records)
 
-    tail = len(verts) - n
     rgba = np.concatenate([np.asarray(colors_linear, dtype=np.float64), np.ones((n, 1))], axis=1)
-    _set_attribute(mesh, L.ATTR_COLOR, 'FLOAT_COLOR', _pad_tail(rgba, [0.0, 0.0, 0.0, 1.0], tail), "color")
-    _set_attribute(mesh, L.ATTR_SCALE, 'FLOAT_VECTOR', _pad_tail(scales, 0.0, tail), "vector")
-    _set_attribute(mesh, L.ATTR_ROTATION, 'QUATERNION', _pad_tail(orientations, [1.0, 0.0, 0.0, 0.0], tail))
-    _set_attribute(mesh, L.ATTR_OPACITY, 'FLOAT', _pad_tail(opacities, 0.0, tail))
+    _write_gaussian_attributes(mesh, rgba, scales, orientations, opacities)
     _write_rotation_weights(mesh, rw)
     colors = mesh.color_attributes
     colors.active_color = colors[L.ATTR_COLOR]
     colors.render_color_index = colors.active_color_index
-    hidden = np.zeros(len(verts), dtype=bool)
-    hidden[n:] = True  # records and probes stay out of the way in Edit Mode
-    mesh.vertices.foreach_set("hide", hidden)
     mesh[L.PROP_NUM_GAUSSIANS] = n
     mesh[L.PROP_LAYOUT_VERSION] = L.LAYOUT_VERSION
     mesh.update()
@@ -183,7 +176,8 @@ def _replace_tail(obj, n: int, records: int) -> None:
     mesh = obj.data
     rgba = read_attribute(mesh, L.ATTR_COLOR, 4, n)
     static = [read_attribute(mesh, a, w, n) for a, w in ((L.ATTR_SCALE, 3), (L.ATTR_ROTATION, 4), (L.ATTR_OPACITY, 1))]
-    probes = rest_probe_positions(mesh)
+    co = read_positions(mesh)
+    probes = co[len(co) - L.num_probe_verts():]
     bm = bmesh.new()
     try:
         bm.from_mesh(mesh)
@@ -193,8 +187,7 @@ def _replace_tail(obj, n: int, records: int) -> None:
     finally:
         bm.free()
     mesh.vertices.add(records + len(probes))
-    co = np.concatenate([np.zeros((records, 3)), probes])
-    mesh.vertices.foreach_set("co", np.concatenate([read_positions(mesh)[:n], co]).astype(np.float32).ravel())
+    mesh.vertices.foreach_set("co", np.concatenate([co[:n], np.zeros((records, 3)), probes]).astype(np.float32).ravel())
     first_probe = n + records
     for j, group in enumerate(obj.vertex_groups[: L.joints().NUM_JOINTS]):
         group.add(list(range(first_probe + L.PROBE_VERTS_PER_JOINT * j, first_probe + L.PROBE_VERTS_PER_JOINT * (j + 1))), 1.0, 'REPLACE')
@@ -206,10 +199,6 @@ def read_positions(mesh) -> np.ndarray:
     co = np.empty(len(mesh.vertices) * 3, dtype=np.float32)
     mesh.vertices.foreach_get("co", co)
     return co.reshape(-1, 3).astype(np.float64)
-
-
-def rest_probe_positions(mesh) -> np.ndarray:
-    return read_positions(mesh)[len(mesh.vertices) - L.num_probe_verts():]
 
 
 def sync_rotation_weights(obj) -> None:
