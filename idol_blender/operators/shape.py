@@ -131,7 +131,6 @@ class IDOL_OT_apply_shape(IDOLOperator, bpy.types.Operator):
         from idol_core import conventions as C
         from idol_core.avatar.avatar import load_avatar
 
-
         from ..scene.build import shaped_rest
         from ..scene.splats import num_gaussians
 
@@ -161,7 +160,6 @@ def rebind(context, rig, splats, heads: np.ndarray, centres: np.ndarray) -> None
     """Blender-frame rest joints [55, 3] and Gaussian centres [N, 3] -> the rig's edit bones
     (rotations kept) and the splat mesh (Gaussians, rotation records as they are, probes)."""
     from mathutils import Vector
-
 
     from ..scene.rig import _edit_mode
     from ..scene.splats import num_records, read_positions
