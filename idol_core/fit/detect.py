@@ -1,6 +1,6 @@
-"""Person mask and 2-D keypoints with mediapipe's legacy solutions and their bundled models
-(pose model_complexity=1 with segmentation, hands). Complexity 0 and 2 download their
-models and fail offline: never use them.
+"""Person mask and 2-D keypoints: mediapipe's pose (model_complexity=1, with segmentation) and
+hand models, run in torch by idol_core.detect (the same bundled .tflite files and the same
+results as mediapipe 0.10.21's legacy solutions; no mediapipe needed).
 
 Several people: mediapipe pose returns one person per call, so we detect, blank that
 person out and detect again (up to `max_people`), then keep the largest / most central one
@@ -10,23 +10,18 @@ visible knees/ankles the detection is flagged `upper_body_only`.
 """
 from __future__ import annotations
 
-import contextlib
-import os
-import sys
-import tempfile
-import threading
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..detect.hands import detect_hand
+from ..detect.pose import detect_pose
 from ..errors import DetectionError
 from .landmarks import MP_HAND_NAMES, MP_POSE_INDEX, MP_POSE_NAMES
 
 WORK_MAX_SIDE = 1024  # mediapipe sees at most this long side
 WORK_MIN_SIDE = 384  # ... and at least this one (tiny images are upscaled)
 MIN_OTHER_AREA = 0.15  # another person counts when their mask is >= this fraction of the largest
-_LOCK = threading.Lock()
-_SOLVERS: dict[str, object] = {}
 
 
 @dataclass
@@ -43,46 +38,6 @@ class Detection:
     warnings: list[str] = field(default_factory=list)
 
 
-@contextlib.contextmanager
-def _quiet_native_stderr():
-    """Mediapipe's C++ side logs warnings on every graph start straight to fd 2; hide them
-    (they are replayed if mediapipe raises)."""
-    try:
-        fd = sys.stderr.fileno()
-    except (AttributeError, OSError, ValueError):
-        yield
-        return
-    sys.stderr.flush()
-    saved = os.dup(fd)
-    with tempfile.TemporaryFile() as tmp:
-        os.dup2(tmp.fileno(), fd)
-        try:
-            yield
-        except BaseException:
-            os.dup2(saved, fd)
-            tmp.seek(0)
-            sys.stderr.write(tmp.read().decode(errors="replace"))
-            raise
-        finally:
-            os.dup2(saved, fd)
-            os.close(saved)
-
-
-def _solver(kind: str):
-    """Cached mediapipe solver (kind: 'pose' or 'hands'); callers hold _LOCK."""
-    if kind not in _SOLVERS:
-        import mediapipe as mp
-
-        if kind == "pose":
-            _SOLVERS[kind] = mp.solutions.pose.Pose(
-                static_image_mode=True, model_complexity=1, enable_segmentation=True,
-                min_detection_confidence=0.5)
-        else:
-            _SOLVERS[kind] = mp.solutions.hands.Hands(
-                static_image_mode=True, max_num_hands=1, model_complexity=1, min_detection_confidence=0.4)
-    return _SOLVERS[kind]
-
-
 def _resize(img: np.ndarray, scale: float) -> np.ndarray:
     import cv2
 
@@ -94,17 +49,12 @@ def _resize(img: np.ndarray, scale: float) -> np.ndarray:
 
 
 def _run_pose(work_u8: np.ndarray):
-    with _LOCK, _quiet_native_stderr():
-        res = _solver("pose").process(work_u8)
-    if res.pose_landmarks is None:
+    found = detect_pose(work_u8, min_detection=0.5)
+    if found is None:
         return None
     h, w = work_u8.shape[:2]
-    lm = np.array([[p.x * w, p.y * h, p.visibility] for p in res.pose_landmarks.landmark], dtype=np.float64)
-    world = np.zeros((len(MP_POSE_NAMES), 3))
-    if res.pose_world_landmarks is not None:
-        world = np.array([[p.x, p.y, p.z] for p in res.pose_world_landmarks.landmark], dtype=np.float64)
-    mask = np.zeros((h, w), np.float32) if res.segmentation_mask is None else np.asarray(res.segmentation_mask, np.float32)
-    return lm, world, mask
+    lm = np.stack([found.landmarks[:, 0] * w, found.landmarks[:, 1] * h, found.landmarks[:, 3]], 1)
+    return lm, found.world, found.mask
 
 
 def _clean_mask(mask: np.ndarray, kp: np.ndarray) -> tuple[np.ndarray, float]:
@@ -165,19 +115,17 @@ def _detect_hand(photo_u8: np.ndarray, kp: np.ndarray, side: str) -> np.ndarray 
     m_cv[:, 2] = m[:, :2] @ [0.5, 0.5] + m[:, 2] - 0.5
     crop = cv2.warpAffine(photo_u8, m_cv, (res_px, res_px), flags=cv2.INTER_AREA if k < 1 else cv2.INTER_LINEAR,
                           borderMode=cv2.BORDER_REPLICATE)
-    with _LOCK, _quiet_native_stderr():
-        res = _solver("hands").process(crop)
-    if not res.multi_hand_landmarks:
+    found = detect_hand(crop, min_detection=0.4)
+    if found is None:
         return None
-    pts = np.array([[p.x * res_px, p.y * res_px] for p in res.multi_hand_landmarks[0].landmark])
+    pts = found.landmarks[:, :2] * res_px
     pts = (pts - m[:, 2]) / k  # back to photo pixels
-    score = float(res.multi_handedness[0].classification[0].score) if res.multi_handedness else 0.5
+    score = found.score
     wrist = kp[MP_POSE_INDEX[f"{side}_wrist"], :2]
     if np.linalg.norm(pts[0] - wrist) > 0.45 * size:
         return None  # found some other hand
     # mediapipe labels assume a mirrored (selfie) image: on a plain photo its "Left" is the right hand.
-    label = res.multi_handedness[0].classification[0].label.lower() if res.multi_handedness else side
-    if ("right" if label == "left" else "left") != side:
+    if ("right" if found.label == "Left" else "left") != side:
         score *= 0.5
     out = np.concatenate([pts, np.full((len(MP_HAND_NAMES), 1), score)], axis=1)
     return out
