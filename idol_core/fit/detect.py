@@ -17,7 +17,7 @@ import numpy as np
 from ..detect.hands import detect_hand
 from ..detect.pose import detect_pose
 from ..errors import DetectionError
-from .landmarks import MP_HAND_NAMES, MP_POSE_INDEX, MP_POSE_NAMES
+from .landmarks import MP_HAND_NAMES, MP_POSE_INDEX
 
 WORK_MAX_SIDE = 1024  # mediapipe sees at most this long side
 WORK_MIN_SIDE = 384  # ... and at least this one (tiny images are upscaled)
