@@ -4,7 +4,8 @@
     python build_addon.py                       # -> dist/idol_blender-0.1.0.zip
     python build_addon.py --output-dir out/     # elsewhere
     python build_addon.py --wheel               # only dist/idol_core-0.1.0-py3-none-any.whl
-    python build_addon.py --update-requirements # regenerate idol_blender/requirements-blender.txt
+    python build_addon.py --update-requirements # re-resolve idol_blender/requirements-blender-py3XX.txt
+                                                # (pip against PyPI, per Python and platform)
 
 Zip layout (what Blender's "Install from Disk" expects: the manifest at the top):
 
@@ -23,8 +24,8 @@ No __pycache__, *.pyc or tests. Zip and wheel are deterministic: sorted entries,
 timestamps (SOURCE_DATE_EPOCH if set, else 1980-01-01), fixed permissions. The wheel is
 written here with zipfile per the wheel spec (PEP 427 / 491: WHEEL, METADATA, RECORD with
 sha256 hashes), so every file of idol_core/ ships, assets and configs included.
-Only the standard library is needed, except --update-requirements (needs the project
-venv: it walks the installed packages' metadata).
+Only the standard library is needed, except --update-requirements (needs `packaging` and a
+recent pip, as in the project venv, and network access to PyPI).
 """
 from __future__ import annotations
 
@@ -46,7 +47,8 @@ CORE = ROOT / "idol_core"
 MANIFEST = ADDON / "blender_manifest.toml"
 LOCK = ROOT / "requirements.lock"
 PYPROJECT = ROOT / "pyproject.toml"
-REQUIREMENTS = ADDON / "requirements-blender.txt"
+# The add-on's pinned sets, one per Blender Python (idol_blender.deps.LOCK_FILES names them).
+REQUIREMENTS = (ADDON / "requirements-blender-py311.txt", ADDON / "requirements-blender-py313.txt")
 
 EXCLUDED_DIRS = {"__pycache__", "tests", "test", ".pytest_cache", ".git", ".mypy_cache", ".ruff_cache"}
 EXCLUDED_SUFFIXES = {".pyc", ".pyo", ".orig", ".rej", ".swp"}
@@ -97,9 +99,365 @@ def parse_lock(text: str) -> dict[str, str]:
     return out
 
 
-def runtime_closure(roots: list[str]) -> set[str]:
-    """Canonical names of `roots` and everything they need at run time (this environment's
-    metadata; markers evaluated here, extras ignored)."""
+# The add-on's pinned sets (idol_blender/requirements-blender-py3XX.txt), one per Python
+# version of the Blender lines, each resolved here for Linux x86_64, Windows x64 and macOS arm64
+# by pip's own resolver (`pip install --dry-run --report` with --python-version/--platform)
+# against PyPI. Two things pip cannot do from one machine are done around it:
+# - markers: pip evaluates environment markers for the machine it runs on even with
+#   --platform (tqdm's `colorama; platform_system == "Windows"` would be lost), so pip runs with
+#   the target platform's marker variables patched in (PIP_FOR_PLATFORM below; the report's
+#   "environment" is checked to be the patched one);
+# - torch: PyPI's Linux torch is the CUDA build (cuda-toolkit, nvidia-*, triton: GBs), so torch
+#   itself is not resolved: its requirements are (from the PyPI win_amd64 wheel's metadata, the
+#   CPU build's list; the Linux-only CUDA ones are dropped for Linux, whose line is the
+#   `+cpu` build of the PyTorch CPU index) and the pin is written for each platform, with the
+#   wheel looked up in the index listing (PyPI; the CPU index where it is reachable).
+# numpy is resolved against the Blender line's numpy and left out (Blender's own is used); every
+# package's numpy requirement must take each numpy in BLENDER_NUMPY.
+
+PYPI_SIMPLE = "https://pypi.org/simple"
+PYTORCH_CPU_SIMPLE = "https://download.pytorch.org/whl/cpu"
+
+# The pip --platform tags of each platform (oldest first where it matters: Blender 4.2+ needs
+# glibc 2.28 on Linux; the macOS floor is whatever the wheels need, written to the header).
+PIP_PLATFORMS: dict[str, tuple[str, ...]] = {
+    "linux-x86_64": tuple(f"manylinux_2_{m}_x86_64" for m in range(28, 16, -1)) + ("manylinux2014_x86_64",),
+    "windows-x64": ("win_amd64",),
+    "macos-arm64": ("macosx_14_0_arm64",),
+}
+
+# numpy of each Blender line: resolved against the first, and every package must also take the
+# others (never installed). 3.11: Blender 4.2-5.0 ship numpy 1.26; 3.13: bpy 5.2 asks numpy>=2.2,<3.
+BLENDER_NUMPY: dict[tuple[int, int], tuple[str, ...]] = {
+    (3, 11): ("1.26.4",),
+    (3, 13): ("2.2.6", "2.3.5", "2.4.6"),
+}
+
+# Pins taken from requirements.lock (the tested 3.11 environment) for both lines, so the sets
+# run what the tests ran; a package the lock has under another name is pinned to that one's
+# version (cv2: the lock's opencv-contrib-python is mediapipe's, the add-on takes the headless
+# build of the same OpenCV release, abi3 for 3.11 and 3.13, numpy 1.x and 2.x).
+CONSTRAINT_ALIASES: dict[str, str] = {"opencv-python-headless": "opencv-contrib-python"}
+
+# Run pip with another platform's marker variables (argv: env-json, pip arguments...).
+PIP_FOR_PLATFORM = r"""
+import json, sys
+target = json.loads(sys.argv[1])
+from pip._vendor.packaging import markers
+_default = markers.default_environment
+def _for_target():
+    env = _default()
+    env.update(target)
+    return env
+markers.default_environment = _for_target
+from pip._internal.cli.main import main
+sys.exit(main(sys.argv[2:]))
+"""
+
+
+def lock_path(python: tuple[int, int]) -> Path:
+    return ADDON / f"requirements-blender-py{python[0]}{python[1]}.txt"
+
+
+def _addon_deps():
+    """idol_blender.deps (bpy-free; importing the idol_blender package runs nothing)."""
+    if str(ROOT) not in sys.path:
+        sys.path.insert(0, str(ROOT))
+    from idol_blender import deps
+    return deps
+
+
+def project_dependencies() -> list[str]:
+    with open(PYPROJECT, "rb") as f:
+        return list(tomllib.load(f)["project"]["dependencies"])
+
+
+def marker_env(plat, python: tuple[int, int]) -> dict[str, str]:
+    env = dict(plat.marker_env)
+    env.update(python_version=f"{python[0]}.{python[1]}", python_full_version=f"{python[0]}.{python[1]}.0",
+               implementation_name="cpython", platform_python_implementation="CPython")
+    return env
+
+
+def _ssl_context():
+    import ssl
+    return ssl.create_default_context(cafile=os.environ.get("PIP_CERT") or os.environ.get("SSL_CERT_FILE"))
+
+
+def _get(url: str, accept: str | None = None, timeout: float = 60) -> bytes:
+    import urllib.request
+    req = urllib.request.Request(url, headers={"Accept": accept} if accept else {})
+    with urllib.request.urlopen(req, context=_ssl_context(), timeout=timeout) as r:
+        return r.read()
+
+
+def index_files(project: str, simple: str = PYPI_SIMPLE) -> list[dict]:
+    """Files of `project` on a PEP 691 (JSON) or PEP 503 (HTML) simple index: filename, url."""
+    import json
+    body = _get(f"{simple}/{project}/", accept="application/vnd.pypi.simple.v1+json, text/html;q=0.1")
+    try:
+        return [{"filename": f["filename"], "url": f["url"]} for f in json.loads(body)["files"]]
+    except ValueError:
+        import html
+        import urllib.parse
+        found = re.findall(r'<a [^>]*href="([^"]+)"[^>]*>([^<]+)</a>', body.decode("utf-8", "replace"))
+        return [{"filename": html.unescape(name).strip(),
+                 "url": urllib.parse.urljoin(f"{simple}/{project}/", html.unescape(href))}
+                for href, name in found]
+
+
+def _wheel_matches(filename: str, name: str, version: str, python: tuple[int, int], tags: tuple[str, ...]) -> bool:
+    from packaging.utils import parse_wheel_filename
+    try:
+        n, v, _, wtags = parse_wheel_filename(filename)
+    except ValueError:
+        return False
+    cp = f"cp{python[0]}{python[1]}"
+    return (_canon(str(n)) == _canon(name) and str(v) == version
+            and any(t.interpreter in (cp, "py3") and t.platform in tags for t in wtags))
+
+
+def _mac_min(filenames) -> tuple[int, int] | None:
+    found = [(int(a), int(b)) for f in filenames for a, b in re.findall(r"macosx_(\d+)_(\d+)_", f)]
+    return max(found) if found else None
+
+
+def torch_wheel(version: str, python: tuple[int, int], plat_key: str) -> tuple[str, str | None, str]:
+    """(requirement line, wheel file name or None when not checked, note) of torch for one platform."""
+    cp = f"cp{python[0]}{python[1]}"
+    if plat_key == "linux-x86_64":
+        pin = f"torch=={version}+cpu"
+        want = f"torch-{version}+cpu-{cp}-{cp}-"
+        try:
+            files = index_files("torch", PYTORCH_CPU_SIMPLE)
+        except OSError as ex:
+            return pin, None, (f"{pin} from {PYTORCH_CPU_SIMPLE}: that index was unreachable when this was "
+                               f"generated ({type(ex).__name__}), so its wheel was not checked")
+        hits = [f["filename"] for f in files if f["filename"].replace("%2B", "+").startswith(want)
+                and f["filename"].endswith("x86_64.whl")]
+        if not hits:
+            raise BuildError(f"{PYTORCH_CPU_SIMPLE} has no {want}*x86_64 wheel")
+        return pin, hits[0], f"{pin}: {hits[0]} on {PYTORCH_CPU_SIMPLE}"
+    tags = _expand_tags(PIP_PLATFORMS[plat_key])
+    files = [f["filename"] for f in index_files("torch") if _wheel_matches(f["filename"], "torch", version, python, tags)]
+    if not files:
+        raise BuildError(f"PyPI has no torch {version} wheel for Python {python} on {plat_key}")
+    return f"torch=={version}", files[0], f"torch=={version}: {files[0]} on PyPI"
+
+
+def _expand_tags(tags: tuple[str, ...]) -> tuple[str, ...]:
+    """The platform tags pip accepts for `tags` (macOS: every older version too)."""
+    out = list(tags)
+    for t in tags:
+        if (m := re.match(r"macosx_(\d+)_(\d+)_(\w+)$", t)):
+            major, arch = int(m.group(1)), m.group(3)
+            out += [f"macosx_{v}_0_{arch}" for v in range(major, 10, -1)]
+            out += [f"macosx_{v}_0_universal2" for v in range(major, 10, -1)]
+    return tuple(dict.fromkeys(out))
+
+
+def torch_requirements(version: str, python: tuple[int, int], plat) -> list[str]:
+    """torch's run-time requirements on `plat` (CPU build): the PyPI win_amd64 wheel's
+    Requires-Dist (same list as the macOS wheel and, without its Linux-only CUDA entries, as the
+    Linux +cpu wheel), markers evaluated for the target."""
+    from packaging.requirements import Requirement
+    cp = f"cp{python[0]}{python[1]}"
+    files = [f for f in index_files("torch") if f["filename"] == f"torch-{version}-{cp}-{cp}-win_amd64.whl"]
+    if not files:
+        raise BuildError(f"PyPI has no torch {version} {cp} win_amd64 wheel")
+    try:  # PEP 658 metadata (fetched even where the listing does not announce it)
+        meta = _get(files[0]["url"] + ".metadata").decode("utf-8")
+    except OSError as ex:
+        raise BuildError(f"no metadata file for {files[0]['filename']} on PyPI ({ex})") from None
+    env = dict(marker_env(plat, python), extra="")
+    out = []
+    for line in meta.splitlines():
+        if not line.startswith("Requires-Dist:"):
+            continue
+        req = Requirement(line.split(":", 1)[1].strip())
+        if req.marker is None:
+            out.append(str(req))
+            continue
+        text = str(req.marker)
+        if "extra ==" in text:
+            continue
+        if 'platform_system == "Linux"' in text:   # the CUDA build's (cuda-toolkit, nvidia-*, triton)
+            continue
+        if req.marker.evaluate(env):
+            raise BuildError(f"torch requirement with an unexpected marker, review: {line}")
+    return out
+
+
+def pypi_args() -> list[str]:
+    """pip arguments for PyPI alone: no user/site config (this machine's extra indexes, wheel
+    folders and constraints stay out), the CA bundle kept."""
+    args = ["--isolated", "--index-url", PYPI_SIMPLE]
+    if os.environ.get("PIP_CERT"):
+        args += ["--cert", os.environ["PIP_CERT"]]
+    return args
+
+
+def resolve_platform(python: tuple[int, int], plat, roots: list[str], constraints: list[str],
+                     workdir: Path, index_args: list[str] | None = None) -> list[dict]:
+    """pip's resolution of `roots` for one platform (its tags and its marker variables): the
+    report's `install` items."""
+    import json
+    import subprocess
+    cp = f"{python[0]}{python[1]}"
+    cons = workdir / f"constraints-py{cp}-{plat.key}.txt"
+    cons.write_text("\n".join(constraints) + "\n", encoding="utf-8")
+    report = workdir / f"report-py{cp}-{plat.key}.json"
+    env = marker_env(plat, python)
+    cmd = [sys.executable, "-c", PIP_FOR_PLATFORM, json.dumps(env), "install",
+           *(pypi_args() if index_args is None else index_args), "--dry-run", "--ignore-installed", "--quiet",
+           "--disable-pip-version-check", "--report", str(report), "--only-binary=:all:",
+           "--python-version", f"{python[0]}.{python[1]}", "--implementation", "cp", "--abi", f"cp{cp}"]
+    for tag in PIP_PLATFORMS[plat.key]:
+        cmd += ["--platform", tag]
+    cmd += ["-c", str(cons), *roots]
+    r = subprocess.run(cmd, capture_output=True, text=True)
+    if r.returncode != 0:
+        raise BuildError(f"pip could not resolve Python {python[0]}.{python[1]} / {plat.key}:\n{r.stdout[-3000:]}{r.stderr[-3000:]}")
+    data = json.loads(report.read_text(encoding="utf-8"))
+    seen = {k: data["environment"].get(k) for k in env}
+    if seen != env:
+        raise BuildError(f"pip resolved with the markers of {seen}, not {env}")
+    return data["install"]
+
+
+def _numpy_specs(item: dict, env: dict[str, str]) -> list:
+    from packaging.requirements import Requirement
+    out = []
+    for text in item["metadata"].get("requires_dist") or []:
+        req = Requirement(text)
+        if _canon(req.name) == "numpy" and (req.marker is None or req.marker.evaluate(dict(env, extra=""))):
+            out.append(req.specifier)
+    return out
+
+
+def resolve_lock(python: tuple[int, int], workdir: Path) -> dict:
+    """Everything for one lock file: per platform {canonical name: (name, version)}, the torch
+    lines, the macOS floor and notes for the header."""
+    deps = _addon_deps()
+    numpys = BLENDER_NUMPY[python]
+    pins = parse_lock(LOCK.read_text(encoding="utf-8"))
+    roots, torch_version = [], None
+    for d in project_dependencies():
+        name = _canon(re.split(r"[=<>!~\[; ]", d.strip(), maxsplit=1)[0])
+        if name == "torch":
+            m = re.match(r"torch\s*==\s*([\w.]+)\s*$", d.split(";")[0].strip())
+            if not m:
+                raise BuildError(f"pyproject's torch must be one exact version (==), not {d!r}")
+            torch_version = m.group(1)
+        elif name not in deps.BLENDER_PROVIDES:
+            roots.append(d.split(";")[0].strip())
+    if torch_version is None:
+        raise BuildError("pyproject's dependencies have no torch")
+    constraints = [line for n, line in sorted(pins.items()) if n not in ("numpy", "torch")]
+    for name, alias in CONSTRAINT_ALIASES.items():
+        if alias in pins and "==" in pins[alias]:
+            constraints.append(f"{name}=={pins[alias].split('==', 1)[1]}")
+    out = {"platforms": {}, "torch": {}, "notes": [], "mac_min": None}
+    for plat in deps.PLATFORMS:
+        env = marker_env(plat, python)
+        troots = torch_requirements(torch_version, python, plat)
+        items = resolve_platform(python, plat, roots + troots + [f"numpy=={numpys[0]}"], constraints, workdir)
+        got = {}
+        for item in items:
+            name, version = item["metadata"]["name"], item["metadata"]["version"]
+            for spec in _numpy_specs(item, env):
+                bad = [v for v in numpys if not spec.contains(v, prereleases=True)]
+                if bad:
+                    raise BuildError(f"{name} {version} wants numpy{spec}, not Blender's {bad} (Python {python})")
+            if _canon(name) in deps.BLENDER_PROVIDES:
+                continue
+            got[_canon(name)] = (name, version, item["download_info"]["url"].rsplit("/", 1)[-1])
+        line, torch_file, note = torch_wheel(torch_version, python, plat.key)
+        out["torch"][plat.key] = line
+        if plat.key == "macos-arm64":
+            out["mac_min"] = _mac_min([f for _, _, f in got.values()] + [torch_file or ""])
+        out["platforms"][plat.key] = {k: (n, v) for k, (n, v, _) in got.items()}
+        out["notes"].append(f"{plat.key}: {len(got) + 1} wheels (pip --platform "
+                            f"{PIP_PLATFORMS[plat.key][0]}); {note}")
+    return out
+
+
+def merge_platform_pins(per_platform: dict[str, dict[str, tuple[str, str]]], torch_lines: dict[str, str],
+                        platforms) -> list[str]:
+    """Per-platform pins -> requirement lines: one plain line where every platform has the same
+    version, else one line per version with the marker of the platforms that get it."""
+    keys = [p.key for p in platforms if p.key in per_platform]
+    markers = {p.key: p.marker for p in platforms}
+
+    def marker_for(ks: list[str]) -> str:
+        if len(ks) == len(keys):
+            return ""
+        return markers[ks[0]] if len(ks) == 1 else " or ".join(f"({markers[k]})" for k in ks)
+
+    entries: list[tuple[str, str]] = []
+    names = sorted({n for pins in per_platform.values() for n in pins})
+    for n in names:
+        by_version: dict[tuple[str, str], list[str]] = {}
+        for k in keys:
+            if n in per_platform[k]:
+                by_version.setdefault(per_platform[k][n], []).append(k)
+        for (display, version), ks in sorted(by_version.items(), key=lambda kv: keys.index(kv[1][0])):
+            entries.append((f"{display}=={version}", marker_for(ks)))
+    by_line: dict[str, list[str]] = {}
+    for k in keys:
+        by_line.setdefault(torch_lines[k], []).append(k)
+    for line, ks in by_line.items():
+        entries.append((line, marker_for(ks)))
+    entries.sort(key=lambda e: (_canon(e[0].split("==")[0]), e[1]))
+    return [f"{req} ; {m}" if m else req for req, m in entries]
+
+
+def lock_text(python: tuple[int, int], resolved: dict) -> str:
+    deps = _addon_deps()
+    numpys = BLENDER_NUMPY[python]
+    line = deps.BLENDER_LINES.get(python, "")
+    keys = [p.key for p in deps.PLATFORMS if p.key in resolved["platforms"]]
+    import importlib.metadata as md
+    header = [
+        f"# Python packages IDOL Avatars installs into its private folder in Blender's Python "
+        f"{python[0]}.{python[1]} ({line}),",
+        "# by Preferences > Add-ons > IDOL Avatars > Install Dependencies:",
+        "#   pip install --no-deps --only-binary=:all: --target <private folder> -r <this file>",
+        "# so the lines for a platform are the whole closure there. numpy is NOT here: Blender's own is",
+        f"# used (every package was resolved against numpy {numpys[0]} and takes "
+        + (", ".join(numpys[1:]) + " too)." if numpys[1:] else "it)."),
+        "# GENERATED by `python build_addon.py --update-requirements` (pip "
+        f"{md.version('pip')} dry-run reports against PyPI, per platform); do not edit.",
+        f"# python: {python[0]}.{python[1]}",
+        f"# platforms: {' '.join(keys)}",
+    ]
+    if resolved.get("mac_min"):
+        header.append(f"# macos-min: {resolved['mac_min'][0]}.{resolved['mac_min'][1]}")
+    header += [f"# resolved {n}" for n in resolved["notes"]]
+    lines = merge_platform_pins(resolved["platforms"], resolved["torch"], deps.PLATFORMS)
+    return "\n".join(header + lines) + "\n"
+
+
+def update_requirements(pythons=None) -> list[Path]:
+    """Resolve and write every lock file (network: PyPI)."""
+    import tempfile
+    deps = _addon_deps()
+    written = []
+    with tempfile.TemporaryDirectory(prefix="idol-locks-") as tmp:
+        for python in pythons or sorted(deps.LOCK_FILES):
+            resolved = resolve_lock(python, Path(tmp))
+            path = lock_path(python)
+            path.write_text(lock_text(python, resolved), encoding="utf-8")
+            written.append(path)
+    return written
+
+
+def runtime_closure(roots: list[str], env: dict[str, str] | None = None,
+                    not_installed: set[str] | None = None) -> set[str]:
+    """Canonical names of `roots` and everything they need at run time, from THIS environment's
+    installed metadata, markers evaluated for `env` (a marker environment; default: here).
+    A name not installed here raises, unless `not_installed` is given: then it is collected
+    there (and counted in the closure, its own requirements unknown)."""
     import importlib.metadata as md
 
     from packaging.requirements import Requirement
@@ -114,34 +472,15 @@ def runtime_closure(roots: list[str]) -> set[str]:
         try:
             dist = md.distribution(name)
         except md.PackageNotFoundError as ex:
-            raise BuildError(f"{name} is not installed here; run this in the project venv") from ex
+            if not_installed is None:
+                raise BuildError(f"{name} is not installed here; run this in the project venv") from ex
+            not_installed.add(name)
+            continue
         for req in dist.requires or []:
             r = Requirement(req)
-            if r.marker is None or r.marker.evaluate({"extra": ""}):
+            if r.marker is None or r.marker.evaluate(dict(env or {}, extra="")):
                 stack.append(_canon(r.name))
     return seen
-
-
-def blender_requirements() -> str:
-    """requirements-blender.txt: the lock's pins for the runtime closure of pyproject's
-    [project].dependencies (so no bpy, pytest, smplx, plyfile, av, Cython ...)."""
-    with open(PYPROJECT, "rb") as f:
-        deps = tomllib.load(f)["project"]["dependencies"]
-    roots = [re.split(r"[=<>!~\[; ]", d.strip(), maxsplit=1)[0] for d in deps]
-    pins = parse_lock(LOCK.read_text(encoding="utf-8"))
-    missing = [r for r in roots if _canon(r) not in pins]
-    if missing:
-        raise BuildError(f"requirements.lock lacks pins for {missing}")
-    closure = runtime_closure(roots)
-    lines = sorted((pins[n] for n in closure if n in pins), key=str.lower)
-    header = [
-        "# Python packages the add-on needs inside Blender (Python 3.11), installed by",
-        "# Preferences > Add-ons > IDOL Avatars > Install Dependencies into a private folder.",
-        "# GENERATED by `python build_addon.py --update-requirements` from requirements.lock:",
-        "# the pins of pyproject's runtime dependencies and what they need. Do not edit.",
-        "# (Unpinned extras such as setuptools are left to pip.)",
-    ]
-    return "\n".join(header + lines) + "\n"
 
 
 # --------------------------------------------------------------------------- zip
@@ -209,7 +548,7 @@ def _record_hash(data: bytes) -> str:
 def wheel_metadata(version: str) -> str:
     """METADATA (core metadata 2.1) of the idol_core wheel. Requires-Dist documents what
     idol_core imports; Blender installs no dependencies from it (the add-on's Install
-    Dependencies button does, from requirements-blender.txt)."""
+    Dependencies button does, from requirements-blender-py3XX.txt)."""
     with open(PYPROJECT, "rb") as f:
         project = tomllib.load(f)["project"]
     lines = [
@@ -219,7 +558,8 @@ def wheel_metadata(version: str) -> str:
         "Summary: IDOL core library (one photo -> animatable 3D Gaussian avatar), "
         "shipped inside the IDOL Avatars Blender extension",
         f"License: {project.get('license', 'GPL-3.0-or-later')}",
-        # The code runs on 3.11+; requirements-blender.txt pins the 3.11 closure.
+        # The code is pure Python for 3.11+ (no cp tag, no upper bound: Blender installs it
+        # whatever its Python); the add-on's locks pin the 3.11 and 3.13 closures.
         "Requires-Python: >=3.11",
     ]
     lines += [f"Requires-Dist: {d}" for d in project.get("dependencies", [])]
@@ -272,8 +612,9 @@ def build_wheel(output_dir: Path = ROOT / "dist") -> Path:
 def build(output_dir: Path = ROOT / "dist") -> Path:
     version = check_versions()
     check_manifest_wheels(version)
-    if not REQUIREMENTS.is_file():
-        raise BuildError(f"{REQUIREMENTS.name} missing: run `python build_addon.py --update-requirements`")
+    for lock in REQUIREMENTS:
+        if not lock.is_file():
+            raise BuildError(f"{lock.name} missing: run `python build_addon.py --update-requirements`")
     entries: list[tuple[str, bytes]] = [(n, p.read_bytes()) for n, p in addon_entries()]
     if "blender_manifest.toml" not in dict(entries):
         raise BuildError("manifest missing from the zip")
@@ -299,12 +640,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--wheel", action="store_true",
                     help="only write the idol_core wheel (idol_core-<version>-py3-none-any.whl) and exit")
     ap.add_argument("--update-requirements", action="store_true",
-                    help=f"regenerate {REQUIREMENTS.relative_to(ROOT)} from requirements.lock and exit")
+                    help="re-resolve the add-on's pinned sets (" + ", ".join(p.name for p in REQUIREMENTS)
+                    + ") with pip against PyPI, from pyproject's dependencies and requirements.lock, and exit")
     args = ap.parse_args(argv)
     try:
         if args.update_requirements:
-            REQUIREMENTS.write_text(blender_requirements(), encoding="utf-8")
-            print(REQUIREMENTS)
+            for path in update_requirements():
+                print(path)
             return 0
         if args.wheel:
             print(build_wheel(args.output_dir))

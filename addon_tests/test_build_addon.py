@@ -31,7 +31,12 @@ def test_zip_name_and_layout(built_zip):
     assert built_zip.name == f"idol_blender-{idol_core.__version__}.zip"
     names = zipfile.ZipFile(built_zip).namelist()
     assert "blender_manifest.toml" in names and "__init__.py" in names
-    assert "requirements-blender.txt" in names and "runner.py" in names
+    # one pinned set per Blender Python, and no stale single-Python one
+    assert {"requirements-blender-py311.txt", "requirements-blender-py313.txt", "runner.py"} <= set(names)
+    assert "requirements-blender.txt" not in names
+    with zipfile.ZipFile(built_zip) as zf:
+        for lock in build_addon.REQUIREMENTS:
+            assert zf.read(lock.name) == lock.read_bytes()
     assert WHEEL in names
     # idol_core only inside the wheel: no vendored tree, no other top-level package
     assert not [n for n in names if n.startswith(("vendor/", "idol_core/"))]
@@ -104,6 +109,22 @@ def test_build_refuses_a_manifest_without_the_wheel(monkeypatch, tmp_path):
         build_addon.build(tmp_path)
 
 
+def test_build_refuses_a_missing_lock(monkeypatch, tmp_path):
+    monkeypatch.setattr(build_addon, "REQUIREMENTS", (*build_addon.REQUIREMENTS, tmp_path / "requirements-blender-py399.txt"))
+    with pytest.raises(build_addon.BuildError, match="py399.*--update-requirements"):
+        build_addon.build(tmp_path)
+
+
+def test_wheel_metadata_takes_both_blender_pythons():
+    meta = build_addon.wheel_metadata(idol_core.__version__)
+    from packaging.specifiers import SpecifierSet
+    req_python = SpecifierSet(next(ln.split(": ", 1)[1] for ln in meta.splitlines()
+                                   if ln.startswith("Requires-Python")))
+    assert "3.11.9" in req_python and "3.13.5" in req_python
+    assert "Requires-Dist: opencv-python-headless>=4.11,<5" in meta
+    assert "mediapipe" not in meta
+
+
 def test_build_is_deterministic(built_zip, tmp_path):
     again = build_addon.build(tmp_path)
     assert again.read_bytes() == built_zip.read_bytes()
@@ -143,7 +164,7 @@ out["registered"].append(bpy.types.Scene.bl_rna.properties["idol"].fixed_type.id
 out["scene_idol"] = bpy.context.scene.idol.avatar_name
 prefs = bpy.context.preferences.addons[pkg].preferences
 out["prefs"] = [type(prefs).bl_idname, prefs.num_gaussians, prefs.device]
-out["heavy_imported"] = [m for m in ("torch", "mediapipe", "scipy") if m in sys.modules]
+out["heavy_imported"] = [m for m in ("torch", "cv2", "scipy") if m in sys.modules]
 deps = sys.modules[pkg + ".deps"]
 site = deps.private_site_dir()
 out["private_site"] = [str(site), site.is_dir(), str(site) in sys.path,

@@ -1,17 +1,24 @@
-"""Dependency detection, the private site folder, the pip command and the background job.
-pip itself is never run here: the job is tested with a small stand-in script."""
+"""Dependency detection, the pinned sets (one lock per Blender Python, markers per platform),
+the pip command (never numpy), the private site folder and the background job. pip is run
+here only offline, on small wheels the tests write; the job is tested with a stand-in script."""
+import json
 import subprocess
 import sys
 import time
+import tomllib
+import zipfile
 from pathlib import Path
 
 import bpy
 import pytest
+from packaging.requirements import Requirement
 
 import build_addon
 from conftest import ROOT, blender_env
 from idol_blender import deps
 from idol_blender.errors import IDOLError
+
+RUNTIME = {"torch", "safetensors", "scipy", "openimageio", "opencv-python-headless", "tqdm"}  # + numpy
 
 
 def test_every_required_module_is_found_in_this_venv():
@@ -20,73 +27,384 @@ def test_every_required_module_is_found_in_this_venv():
     torch = next(m for m in report.modules if m.module == "torch")
     assert torch.version and torch.version.startswith("2.13.0")
     assert {m.module for m in report.modules} == {
-        "torch", "numpy", "safetensors", "scipy", "OpenImageIO", "mediapipe", "trimesh", "tqdm"}
+        "torch", "numpy", "safetensors", "scipy", "OpenImageIO", "cv2", "tqdm"}
+    assert {build_addon._canon(m.distribution) for m in report.modules} == RUNTIME | {"numpy"}
+    # cv2 here is mediapipe's opencv-contrib-python (requirements.lock): found, version shown
+    cv2 = next(m for m in report.modules if m.module == "cv2")
+    assert cv2.distribution == "opencv-python-headless" and cv2.version == "4.11.0.86"
+    assert report.missing_line() == ""
 
 
-def test_missing_modules_are_reported_not_raised():
+def test_missing_modules_are_named_in_one_line():
     report = deps.detect((("numpy", "numpy"), ("idol_no_such_module", "idol-nope"),
-                          ("idol_no_such.sub", "x")))
-    assert report.missing == ("idol_no_such_module", "idol_no_such.sub")
+                          ("idol_no_such.sub", "x"), ("idol_nope_cv", "opencv-python-headless")))
+    assert report.missing == ("idol_no_such_module", "idol_no_such.sub", "idol_nope_cv")
     assert report.as_dict()["idol_no_such_module"]["found"] is False
+    line = report.missing_line()
+    assert line == ("Missing Python modules: idol_no_such_module (idol-nope), idol_no_such.sub (x), "
+                    "idol_nope_cv (opencv-python-headless)")
+    assert "numpy" not in line and "\n" not in line
 
 
-def test_a_mediapipe_without_the_legacy_solutions_is_not_usable(tmp_path, monkeypatch):
-    """Newer mediapipe releases import but lack mediapipe.solutions (seen in Blender 4.3 with
-    0.10.35): reported as not found, with its location and version, not passed as OK."""
-    fake = tmp_path / "site" / "mediapipe"
-    fake.mkdir(parents=True)
-    (fake / "__init__.py").write_text("")
-    monkeypatch.syspath_prepend(str(tmp_path / "site"))
-    monkeypatch.delitem(sys.modules, "mediapipe", raising=False)
-    import importlib
-    importlib.invalidate_caches()
-    report = deps.detect((("mediapipe", "mediapipe"),))
-    assert report.missing == ("mediapipe",)
-    assert report.modules[0].location == str(fake / "__init__.py")
+def test_require_raises_the_missing_line(monkeypatch):
+    fake = deps.detect((("torch", "torch"), ("idol_nope_cv", "opencv-python-headless")))
+    monkeypatch.setattr(deps, "report", lambda refresh=False: fake)
+    with pytest.raises(IDOLError) as info:
+        deps.require()
+    msg = str(info.value)
+    assert msg.startswith("Missing Python modules: idol_nope_cv (opencv-python-headless) (Edit > Preferences")
+    assert "\n" not in msg and "torch" not in msg
+
+
+def test_reconstruct_operator_names_what_is_missing_in_one_line(addon, monkeypatch):
+    bpy.context.scene.idol.image = bpy.data.images.new("photo", 8, 8)
+    fake = deps.detect((("torch", "torch"), ("idol_nope_cv", "opencv-python-headless")))
+    monkeypatch.setattr(deps, "report", lambda refresh=False: fake)
+    with pytest.raises(RuntimeError) as info:
+        bpy.ops.idol.reconstruct()
+    msg = str(info.value).strip()
+    assert msg.startswith("Error: Missing Python modules: idol_nope_cv (opencv-python-headless)")
+    assert "\n" not in msg and "Traceback" not in msg
 
 
 def test_detection_does_not_import_anything(tmp_path):
     code = ("import sys; from idol_blender import deps; r = deps.detect(); "
-            "assert r.ok, r.missing; "
-            "bad = [m for m in ('torch','mediapipe','scipy','OpenImageIO','trimesh','safetensors') "
+            "assert r.ok, r.missing; deps.lock_choice(); "
+            "bad = [m for m in ('torch','cv2','scipy','OpenImageIO','safetensors','tqdm','packaging') "
             "if m in sys.modules]; assert not bad, bad; print('OK')")
     r = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=blender_env(tmp_path),
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 0 and "OK" in r.stdout, r.stderr[-2000:]
 
 
-def test_requirements_file_is_the_generated_runtime_closure():
-    text = deps.REQUIREMENTS_FILE.read_text(encoding="utf-8")
-    assert text == build_addon.blender_requirements(), \
-        "stale: run `python build_addon.py --update-requirements`"
-    lines = deps.read_requirements()
-    assert "torch==2.13.0" in lines
-    names = {build_addon._canon(ln.split("==")[0]) for ln in lines}
-    for dev_only in ("bpy", "pytest", "smplx", "plyfile", "av", "cython", "matplotlib-inline", "iniconfig"):
-        assert dev_only not in names, dev_only
-    for _, dist in deps.REQUIRED:
-        assert build_addon._canon(dist) in names, dist
-    assert all("==" in ln for ln in lines), "every line pinned"
+# --------------------------------------------------------------------------- choosing the set
+
+def _names(choice) -> dict[str, str]:
+    return {ln.name: ln.requirement for ln in choice.lines}
+
+
+def test_python_311_on_linux_gets_the_311_set_with_the_cpu_torch():
+    c = deps.lock_choice((3, 11), "linux", "x86_64")
+    assert c.ok and c.problem == "" and c.platform.key == "linux-x86_64"
+    assert c.lock.path == ROOT / "idol_blender" / "requirements-blender-py311.txt"
+    names = _names(c)
+    assert names["torch"] == "torch==2.13.0+cpu" and deps.needs_cpu_index(c.lines)
+    assert "colorama" not in names and "numpy" not in names
+    assert RUNTIME <= set(names)
+
+
+def test_python_313_on_windows_gets_the_313_set():
+    c = deps.lock_choice((3, 13), "win32", "AMD64")
+    assert c.ok and c.platform.key == "windows-x64"
+    assert c.lock.path.name == "requirements-blender-py313.txt" and c.lock.python == (3, 13)
+    names = _names(c)
+    assert names["torch"] == "torch==2.13.0" and not deps.needs_cpu_index(c.lines)
+    assert "colorama" in names  # tqdm needs it on Windows only
+    assert "numpy" not in names and RUNTIME <= set(names)
+
+
+def test_python_313_on_apple_silicon_needs_macos_14():
+    c = deps.lock_choice((3, 13), "darwin", "arm64", mac_version="14.5")
+    assert c.ok and c.platform.key == "macos-arm64" and c.lock.macos_min == (14, 0)
+    assert _names(c)["torch"] == "torch==2.13.0" and "colorama" not in _names(c)
+    old = deps.lock_choice((3, 13), "darwin", "arm64", mac_version="13.6.1")
+    assert not old.ok and old.lines == ()
+    assert old.problem.startswith("macOS 13.6.1 is too old: the pinned wheels (torch) need macOS 14.0")
+    assert old.short == "Needs macOS 14.0+ (this is 13.6.1)"
+
+
+@pytest.mark.parametrize("python, plat, machine, start, short", [
+    ((3, 12), "linux", "x86_64", "No pinned dependency set for Python 3.12 (sets: 3.11 (Blender 4.2-5.0), "
+                                 "3.13 (Blender 5.1+))", "No dependency set for Python 3.12"),
+    ((3, 10), "win32", "AMD64", "No pinned dependency set for Python 3.10", "No dependency set for Python 3.10"),
+    ((3, 11), "darwin", "x86_64", "Intel Macs: torch 2.13 has no Intel-mac wheel", "No dependency set for Intel Macs"),
+    ((3, 13), "darwin", "x86_64", "Intel Macs:", "No dependency set for Intel Macs"),
+    ((3, 13), "win32", "ARM64", "Windows on ARM:", "No dependency set for this platform"),
+    ((3, 11), "linux", "aarch64", "Linux ARM64:", "No dependency set for this platform"),
+    ((3, 11), "freebsd14", "amd64", "freebsd14 amd64: no pinned set", "No dependency set for this platform"),
+])
+def test_no_set_is_one_line_saying_why(python, plat, machine, start, short):
+    c = deps.lock_choice(python, plat, machine)
+    assert not c.ok and c.lines == ()
+    assert c.problem.startswith(start), c.problem
+    assert c.problem.endswith("at a folder that has the packages")
+    assert "\n" not in c.problem and len(c.problem) < 200
+    assert c.short == short and len(c.short) <= 36
+
+
+def test_an_unreadable_lock_says_reinstall(tmp_path):
+    c = deps.lock_choice((3, 11), "linux", "x86_64", locks={(3, 11): tmp_path / "nope.txt"})
+    assert not c.ok and "reinstall" in c.problem and c.short == "Add-on incomplete: reinstall it"
+    bad = tmp_path / "bad.txt"
+    bad.write_text("torch==2.13.0\n")  # no header
+    assert "no '# python:'" in deps.lock_choice((3, 11), "linux", "x86_64", locks={(3, 11): bad}).problem
+
+
+def test_a_lock_not_resolved_for_this_platform_says_so(tmp_path):
+    lock = tmp_path / "l.txt"
+    lock.write_text("# python: 3.11\n# platforms: windows-x64\ntorch==2.13.0\n")
+    c = deps.lock_choice((3, 11), "linux", "x86_64", locks={(3, 11): lock})
+    assert not c.ok and c.problem.startswith("The Python 3.11 set was not resolved for Linux x86_64")
+
+
+def test_the_current_interpreter_gets_its_lock():
+    c = deps.lock_choice()
+    assert c.ok and c.lock.python == tuple(sys.version_info[:2])
+    assert deps.REQUIREMENTS_FILE == c.lock.path
+
+
+# --------------------------------------------------------------------------- the lock files
+
+def _env(key: str, python: tuple[int, int]) -> dict[str, str]:
+    return build_addon.marker_env(next(p for p in deps.PLATFORMS if p.key == key), python)
+
+
+@pytest.mark.parametrize("python", sorted(deps.LOCK_FILES))
+def test_locks_parse_and_pin_every_runtime_dependency_on_every_platform(python):
+    path = deps.LOCK_FILES[python]
+    assert path in build_addon.REQUIREMENTS and path == build_addon.lock_path(python)
+    lock = deps.read_lock(path)
+    assert lock.python == python
+    assert lock.platforms == ("linux-x86_64", "windows-x64", "macos-arm64")
+    assert lock.macos_min == (14, 0)
+    assert len({str(ln) for ln in lock.lines}) == len(lock.lines)
+    for ln in lock.lines:
+        req = Requirement(str(ln))        # a valid PEP 508 line pip accepts
+        assert len(req.specifier) == 1 and next(iter(req.specifier)).operator == "==", ln
+        assert ln.name not in deps.BLENDER_PROVIDES, f"{path.name} must not install {ln.name}"
+        for plat in deps.PLATFORMS:       # the add-on's reading of a marker = pip's
+            truth = req.marker is None or req.marker.evaluate(_env(plat.key, python))
+            assert ln.applies_to(plat) == truth, (ln, plat.key)
+    for plat in deps.PLATFORMS:
+        names = [ln.name for ln in lock.for_platform(plat)]
+        assert len(names) == len(set(names)), f"two pins of one package on {plat.key}"
+        assert RUNTIME <= set(names), (plat.key, RUNTIME - set(names))
+        assert "numpy" not in names
+    # torch: the CPU build everywhere; on Linux the +cpu wheel of the PyTorch CPU index
+    torch = {plat.key: next(ln.requirement for ln in lock.for_platform(plat) if ln.name == "torch")
+             for plat in deps.PLATFORMS}
+    assert torch == {"linux-x86_64": "torch==2.13.0+cpu", "windows-x64": "torch==2.13.0",
+                     "macos-arm64": "torch==2.13.0"}
+
+
+def _pyproject_roots() -> list[str]:
+    with open(ROOT / "pyproject.toml", "rb") as f:
+        return [Requirement(d).name for d in tomllib.load(f)["project"]["dependencies"]]
+
+
+@pytest.mark.parametrize("python", sorted(deps.LOCK_FILES))
+@pytest.mark.parametrize("key", [p.key for p in deps.PLATFORMS])
+def test_lock_is_the_closure_of_the_runtime_dependencies(python, key):
+    """Walk the installed packages' metadata (the tested 3.11 env: the same versions the locks
+    pin) with the target platform's markers: the lock has exactly that closure, less numpy.
+    cv2's distribution differs here (mediapipe's opencv-contrib-python): its only requirement is
+    numpy, checked on the lock's own pin below."""
+    plat = next(p for p in deps.PLATFORMS if p.key == key)
+    lock = deps.read_lock(deps.LOCK_FILES[python])
+    pinned = {ln.name: ln.version for ln in lock.for_platform(plat)}
+    import importlib.metadata as md
+    roots = [r for r in _pyproject_roots() if build_addon._canon(r) != "opencv-python-headless"]
+    elsewhere: set[str] = set()
+    closure = build_addon.runtime_closure(roots, _env(key, python), not_installed=elsewhere)
+    assert set(pinned) == (closure - {"numpy"}) | {"opencv-python-headless"}
+    # only Windows needs a package this Linux env lacks (tqdm's colorama, no requirements itself)
+    assert elsewhere == ({"colorama"} if key == "windows-x64" else set())
+    for n, v in pinned.items():
+        if n in elsewhere:
+            continue
+        have = md.version("opencv-contrib-python" if n == "opencv-python-headless" else n)
+        assert v.split("+")[0] == have.split("+")[0], f"{n}: lock {v}, tested env {have}"
+    cv2 = next(ln for ln in lock.lines if ln.name == "opencv-python-headless")
+    assert cv2.version == "4.11.0.86"  # requires numpy only (>=1.21.2 .. >=1.26 by Python; no cap)
+
+
+def test_311_lock_pins_what_the_tested_environment_runs():
+    pins = build_addon.parse_lock((ROOT / "requirements.lock").read_text())
+    lock = deps.read_lock(deps.LOCK_FILES[(3, 11)])
+    for ln in lock.lines:
+        if ln.name in pins:
+            assert pins[ln.name].split("==")[1] == ln.version.split("+")[0], ln
+    cv2 = next(ln for ln in lock.lines if ln.name == "opencv-python-headless")
+    assert cv2.version == pins["opencv-contrib-python"].split("==")[1]  # the same OpenCV release
+
+
+def test_requirements_lock_keeps_one_cv2_distribution_and_mediapipe():
+    pins = build_addon.parse_lock((ROOT / "requirements.lock").read_text())
+    assert pins["mediapipe"] == "mediapipe==0.10.21" and "opencv-contrib-python" in pins
+    assert "opencv-python-headless" not in pins and "opencv-python" not in pins
+
+
+def test_pyproject_admits_both_blender_lines():
+    with open(ROOT / "pyproject.toml", "rb") as f:
+        project = tomllib.load(f)["project"]
+    from packaging.specifiers import SpecifierSet
+    assert SpecifierSet(project["requires-python"]) == SpecifierSet(">=3.11,<3.14")
+    reqs = {build_addon._canon(Requirement(d).name): Requirement(d) for d in project["dependencies"]}
+    assert set(reqs) == RUNTIME | {"numpy"}, "no mediapipe, jax, protobuf, matplotlib, trimesh at run time"
+    assert reqs["numpy"].specifier.contains("1.26.4") and reqs["numpy"].specifier.contains("2.2.6")
+    assert not reqs["numpy"].specifier.contains("3.0.0")
+    assert str(reqs["torch"].specifier) == "==2.13.0"
+    for py in sorted(deps.LOCK_FILES):    # every lock pin inside pyproject's ranges
+        for ln in deps.read_lock(deps.LOCK_FILES[py]).lines:
+            if ln.name in reqs:
+                assert reqs[ln.name].specifier.contains(ln.version.split("+")[0]), ln
+    dev = [Requirement(d) for d in project["optional-dependencies"]["dev"]]
+    mp = next(r for r in dev if r.name == "mediapipe")
+    assert str(mp.specifier) == "==0.10.21"
+    assert mp.marker.evaluate({"python_version": "3.11"}) and not mp.marker.evaluate({"python_version": "3.13"})
+
+
+def test_merge_writes_one_line_per_version_with_platform_markers():
+    per = {"linux-x86_64": {"a": ("A", "1"), "b": ("b", "2")},
+           "windows-x64": {"a": ("A", "1"), "b": ("b", "3"), "c": ("c", "9")},
+           "macos-arm64": {"a": ("A", "1"), "b": ("b", "2")}}
+    torch = {"linux-x86_64": "torch==2+cpu", "windows-x64": "torch==2", "macos-arm64": "torch==2"}
+    lines = build_addon.merge_platform_pins(per, torch, deps.PLATFORMS)
+    lin, win, mac = (p.marker for p in deps.PLATFORMS)
+    assert lines == ["A==1", f"b==2 ; ({lin}) or ({mac})", f"b==3 ; {win}", f"c==9 ; {win}",
+                     f"torch==2 ; ({win}) or ({mac})", f"torch==2+cpu ; {lin}"]
+    for line in lines:
+        Requirement(line)
+
+
+# --------------------------------------------------------------------------- pip never installs numpy
+
+def _wheel(folder: Path, name: str, version: str, requires: tuple[str, ...] = ()) -> Path:
+    """A minimal pure-Python wheel (enough for pip to resolve and install it)."""
+    mod = name.replace("-", "_")
+    dist = f"{mod}-{version}.dist-info"
+    files = {
+        f"{mod}/__init__.py": f"VERSION = {version!r}\n",
+        f"{dist}/METADATA": "Metadata-Version: 2.1\n" f"Name: {name}\nVersion: {version}\n"
+                            + "".join(f"Requires-Dist: {r}\n" for r in requires),
+        f"{dist}/WHEEL": "Wheel-Version: 1.0\nGenerator: idol-tests\nRoot-Is-Purelib: true\nTag: py3-none-any\n",
+    }
+    files[f"{dist}/RECORD"] = "".join(f"{n},,\n" for n in files) + f"{dist}/RECORD,,\n"
+    path = folder / f"{mod}-{version}-py3-none-any.whl"
+    with zipfile.ZipFile(path, "w") as zf:
+        for n, text in files.items():
+            zf.writestr(n, text)
+    return path
+
+
+@pytest.fixture
+def wheel_folder(tmp_path):
+    wheels = tmp_path / "wheels"
+    wheels.mkdir()
+    _wheel(wheels, "numpy", "99.0")                       # stands in for any numpy
+    _wheel(wheels, "idolfake-dep", "1.0", ("numpy>=1",))
+    _wheel(wheels, "idolfake-lib", "1.0", ("idolfake-dep", "numpy>=1"))
+    (tmp_path / "lock.txt").write_text("# python: 3.11\n# platforms: linux-x86_64\n"
+                                       "idolfake-lib==1.0\nidolfake-dep==1.0\n")
+    return wheels
+
+
+def _installed(target: Path) -> set[str]:
+    return {p.name.split("-")[0] for p in target.glob("*.dist-info")}
+
+
+def test_the_install_command_never_lets_numpy_in(tmp_path, wheel_folder):
+    """The add-on's own command, run for real (offline, --find-links): exactly the lock's lines,
+    no numpy although both packages ask for it. The control without --no-deps installs numpy:
+    that is what --target (which ignores Blender's numpy) would do."""
+    target = tmp_path / "site"
+    cmd = deps.pip_command(target, requirements=tmp_path / "lock.txt", use_pytorch_cpu_index=False,
+                           extra_args=["--no-index", "--find-links", str(wheel_folder)])
+    assert "--no-deps" in cmd and "--only-binary=:all:" in cmd
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert _installed(target) == {"idolfake_lib", "idolfake_dep"}
+    assert not (target / "numpy").exists()
+
+    control = tmp_path / "control"
+    cmd = [a if a != str(target) else str(control) for a in cmd if a != "--no-deps"]
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "numpy" in _installed(control)
+
+
+def test_install_refuses_in_one_line_where_there_is_no_set(addon, monkeypatch):
+    real = deps.lock_choice
+    monkeypatch.setattr(deps, "lock_choice", lambda: real((3, 12), "linux", "x86_64"))
+    with pytest.raises(RuntimeError) as info:
+        bpy.ops.idol.install_dependencies()
+    msg = str(info.value).strip()
+    assert msg.startswith("Error: No pinned dependency set for Python 3.12") and "\n" not in msg
+
+
+def test_the_linux_set_needs_the_cpu_index_or_a_wheel_source(addon, prefs, monkeypatch):
+    real = deps.lock_choice
+    monkeypatch.setattr(deps, "lock_choice", lambda: real((3, 11), "linux", "x86_64"))
+    prefs.use_pytorch_cpu_index = False
+    with pytest.raises(RuntimeError, match="pins the CPU build of torch"):
+        bpy.ops.idol.install_dependencies()
+    prefs.pip_extra_args = "--find-links /my/wheels"   # a wheel folder may hold torch+cpu
+    with pytest.raises(RuntimeError, match="Online access is off"):  # past that check
+        bpy.ops.idol.install_dependencies()
 
 
 def test_pip_command_construction(tmp_path):
-    cmd = deps.pip_command(tmp_path / "site", python="/blender/python")
+    lock = deps.LOCK_FILES[(3, 13)]
+    cmd = deps.pip_command(tmp_path / "site", python="/blender/python", requirements=lock)
     assert cmd[:4] == ["/blender/python", "-m", "pip", "install"]
     assert cmd[cmd.index("--target") + 1] == str(tmp_path / "site")
-    assert cmd[cmd.index("-r") + 1] == str(deps.REQUIREMENTS_FILE)
+    assert cmd[cmd.index("-r") + 1] == str(lock)
     assert cmd[cmd.index("--extra-index-url") + 1] == "https://download.pytorch.org/whl/cpu"
-    assert "--upgrade" in cmd and deps.needs_network(cmd)
+    assert {"--upgrade", "--no-deps", "--only-binary=:all:"} <= set(cmd) and deps.needs_network(cmd)
+    assert not [a for a in cmd if "numpy" in a]
 
     offline = deps.pip_command(tmp_path, use_pytorch_cpu_index=False,
                                extra_args=deps.split_args("--no-index --find-links '/my wheels'"))
     assert offline[0] == sys.executable
+    assert offline[offline.index("-r") + 1] == str(deps.REQUIREMENTS_FILE)
     assert "--extra-index-url" not in offline
     assert offline[-3:] == ["--no-index", "--find-links", "/my wheels"]
     assert not deps.needs_network(offline)
+    assert deps.names_an_index(offline) and deps.names_an_index(["--index-url=https://m/simple"])
+    assert not deps.names_an_index(["--proxy", "http://p:3128"])
 
     with pytest.raises(IDOLError):
         deps.split_args("--find-links 'unclosed")
 
+
+def test_a_numpy_left_in_the_private_folder_is_found_and_removed(tmp_path):
+    site = tmp_path / "site"
+    for d in ("numpy", "numpy.libs", "numpy-1.26.4.dist-info", "numpyro", "torch", "numpy_financial-1.0.dist-info"):
+        (site / d).mkdir(parents=True)
+    (site / "numpy" / "__init__.py").write_text("")
+    assert [p.name for p in deps.stale_numpy(site)] == ["numpy", "numpy-1.26.4.dist-info", "numpy.libs"]
+    deps.remove_stale_numpy(site)
+    assert sorted(p.name for p in site.iterdir()) == ["numpy_financial-1.0.dist-info", "numpyro", "torch"]
+    assert deps.stale_numpy(tmp_path / "nope") == []
+
+
+# --------------------------------------------------------------------------- resolving for a platform
+
+def test_resolution_uses_the_target_platforms_markers(tmp_path):
+    """build_addon resolves with the TARGET's marker variables (pip alone evaluates markers for
+    the machine it runs on, even with --platform): offline, on a package that needs another
+    one on Windows only."""
+    wheels = tmp_path / "w"
+    wheels.mkdir()
+    _wheel(wheels, "idolfake-win", "1.0")
+    _wheel(wheels, "idolfake-app", "1.0", ('idolfake-win; platform_system == "Windows"',))
+    offline = ["--no-index", "--find-links", str(wheels)]
+    got = {}
+    for plat in deps.PLATFORMS:
+        items = build_addon.resolve_platform((3, 13), plat, ["idolfake-app"], [], tmp_path, offline)
+        got[plat.key] = sorted(i["metadata"]["name"] for i in items)
+    assert got == {"linux-x86_64": ["idolfake-app"], "windows-x64": ["idolfake-app", "idolfake-win"],
+                   "macos-arm64": ["idolfake-app"]}
+    # pip without the marker patch misses it (the reason for PIP_FOR_PLATFORM)
+    report = tmp_path / "plain.json"
+    r = subprocess.run([sys.executable, "-m", "pip", "install", "--dry-run", "--ignore-installed", "-q",
+                        "--report", str(report), "--only-binary=:all:", "--platform", "win_amd64",
+                        "--python-version", "3.13", *offline, "idolfake-app"], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert [i["metadata"]["name"] for i in json.loads(report.read_text())["install"]] == ["idolfake-app"]
+
+
+# --------------------------------------------------------------------------- private folder, job
 
 def test_private_site_dir_as_extension_and_as_plain_module(user_dir):
     ext = deps.private_site_dir("bl_ext.user_default.idol_blender")
@@ -104,9 +422,9 @@ def test_progress_parsing_is_monotonic_and_ends_at_one():
     prog = deps.PipProgress(expected=3)
     seen = []
     for line in ["Looking in indexes: x", "Collecting torch==2.13.0", "  Downloading torch.whl (200 MB)",
-                 "Collecting numpy==1.26.4", "Collecting numpy==1.26.4", "Collecting scipy==1.15.3",
-                 "Installing collected packages: numpy, scipy, torch",
-                 "Successfully installed numpy-1.26.4 scipy-1.15.3 torch-2.13.0"]:
+                 "Collecting scipy==1.15.3", "Collecting scipy==1.15.3", "Collecting tqdm==4.70.1",
+                 "Installing collected packages: scipy, torch, tqdm",
+                 "Successfully installed scipy-1.15.3 torch-2.13.0 tqdm-4.70.1"]:
         prog.feed(line)
         seen.append(prog.fraction)
     assert seen == sorted(seen) and seen[-1] == 1.0 and 0 < seen[1] < seen[3]
@@ -115,7 +433,7 @@ def test_progress_parsing_is_monotonic_and_ends_at_one():
 
 FAKE_PIP = """
 import sys, time
-for name in ("torch==2.13.0", "numpy==1.26.4"):
+for name in ("torch==2.13.0", "scipy==1.15.3"):
     print("Collecting", name, flush=True)
     time.sleep(0.05)
 if sys.argv[1] == "fail":
@@ -123,8 +441,8 @@ if sys.argv[1] == "fail":
     sys.exit(1)
 if sys.argv[1] == "hang":
     time.sleep(60)
-print("Installing collected packages: numpy, torch", flush=True)
-print("Successfully installed numpy-1.26.4 torch-2.13.0", flush=True)
+print("Installing collected packages: scipy, torch", flush=True)
+print("Successfully installed scipy-1.15.3 torch-2.13.0", flush=True)
 """
 
 
@@ -150,7 +468,7 @@ def test_job_failure_keeps_the_error_line():
 def test_job_can_be_cancelled_quickly():
     job = _fake_job("hang")
     deadline = time.monotonic() + 10
-    while "Collecting numpy" not in job.poll().text and time.monotonic() < deadline:
+    while "Collecting scipy" not in job.poll().text and time.monotonic() < deadline:
         time.sleep(0.02)
     assert job.poll().running
     t0 = time.monotonic()

@@ -24,6 +24,12 @@ def test_manifest_fields_and_version_matches_idol_core():
     assert m["type"] == "add-on"
     assert m["license"] == ["SPDX:GPL-3.0-or-later"]
     assert m["blender_version_min"] == "4.2.0"
+    # one extension for every supported Blender (4.2 LTS .. 5.x, Python 3.11 and 3.13) and platform:
+    # no upper Blender version, no platform list (an unsupported platform still installs it and
+    # the dependency box says in one line that there is no pinned set), and the only wheel is
+    # pure Python (py3-none-any), not tied to one Python version
+    assert "blender_version_max" not in m and "platforms" not in m
+    assert [w.rsplit("-", 3)[1:] for w in m["wheels"]] == [["py3", "none", "any.whl"]]
     assert m["permissions"]["files"] == "Read photos, model files and write avatars"
     assert m["tagline"] and m["maintainer"]
 
@@ -44,7 +50,7 @@ RUNNER_ONLY = ("dataset",)
 
 
 def test_only_relative_imports_of_the_addon_and_no_heavy_module_level_imports():
-    heavy = {"torch", "mediapipe", "scipy", "OpenImageIO", "trimesh", "safetensors", "idol_core"}
+    heavy = {"torch", "cv2", "scipy", "OpenImageIO", "safetensors", "tqdm", "idol_core"}
     for path in _py_files():
         runner_only = path.relative_to(ADDON_DIR).parts[0] in RUNNER_ONLY
         tree = ast.parse(path.read_text(encoding="utf-8"))
@@ -78,7 +84,7 @@ subprocess.Popen = forbidden
 socket.socket = forbidden
 def fail(ex): raise ex
 assert addon_utils.enable("idol_blender", default_set=True, handle_error=fail) is not None
-heavy = [m for m in ("torch", "mediapipe", "scipy", "OpenImageIO", "trimesh", "safetensors")
+heavy = [m for m in ("torch", "cv2", "scipy", "OpenImageIO", "safetensors")
          if m in sys.modules]
 assert not heavy, heavy
 addon_utils.disable("idol_blender", default_set=True, handle_error=fail)

@@ -29,7 +29,7 @@ def test_missing_dependencies_replace_the_ui_with_what_to_do(addon, monkeypatch)
     monkeypatch.setattr(deps, "report", lambda refresh=False: missing)
     layout = FakeLayout()
     panels.draw_main(layout, bpy.context)
-    assert "idol_no_such_module" in layout.texts()
+    assert "Missing Python modules: idol_no_such_module (nope)" in layout.texts()  # one line
     assert [a[0] for a, _ in layout.calls("operator")] == ["preferences.addon_show"]
     assert layout.calls("template_ID") == []
 
@@ -45,11 +45,16 @@ def test_install_progress_is_drawn_while_a_job_runs(addon, monkeypatch):
     assert "idol.cancel_dependency_install" in [a[0] for a, _ in layout.calls("operator")]
 
 
-def test_python_version_warning_fits_the_sidebar(addon, monkeypatch):
-    # Debian's Blender 4.3 runs Python 3.13 (docs/BLENDER_GUI.md): one long label was cut in
-    # the middle ("This Blender's Py...ls may not install") at the sidebar's default width.
-    monkeypatch.setattr(deps, "python_matches_pins", lambda: False)
+def test_no_pinned_set_is_one_line_that_fits_the_sidebar(addon, monkeypatch):
+    # Debian's Blender 4.3 runs Python 3.13 without a 3.13 set in old versions; Python 3.12 has
+    # none: one line says so, short enough for the sidebar's default width (a long label is cut
+    # in the middle there), shown where something is missing.
+    real = deps.lock_choice
+    monkeypatch.setattr(deps, "lock_choice", lambda: real((3, 12), "linux", "x86_64"))
+    missing = deps.detect((("torch", "torch"), ("idol_no_such_module", "nope")))
+    monkeypatch.setattr(deps, "report", lambda refresh=False: missing)
     layout = FakeLayout()
     panels.draw_main(layout, bpy.context)
-    warning = [t for t in layout.texts() if "not 3.11" in t or "pinned wheels" in t]
-    assert len(warning) == 2 and all(len(t) <= 36 for t in warning), warning
+    warning = [t for t in layout.texts() if "3.12" in t]
+    assert warning == ["No dependency set for Python 3.12"] and len(warning[0]) <= 36
+    assert "Missing Python modules: idol_no_such_module (nope)" in layout.texts()

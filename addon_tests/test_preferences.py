@@ -95,6 +95,6 @@ def test_preferences_draw_offers_install_when_something_is_missing(prefs, monkey
     monkeypatch.setattr(deps, "report", lambda refresh=False: missing)
     layout = _draw_prefs(prefs)
     assert "idol.install_dependencies" in [a[0] for a, _ in layout.calls("operator")]
-    assert "idol_no_such_module: missing" in layout.texts()
+    assert "idol_no_such_module (idol-nope): missing" in layout.texts()  # module and pip name
     assert any(str(Path(t.split(": ", 1)[-1])).endswith("site-packages")
                for t in layout.texts() if t.startswith("Private folder"))

@@ -66,8 +66,9 @@ class IDOL_AddonPreferences(bpy.types.AddonPreferences):
     )
     external_site_packages: StringProperty(
         name="External Python site-packages",
-        description="A Python 3.11 site-packages folder that already has torch & co "
-                    "(e.g. a venv's lib/python3.11/site-packages). Added to the end of sys.path",
+        description="A site-packages folder for this Blender's Python (3.11 in Blender 4.2-5.0, 3.13 in "
+                    "5.1+) that already has torch & co (e.g. a venv's lib/python3.X/site-packages), "
+                    "for a platform or Python without a pinned set. Added to the end of sys.path",
         subtype='DIR_PATH',
         default="",
         update=_on_external_site_changed,
@@ -75,7 +76,8 @@ class IDOL_AddonPreferences(bpy.types.AddonPreferences):
     use_pytorch_cpu_index: BoolProperty(
         name="CPU-only torch",
         description="Also look in the PyTorch CPU wheel index (" + deps.PYTORCH_CPU_INDEX +
-                    "): a much smaller download than PyPI's CUDA build on Linux",
+                    "). The Linux sets pin its CPU build (torch==...+cpu, a much smaller download than "
+                    "PyPI's CUDA build): off, give --find-links or --index-url below",
         default=True,
     )
     pip_extra_args: StringProperty(

@@ -1,9 +1,12 @@
 """Operators of the preferences' dependency box: install (background pip), cancel, check, copy.
 
-The install never runs at register time and never by itself: only the button. It runs
-`python -m pip install --target <private site folder> -r requirements-blender.txt` as a
-subprocess, polled by a modal timer so the UI stays live; Esc or Cancel stops it. In
-background mode (no window) it blocks until pip is done.
+The install never runs at register time and never by itself: only the button. It picks the
+pinned set for this Blender's Python and platform (`deps.lock_choice()`; one line when there is
+none), removes a numpy an earlier version left in the private folder, and runs
+`python -m pip install --no-deps --only-binary=:all: --target <private site folder> -r
+requirements-blender-py3XX.txt` as a subprocess (numpy is never installed: Blender's own is
+used), polled by a modal timer so the UI stays live; Esc or Cancel stops it. In background
+mode (no window) it blocks until pip is done.
 """
 import os
 import shlex
@@ -27,17 +30,26 @@ class InstallSettings:
     command: tuple[str, ...]
     target: Path
     requirements: Path
+    expected: int                  # lines pip installs here (for the progress bar)
     online_access: bool
 
 
 def install_settings(context) -> InstallSettings:
+    """The pip command for this Blender; IDOLError (one line) where there is no pinned set."""
     prefs = addon_settings(context)
+    choice = deps.lock_choice()
+    if not choice.ok:
+        raise IDOLError(choice.problem)
+    if (deps.needs_cpu_index(choice.lines) and not prefs.use_pytorch_cpu_index
+            and not deps.names_an_index(prefs.pip_extra_args)):
+        raise IDOLError(f"The {choice.platform.label} set pins the CPU build of torch (+cpu), which only "
+                        f"{deps.PYTORCH_CPU_INDEX} has: turn 'CPU-only torch' on, or give --find-links/--index-url")
     target = deps.private_site_dir(create=False)
-    cmd = deps.pip_command(target, python=sys.executable,
+    cmd = deps.pip_command(target, python=sys.executable, requirements=choice.lock.path,
                            use_pytorch_cpu_index=prefs.use_pytorch_cpu_index,
                            extra_args=prefs.pip_extra_args)
     # bpy.app.online_access: Preferences > System > Network > Allow Online Access (4.2+).
-    return InstallSettings(tuple(cmd), target, deps.REQUIREMENTS_FILE,
+    return InstallSettings(tuple(cmd), target, choice.lock.path, len(choice.lines),
                            bool(getattr(bpy.app, "online_access", True)))
 
 
@@ -78,7 +90,9 @@ class IDOL_OT_install_dependencies(IDOLOperator, bpy.types.Operator):
             raise IDOLError(f"pip is missing in Blender's Python; run '{settings.command[0]} -m ensurepip' "
                             "once, or point 'External Python site-packages' at a ready folder")
         settings.target.mkdir(parents=True, exist_ok=True)
-        self._job = deps.start_job(settings.command, expected=len(deps.read_requirements(settings.requirements)))
+        for p in deps.remove_stale_numpy(settings.target):  # would shadow Blender's numpy
+            print("IDOL: removed", p, "(Blender's own numpy is used)")
+        self._job = deps.start_job(settings.command, expected=settings.expected)
         self._target = settings.target
         print("IDOL: installing dependencies:", command_text(settings.command))
 
@@ -126,8 +140,8 @@ class IDOL_OT_install_dependencies(IDOLOperator, bpy.types.Operator):
         deps.activate_private_site_dir(self._target)
         report = deps.report(refresh=True)
         if report.missing:
-            deps.finish_job("Installed, still missing: " + ", ".join(report.missing))
-            self.report({'WARNING'}, "pip finished but these still do not import: " + ", ".join(report.missing))
+            deps.finish_job("Installed, but: " + report.missing_line())
+            self.report({'WARNING'}, "pip finished, but: " + report.missing_line())
         else:
             deps.finish_job("Installed. Restart Blender if a module was imported before")
             self.report({'INFO'}, "IDOL dependencies installed")
@@ -162,7 +176,7 @@ class IDOL_OT_check_dependencies(IDOLOperator, bpy.types.Operator):
         deps.set_external_site_dir(addon_settings(context).external_site_packages)
         report = deps.report(refresh=True)
         if report.missing:
-            self.report({'WARNING'}, "Missing: " + ", ".join(report.missing))
+            self.report({'WARNING'}, report.missing_line())
         else:
             self.report({'INFO'}, "All IDOL dependencies found")
         return {'FINISHED'}

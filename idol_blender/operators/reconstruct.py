@@ -90,8 +90,10 @@ class IDOL_OT_reconstruct(ModalProgress, IDOLOperator, bpy.types.Operator):
         return s is not None and s.image is not None and job_for(context.scene) is None
 
     def to_settings(self, context) -> ReconstructSettings:
+        from .. import deps
         from ..preferences import addon_settings
 
+        deps.require()  # one line naming what is missing, before anything imports it
         s, prefs = context.scene.idol, addon_settings(context)
         if s.image is None:
             raise IDOLError("pick a photo first")

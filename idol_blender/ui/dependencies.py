@@ -1,6 +1,5 @@
-"""Draws the dependency status (shared by the preferences and the sidebar panel)."""
-import sys
-
+"""Draws the dependency status (shared by the preferences and the sidebar panel): what is
+missing in one line, and one line when this Blender has no pinned set to install."""
 from .. import deps, paths
 from ..operators import dependencies as ops
 
@@ -22,27 +21,21 @@ def draw_dependencies(layout, context, *, detailed: bool) -> deps.DependencyRepo
     report = deps.report()
     running = draw_install_progress(layout)
 
-    if not deps.python_matches_pins():
-        # Two short lines: one long label is cut in the middle at the sidebar's default width.
-        v = ".".join(map(str, deps.PINNED_PYTHON))
-        here = ".".join(map(str, sys.version_info[:2]))
-        col = layout.column(align=True)
-        col.label(text=f"Blender's Python is {here}, not {v}:", icon='ERROR')
-        col.label(text="the pinned wheels may not install", icon='BLANK1')
+    choice = deps.lock_choice()
+    if not choice.ok and (detailed or report.missing):
+        # One line; the sidebar gets the short form (a long label is cut in the middle there).
+        layout.label(text=choice.problem if detailed else choice.short, icon='ERROR')
 
     if detailed:
         col = layout.column(align=True)
         for m in report.modules:
             if m.found:
                 text = f"{m.module} {m.version or ''}".strip()
-            elif m.location:
-                text = f"{m.module} {m.version or ''}: wrong version (needs the pinned one)"
             else:
-                text = f"{m.module}: missing"
+                text = f"{m.name}: missing"
             col.label(text=text, icon='CHECKMARK' if m.found else 'ERROR')
     elif report.missing:
-        layout.label(text="Missing Python modules:", icon='ERROR')
-        layout.label(text=", ".join(report.missing))
+        layout.label(text=report.missing_line(), icon='ERROR')
     else:
         layout.label(text="Python dependencies found", icon='CHECKMARK')
 
@@ -51,10 +44,11 @@ def draw_dependencies(layout, context, *, detailed: bool) -> deps.DependencyRepo
 
     if detailed:
         row = layout.row(align=True)
-        if report.missing and not running:
+        if report.missing and not running and choice.ok:
             row.operator(ops.IDOL_OT_install_dependencies.bl_idname, icon='IMPORT')
         row.operator(ops.IDOL_OT_check_dependencies.bl_idname, icon='FILE_REFRESH')
-        row.operator(ops.IDOL_OT_copy_pip_command.bl_idname, icon='COPYDOWN')
+        if choice.ok:
+            row.operator(ops.IDOL_OT_copy_pip_command.bl_idname, icon='COPYDOWN')
         layout.label(text=f"Private folder: {deps.private_site_dir(create=False)}")
     elif report.missing:
         layout.operator("preferences.addon_show", text="Install in Preferences",
