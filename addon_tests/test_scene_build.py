@@ -221,6 +221,8 @@ def test_objects_bones_and_groups(built, avatar, body):
     assert [m.type for m in sp.modifiers] == ['ARMATURE', 'NODES']
     assert sp.modifiers[0].object == rig and sp.parent == rig
     assert sp.modifiers[1].node_group.name == nodes.GROUP_NAME
+    assert not nodes.get_modifier_input(sp.modifiers[1], "Points Mode")  # built with points_mode=False
+    assert nodes.get_modifier_input(sp.modifiers[1], "Splat Size") == 1.0
 
 
 def test_attributes_and_rest_display(built, avatar, body):
@@ -265,6 +267,7 @@ def _check_pose_against_idol_core(rig, sp, avatar, body, label: str) -> None:
     np.testing.assert_allclose(got["scales"], avatar.scales, rtol=1e-5)
     # The fast points mode shows the same positions, radius = mean scale.
     nodes.set_points_mode(sp, True)
+    assert nodes.get_modifier_input(sp.modifiers["IDOL Splats"], "Points Mode")
     pts = evaluated_points(sp)
     assert np.linalg.norm(pts["positions"] - want_p, axis=1).max() < 1e-3
     np.testing.assert_allclose(pts["radius"], avatar.scales.mean(1), rtol=1e-5)

@@ -57,6 +57,13 @@ def _input(node, key):
     return node.inputs[key]
 
 
+def _compare(b: _Builder, op: str, a, c, data_type: str):
+    """Compare node output. Sockets by name ("A", "B"), resolved by `_input` to the enabled one
+    of the data type: 4.2-5.0 have one pair per type (identifiers A_INT / B_INT, A_VEC3, ...,
+    the others disabled), 5.2 a single pair A / B whose type follows data_type."""
+    return b.node('FunctionNodeCompare', {"A": a, "B": c}, data_type=data_type, operation=op).outputs[0]
+
+
 def _socket(tree, name: str, in_out: str, kind: str, default=None, lo=None, hi=None, description: str = ""):
     s = tree.interface.new_socket(name, in_out=in_out, socket_type=kind, description=description)
     if default is not None:
@@ -109,7 +116,7 @@ def build_group(rotation_weights: int = L.ROTATION_WEIGHTS) -> bpy.types.NodeTre
     n_gauss = _math(b, 'SUBTRACT', first_probe, records)
 
     def less(a, c):
-        return b.node('FunctionNodeCompare', {"A_INT": a, "B_INT": c}, data_type='INT', operation='LESS_THAN').outputs[0]
+        return _compare(b, 'LESS_THAN', a, c, 'INT')
 
     # The probes alone (3 vertices per joint), each joint's deformed x / y axis stored on its head
     # vertex, then the 55 heads alone: point j = joint j.
@@ -239,15 +246,39 @@ def _input_id(tree, name: str) -> str:
     raise KeyError(name)
 
 
+def _modifier_inputs(mod):
+    """Where a Geometry Nodes modifier keeps its input values: 5.2+ an RNA struct,
+    `mod.properties.inputs`, one item per interface socket identifier with a `.value`
+    (the modifier then takes no ID properties); 4.2-5.1 ID properties on the modifier itself,
+    `mod[identifier]`. None on the latter."""
+    props = getattr(mod, "properties", None)
+    return getattr(props, "inputs", None)
+
+
+def set_modifier_input(mod, name: str, value) -> None:
+    """Set a Geometry Nodes modifier input by its interface name, on any Blender 4.2+."""
+    ident = _input_id(mod.node_group, name)
+    inputs = _modifier_inputs(mod)
+    if inputs is None:
+        mod[ident] = value
+    else:
+        getattr(inputs, ident).value = value
+
+
+def get_modifier_input(mod, name: str):
+    """A Geometry Nodes modifier input's value by its interface name, on any Blender 4.2+."""
+    ident = _input_id(mod.node_group, name)
+    inputs = _modifier_inputs(mod)
+    return mod[ident] if inputs is None else getattr(inputs, ident).value
+
+
 def set_points_mode(obj, on: bool, mod=None) -> None:
     mod = mod or obj.modifiers["IDOL Splats"]
-    mod[_input_id(mod.node_group, "Points Mode")] = bool(on)
+    set_modifier_input(mod, "Points Mode", bool(on))
     obj.update_tag()
-
 
 
 def set_display_input(obj, name: str, value) -> None:
     """Set a modifier input of the splat display by its name ("Splat Size", "Realize", ...)."""
-    mod = obj.modifiers["IDOL Splats"]
-    mod[_input_id(mod.node_group, name)] = value
+    set_modifier_input(obj.modifiers["IDOL Splats"], name, value)
     obj.update_tag()

@@ -74,7 +74,8 @@ def sample_surface_by_uv(body: BodyModelData, n: int, seed: int = 0) -> SurfaceS
         raise ValueError(f"number of points must be positive, got {n}")
     rng = np.random.default_rng(seed)
     uv_tri = body.uv[body.faces_uv]  # [F, 3, 2]
-    uv_area = 0.5 * np.abs(np.cross(uv_tri[:, 1] - uv_tri[:, 0], uv_tri[:, 2] - uv_tri[:, 0])).sum()
+    e1, e2 = uv_tri[:, 1] - uv_tri[:, 0], uv_tri[:, 2] - uv_tri[:, 0]
+    uv_area = 0.5 * np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]).sum()  # (np.cross of 2-vectors: deprecated in numpy 2)
     res = max(8, int(np.ceil(np.sqrt(n / max(uv_area, 1e-9)) * 1.05)))
     for _ in range(8):
         jitter = rng.random((res * res, 2))
