@@ -9,7 +9,8 @@
 
 Zip layout (what Blender's "Install from Disk" expects: the manifest at the top):
 
-    blender_manifest.toml, __init__.py, ...   the idol_blender/ folder's files
+    blender_manifest.toml, __init__.py, ...   the idol_blender/ folder's files, with the add-on's
+                                              pinned sets requirements-blender-py311.txt / -py313.txt
     wheels/idol_core-<version>-py3-none-any.whl
                                               idol_core (+ its assets) as a pure-Python wheel
     LICENSE                                   the repo's licence file, if there is one
@@ -291,7 +292,7 @@ def torch_requirements(version: str, python: tuple[int, int], plat) -> list[str]
 def pypi_args() -> list[str]:
     """pip arguments for PyPI alone: no user/site config (this machine's extra indexes, wheel
     folders and constraints stay out), the CA bundle kept."""
-    args = ["--isolated", "--index-url", PYPI_SIMPLE]
+    args = ["--isolated"]   # pip's default index: PyPI
     if os.environ.get("PIP_CERT"):
         args += ["--cert", os.environ["PIP_CERT"]]
     return args
