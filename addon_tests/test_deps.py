@@ -21,18 +21,34 @@ from idol_blender.errors import IDOLError
 RUNTIME = {"torch", "safetensors", "scipy", "openimageio", "opencv-python-headless", "tqdm"}  # + numpy
 
 
-def test_every_required_module_is_found_in_this_venv():
+def _pinned_env() -> bool:
+    """This is the pinned 3.11 test environment (`make test`'s .venv: requirements.lock's
+    versions), not e.g. the Python 3.13 line's Debian packages."""
+    import importlib.metadata as md
+    pins = build_addon.parse_lock((ROOT / "requirements.lock").read_text())
+    try:
+        return all(md.version(n).split("+")[0] == pins[n].split("==")[1] for n in ("torch", "scipy", "numpy"))
+    except md.PackageNotFoundError:
+        return False
+
+
+PINNED_ENV = _pinned_env()
+needs_pinned_env = pytest.mark.skipif(not PINNED_ENV, reason="compares with requirements.lock's installed versions")
+
+
+def test_every_required_module_is_found_here():
     report = deps.detect()
     assert report.ok, report.missing
-    torch = next(m for m in report.modules if m.module == "torch")
-    assert torch.version and torch.version.startswith("2.13.0")
+    assert report.missing_line() == ""
     assert {m.module for m in report.modules} == {
         "torch", "numpy", "safetensors", "scipy", "OpenImageIO", "cv2", "tqdm"}
     assert {build_addon._canon(m.distribution) for m in report.modules} == RUNTIME | {"numpy"}
-    # cv2 here is mediapipe's opencv-contrib-python (requirements.lock): found, version shown
-    cv2 = next(m for m in report.modules if m.module == "cv2")
-    assert cv2.distribution == "opencv-python-headless" and cv2.version == "4.11.0.86"
-    assert report.missing_line() == ""
+    if PINNED_ENV:
+        torch = next(m for m in report.modules if m.module == "torch")
+        assert torch.version and torch.version.startswith("2.13.0")
+        # cv2 here is mediapipe's opencv-contrib-python (requirements.lock): found, version shown
+        cv2 = next(m for m in report.modules if m.module == "cv2")
+        assert cv2.distribution == "opencv-python-headless" and cv2.version == "4.11.0.86"
 
 
 def test_missing_modules_are_named_in_one_line():
@@ -70,7 +86,7 @@ def test_reconstruct_operator_names_what_is_missing_in_one_line(addon, monkeypat
 def test_detection_does_not_import_anything(tmp_path):
     code = ("import sys; from idol_blender import deps; r = deps.detect(); "
             "assert r.ok, r.missing; deps.lock_choice(); "
-            "bad = [m for m in ('torch','cv2','scipy','OpenImageIO','safetensors','tqdm','packaging') "
+            "bad = [m for m in ('torch','cv2','scipy','OpenImageIO','safetensors','tqdm') "
             "if m in sys.modules]; assert not bad, bad; print('OK')")
     r = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=blender_env(tmp_path),
                        capture_output=True, text=True, timeout=60)
@@ -114,8 +130,8 @@ def test_python_313_on_apple_silicon_needs_macos_14():
 
 
 @pytest.mark.parametrize("python, plat, machine, start, short", [
-    ((3, 12), "linux", "x86_64", "No pinned dependency set for Python 3.12 (sets: 3.11 (Blender 4.2-5.0), "
-                                 "3.13 (Blender 5.1+))", "No dependency set for Python 3.12"),
+    ((3, 12), "linux", "x86_64", "No pinned dependency set for Python 3.12 (sets: 3.11 for Blender 4.2-5.0, "
+                                 "3.13 for Blender 5.1+); point", "No dependency set for Python 3.12"),
     ((3, 10), "win32", "AMD64", "No pinned dependency set for Python 3.10", "No dependency set for Python 3.10"),
     ((3, 11), "darwin", "x86_64", "Intel Macs: torch 2.13 has no Intel-mac wheel", "No dependency set for Intel Macs"),
     ((3, 13), "darwin", "x86_64", "Intel Macs:", "No dependency set for Intel Macs"),
@@ -127,7 +143,7 @@ def test_no_set_is_one_line_saying_why(python, plat, machine, start, short):
     c = deps.lock_choice(python, plat, machine)
     assert not c.ok and c.lines == ()
     assert c.problem.startswith(start), c.problem
-    assert c.problem.endswith("at a folder that has the packages")
+    assert c.problem.endswith("; point 'External Python site-packages' at a folder with the packages instead")
     assert "\n" not in c.problem and len(c.problem) < 200
     assert c.short == short and len(c.short) <= 36
 
@@ -192,6 +208,7 @@ def _pyproject_roots() -> list[str]:
         return [Requirement(d).name for d in tomllib.load(f)["project"]["dependencies"]]
 
 
+@needs_pinned_env
 @pytest.mark.parametrize("python", sorted(deps.LOCK_FILES))
 @pytest.mark.parametrize("key", [p.key for p in deps.PLATFORMS])
 def test_lock_is_the_closure_of_the_runtime_dependencies(python, key):

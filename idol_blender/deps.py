@@ -296,7 +296,7 @@ class LockChoice:
         return self.lock.for_platform(self.platform) if self.ok else ()
 
 
-_EXTERNAL_HINT = "; or point 'External Python site-packages' at a folder that has the packages"
+_EXTERNAL_HINT = "; point 'External Python site-packages' at a folder with the packages instead"
 
 
 def lock_choice(python: tuple[int, int] | None = None, sys_platform: str | None = None,
@@ -310,7 +310,7 @@ def lock_choice(python: tuple[int, int] | None = None, sys_platform: str | None 
     here = ".".join(map(str, py))
     plat = current_platform(sys_platform, machine)
     if py not in locks:
-        have = ", ".join(f"{a}.{b} ({BLENDER_LINES.get((a, b), '')})".replace(" ()", "")
+        have = ", ".join(f"{a}.{b} for {BLENDER_LINES[(a, b)]}" if (a, b) in BLENDER_LINES else f"{a}.{b}"
                          for a, b in sorted(locks))
         return LockChoice(None, plat, f"No pinned dependency set for Python {here} (sets: {have})"
                           + _EXTERNAL_HINT, f"No dependency set for Python {here}")
