@@ -148,6 +148,15 @@ def test_no_set_is_one_line_saying_why(python, plat, machine, start, short):
     assert c.short == short and len(c.short) <= 36
 
 
+def test_a_platform_is_chosen_exactly_where_pip_evaluates_its_marker_true():
+    for plat in deps.PLATFORMS:
+        env = dict(plat.marker_env)
+        assert plat.machines == (env["platform_machine"],) and plat.sys_platform == env["sys_platform"]
+        assert Requirement(f"x ; {plat.marker}").marker.evaluate(env)
+        assert deps.current_platform(plat.sys_platform, plat.machines[0]) is plat
+    assert deps.current_platform("linux", "AMD64") is None and deps.current_platform("win32", "x86_64") is None
+
+
 def test_an_unreadable_lock_says_reinstall(tmp_path):
     c = deps.lock_choice((3, 11), "linux", "x86_64", locks={(3, 11): tmp_path / "nope.txt"})
     assert not c.ok and "reinstall" in c.problem and c.short == "Add-on incomplete: reinstall it"

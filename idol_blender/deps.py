@@ -78,17 +78,17 @@ class Platform:
     key: str                      # the name lock headers use
     label: str
     sys_platform: str             # sys.platform
-    machines: tuple[str, ...]     # platform.machine() values
+    machines: tuple[str, ...]     # platform.machine() there: the marker's platform_machine
     marker: str                   # PEP 508 marker of the lock lines for this platform only
     marker_env: tuple[tuple[str, str], ...]  # the marker variables there (build_addon resolves with them)
 
 
 PLATFORMS: tuple[Platform, ...] = (
-    Platform("linux-x86_64", "Linux x86_64", "linux", ("x86_64", "AMD64"),
+    Platform("linux-x86_64", "Linux x86_64", "linux", ("x86_64",),
              'sys_platform == "linux" and platform_machine == "x86_64"',
              (("sys_platform", "linux"), ("platform_system", "Linux"), ("platform_machine", "x86_64"),
               ("os_name", "posix"))),
-    Platform("windows-x64", "Windows x64", "win32", ("AMD64", "x86_64"),
+    Platform("windows-x64", "Windows x64", "win32", ("AMD64",),
              'sys_platform == "win32" and platform_machine == "AMD64"',
              (("sys_platform", "win32"), ("platform_system", "Windows"), ("platform_machine", "AMD64"),
               ("os_name", "nt"))),
