@@ -12,11 +12,11 @@
 #
 # What is inside: Debian trixie (minbase, debootstrap from deb.debian.org) with Debian's Python
 # 3.13, numpy 2.2, torch 2.6 (a CPU build: PyPI's Linux torch is a multi-GB CUDA build, never
-# pip-installed here), scipy, opencv, trimesh, safetensors, av, matplotlib, pytest ...; then a
-# venv (/opt/idol-py313, --system-site-packages) with what Debian lacks or has too old, pinned in
-# requirements-py313-test.txt (bpy 5.2.3, OpenImageIO 3.0, smplx, ...), installed --no-deps and
-# checked with `pip check`. The checkout is bound at /repo and put on the venv's sys.path (a .pth
-# file), like the editable install of .venv.
+# pip-installed here), scipy, safetensors, av, matplotlib, pytest ...; then a venv
+# (/opt/idol-py313, --system-site-packages) with what Debian lacks or has too old for
+# pyproject's ranges, pinned in requirements-py313-test.txt (bpy 5.2.3, OpenImageIO 3.0,
+# opencv-python-headless 4.11, smplx, ...), installed --no-deps and checked with `pip check`.
+# The checkout is bound at /repo and installed editable there, as in .venv.
 #
 # Environment: IDOL_PY313_CHROOT (default /work/py313-trixie; outside the repo, ~3.5 GB),
 # IDOL_PY313_CA_BUNDLE (CA certificates pip uses inside; default the host's
@@ -40,6 +40,7 @@ VENV=/opt/idol-py313                      # inside the chroot
 LOCK=requirements-py313-test.txt          # in the repo
 SETUP_VERSION=1                           # bump when the setup below changes
 STAMP=$CHROOT/.idol-py313-stamp
+EDITABLE_STAMP=$CHROOT/.idol-py313-editable
 CA_IN=/etc/ssl/certs/idol-host-ca-bundle.crt
 CA_HOST=${IDOL_PY313_CA_BUNDLE:-/etc/ssl/certs/ca-certificates.crt}
 
@@ -48,7 +49,7 @@ CA_HOST=${IDOL_PY313_CA_BUNDLE:-/etc/ssl/certs/ca-certificates.crt}
 # libraries the bpy wheel links against (headless: X11/GL stubs, no display).
 APT_PACKAGES=(
   python3 python3-venv python3-pip ca-certificates g++
-  python3-numpy python3-torch python3-scipy python3-opencv python3-trimesh python3-safetensors
+  python3-numpy python3-torch python3-scipy python3-safetensors
   python3-tqdm python3-av python3-matplotlib python3-pytest
   python3-requests python3-zstandard cython3 python3-attr python3-typing-extensions python3-setuptools
   libx11-6 libxrender1 libxxf86vm1 libxfixes3 libxi6 libxkbcommon0 libsm6 libice6 libgl1 libegl1
@@ -99,12 +100,24 @@ copy_ca() {  # the host's CA certificates for pip inside (none: the chroot's own
   if [ -s "$CA_HOST" ]; then mkdir -p "$CHROOT$(dirname "$CA_IN")"; cp "$CA_HOST" "$CHROOT$CA_IN"; fi
 }
 
+# The checkout installed editable (as in .venv: `pip install --no-deps -e .`, a finder for
+# idol_core / idol_blender at /repo), again whenever pyproject.toml changes. Offline.
+editable() {
+  local want
+  want=$(sha256sum "$REPO/pyproject.toml" | cut -d' ' -f1)
+  [ -f "$EDITABLE_STAMP" ] && [ "$(cat "$EDITABLE_STAMP")" = "$want" ] && return 0
+  in_chroot "python -m pip install -q --no-deps --no-build-isolation --no-index -e /repo" ||
+    trixie_die "pip install -e /repo failed in the chroot (see above)"
+  echo "$want" > "$EDITABLE_STAMP"
+}
+
 setup() {
   local want t0 t
   want=$(stamp_value)
   if [ -f "$STAMP" ] && [ "$(cat "$STAMP")" = "$want" ]; then
     trixie_mount "$CHROOT" "$REPO"
     copy_ca
+    editable
     return 0
   fi
   mkdir -p "$(dirname "$CHROOT")"
@@ -137,10 +150,9 @@ setup() {
     trixie_die "a requirement of $LOCK is not met (add it to $LOCK or to APT_PACKAGES)"
   fi
   grep -v "^No broken requirements" <<<"$problems" | sed 's/^/py313: note (Debian package metadata): /' || true
-  # The checkout on sys.path, as `pip install -e .` does in .venv (pyproject's requires-python
-  # is the 3.11 line's), and a check that what the tests import is there.
-  in_chroot 'echo /repo > "$(python -c "import sysconfig; print(sysconfig.get_paths()[\"purelib\"])")/idol_repo.pth"'
-  in_chroot "python -c 'import sys, numpy, torch, bpy, cv2, OpenImageIO, scipy, trimesh, safetensors, smplx, idol_core
+  editable
+  # What the tests import, from where.
+  in_chroot "python -c 'import sys, numpy, torch, bpy, cv2, OpenImageIO, scipy, safetensors, smplx, idol_core
 print(\"py313: Python\", sys.version.split()[0], \"numpy\", numpy.__version__, \"torch\", torch.__version__,
       \"bpy\", bpy.app.version_string, \"OpenImageIO\", OpenImageIO.VERSION_STRING)'" ||
     trixie_die "the py313 environment does not import (see above)"
