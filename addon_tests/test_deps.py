@@ -212,6 +212,18 @@ def test_locks_parse_and_pin_every_runtime_dependency_on_every_platform(python):
                      "macos-arm64": "torch==2.13.0"}
 
 
+@pytest.mark.parametrize("python", sorted(deps.LOCK_FILES))
+def test_locks_are_not_stale(python):
+    """Each lock records a digest of what it was resolved from; a change to pyproject's
+    dependencies, to requirements.lock's pins of its packages or to the platforms means
+    `python build_addon.py --update-requirements` (network) must run again."""
+    path = deps.LOCK_FILES[python]
+    recorded = [ln.split(":", 1)[1].strip() for ln in path.read_text().splitlines() if ln.startswith("# inputs:")]
+    names = {ln.name for ln in deps.read_lock(path).lines if ln.name != "torch"}
+    assert recorded == [build_addon.lock_inputs_digest(python, names)], \
+        f"{path.name} is stale: run `python build_addon.py --update-requirements`"
+
+
 def _pyproject_roots() -> list[str]:
     with open(ROOT / "pyproject.toml", "rb") as f:
         return [Requirement(d).name for d in tomllib.load(f)["project"]["dependencies"]]
