@@ -22,6 +22,7 @@ import pytest
 
 from conftest import ROOT, blender_env
 from idol_blender import runner
+from idol_core.body.params import full_pose_from_params
 from idol_core.data import huge100k as H
 from idol_core.io.images import read_image
 
@@ -195,7 +196,7 @@ def test_render_scans_with_a_fit_json(tmp_path):
     model = BodyModel(body, dtype=torch.float64)
     with torch.no_grad():  # world = scale * LBS + transl
         v = model(betas=torch.as_tensor(p["betas"])[None],
-                  full_pose=torch.as_tensor(H.full_pose_from_params(p))[None]).vertices[0].numpy() * p["scale"][0] + p["transl"]
+                  full_pose=torch.as_tensor(full_pose_from_params(p))[None]).vertices[0].numpy() * p["scale"][0] + p["transl"]
     ring = huge100k_ring(64, 96, 4)
     uv, _ = ring.project(v, 0)
     hit = np.zeros_like(alpha)

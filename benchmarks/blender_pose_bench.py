@@ -128,7 +128,6 @@ def _reconstruct_to_scene(photo: Path, model: str) -> dict:
     from idol_blender.preferences import DEFAULTS
     from idol_blender.scene import build_avatar_objects, smplx_pose_to_pose_bones
     from idol_core.body import load_body
-    from idol_core.fit.api import full_pose_from_params
     from idol_core.pipeline.reconstruct import ReconstructOptions, reconstruct
 
     n = DEFAULTS.num_gaussians
@@ -139,7 +138,7 @@ def _reconstruct_to_scene(photo: Path, model: str) -> dict:
         res = reconstruct(photo, Path(tmp) / "run", ReconstructOptions(model=model, num_gaussians=n))
         t1 = time.perf_counter()
         rig, _ = build_avatar_objects(res.avatar, "photo", bpy.context.collection, body=load_body("free"))
-        smplx_pose_to_pose_bones(rig, full_pose_from_params(res.fit.params)[0].numpy(), None)
+        smplx_pose_to_pose_bones(rig, res.fit.params.pose_tensor()[0].numpy(), None)
         bpy.context.evaluated_depsgraph_get().update()
         t2 = time.perf_counter()
     out = {"gaussians": n, "model": res.avatar.meta.get("model"), "reconstruct_s": t1 - t0, "scene_s": t2 - t1,

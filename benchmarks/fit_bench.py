@@ -28,7 +28,8 @@ sys.path.insert(0, str(ROOT))
 
 from idol_core.body import load_body  # noqa: E402
 from idol_core.fit import render  # noqa: E402
-from idol_core.fit.api import body_vertices, fit_image, preview_image  # noqa: E402
+from idol_core.body.params import body_vertices  # noqa: E402
+from idol_core.fit.api import fit_image, preview_image  # noqa: E402
 from idol_core.fit.clothing import clothed_vertices  # noqa: E402
 from idol_core.fit.smplify import CAM_R, FitBody, FitConfig  # noqa: E402
 from idol_core.fit.synthetic import loose_clothes, make_case, mpjpe_mm, shape_fullness  # noqa: E402
@@ -67,7 +68,8 @@ def synthetic(body, cfg: FitConfig, n: int, with_hands: bool) -> list[dict]:
                      "iou": render.iou(sil(verts, res), case.mask),
                      "iou_clothed": render.iou(sil(clothed_vertices(verts, body.faces, res.clothing), res), case.mask),
                      "d_mean": 1000 * float(np.abs(res.clothing).mean()), "d_max": 1000 * float(np.abs(res.clothing).max()),
-                     "same_body": float(max(np.abs(res.params[k] - res_n.params[k]).max() for k in res.params)),
+                     "same_body": float(max(np.abs(v - res_n.params.to_idol_json()[k]).max()
+                                                for k, v in res.params.to_idol_json().items())),
                      "loose_iou": render.iou(sil(verts_l, res_l), loose.mask),
                      "loose_iou_clothed": render.iou(sil(clothed_vertices(verts_l, body.faces, res_l.clothing), res_l), loose.mask),
                      "loose_d_mean": 1000 * float(res_l.clothing.mean()), "clothing_s": res.timings.get("clothing", 0.0),

@@ -12,6 +12,7 @@ import torch
 
 from idol_core.body import BodyModel, load_body
 from idol_core.body import joints as J
+from idol_core.body.params import full_pose_from_params
 from idol_core.data import cameras as CAM
 from idol_core.data import garments as G
 from idol_core.data import huge100k as H
@@ -215,7 +216,7 @@ def test_build_subject(body, model):
     assert m.vertices.shape == body.v_template.shape and np.isfinite(m.vertices).all()
     assert 0.0 < m.extra["max_offset_m"] < 0.3
     # the SMPL-X parameters describe the (unclothed) body: posing with them gives body_vertices
-    pose = torch.as_tensor(H.full_pose_from_params(m.params))[None]
+    pose = torch.as_tensor(full_pose_from_params(m.params))[None]
     out = model(betas=torch.as_tensor(m.params["betas"])[None], full_pose=pose, transl=torch.as_tensor(m.params["transl"])[None])
     assert np.allclose(out.vertices[0].numpy(), m.body_vertices, atol=1e-6)
     # clothing moves the surface only a little, never the hands
@@ -389,7 +390,7 @@ def test_scan_placement_moves_parameters_with_the_scan(body, model):
               "betas": rng.uniform(-1, 1, 20), "transl": np.array([0.3, 1.1, -0.4]), "scale": np.array([1.25])}
 
     def world(p):  # world = scale * LBS + transl
-        out = model(betas=torch.as_tensor(p["betas"])[None], full_pose=torch.as_tensor(H.full_pose_from_params(p))[None])
+        out = model(betas=torch.as_tensor(p["betas"])[None], full_pose=torch.as_tensor(full_pose_from_params(p))[None])
         return float(np.asarray(p.get("scale", [1.0])).reshape(-1)[0]) * out.vertices[0].numpy() + p["transl"]
 
     with torch.no_grad():
@@ -399,7 +400,7 @@ def test_scan_placement_moves_parameters_with_the_scan(body, model):
         moved = SC.transform_params(params, pl, j0)
         assert np.allclose(world(moved), pl.apply(v), atol=1e-6)
         assert np.isclose(moved["scale"][0], 1.0)  # the fit's scale undone
-        pelvis = model(betas=torch.as_tensor(moved["betas"])[None], full_pose=torch.as_tensor(H.full_pose_from_params(moved))[None],
+        pelvis = model(betas=torch.as_tensor(moved["betas"])[None], full_pose=torch.as_tensor(full_pose_from_params(moved))[None],
                        transl=torch.as_tensor(moved["transl"])[None]).joints[0, 0].numpy()  # scale 1: transl inside is the same
         assert np.allclose(pelvis, SC.PELVIS, atol=1e-6)
     pb = SC.place_by_bbox(v)
@@ -448,7 +449,7 @@ def test_depth_correction_keeps_the_front_view(body, model):
         j0 = model.rest_shape(torch.zeros(1, 20, dtype=torch.float64))[1][0, 0].numpy()
 
         def verts(p):  # world = scale * LBS + transl
-            out = model(full_pose=torch.as_tensor(H.full_pose_from_params(p))[None])
+            out = model(full_pose=torch.as_tensor(full_pose_from_params(p))[None])
             return float(p["scale"][0]) * out.vertices[0].numpy() + p["transl"]
 
         pl = SC.depth_correction(params, j0, ring.world_to_camera[0])

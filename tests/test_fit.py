@@ -194,7 +194,7 @@ def test_fit_recovers_synthetic_pose_and_shape(free_body, synthetic_fit):
 
     m = BodyModel(free_body)
     rest = lambda b: m.rest_shape(torch.as_tensor(np.asarray(b, np.float32))[None])[0][0].numpy()  # noqa: E731
-    a, b = rest(res.params["betas"]), rest(case.params["betas"])
+    a, b = rest(res.params.betas), rest(case.params.betas)
     a, b = a - a.mean(0), b - b.mean(0)
     a *= np.sqrt((b ** 2).sum() / (a ** 2).sum())
     zero = rest(np.zeros(1)) - rest(np.zeros(1)).mean(0)
@@ -249,11 +249,15 @@ def test_fit_json_roundtrip_and_keys(tmp_path, synthetic_fit):
                  "expr", "trans", "betas", "camera"}
     assert idol_keys <= set(d) and {"body_model", "warnings", "upper_body_only", "image_size"} <= set(d)
     assert set(d["camera"]) == {"R", "t", "focal", "princpt"}
-    assert d["body_model"] == {"name": "free", "num_betas": len(res.params["betas"])}
+    assert d["body_model"] == {"name": "free", "num_betas": len(res.params.betas)}
     assert len(d["body_pose"]) == 63 and len(d["lhand_pose"]) == 45 and len(d["expr"]) == 10
     back = load_fit_json(p)
-    for k, v in res.params.items():
+    for k, v in res.params.to_idol_json().items():
         assert np.allclose(back[k], v)
+    from idol_core.body.params import BodyParams
+
+    again = BodyParams.from_idol_json(back)
+    assert np.allclose(again.full_pose, res.params.full_pose) and np.allclose(again.transl, res.params.transl)
     assert np.allclose(back["camera"]["R"], res.camera["R"]) and np.allclose(back["camera"]["focal"], res.camera["focal"])
     d["body_pose"] = d["body_pose"][:60]
     (tmp_path / "bad.json").write_text(json.dumps(d))

@@ -12,7 +12,7 @@ from idol_core.errors import FitFileError
 
 @pytest.fixture(scope="module")
 def case(free_body):
-    from idol_core.fit.api import body_vertices
+    from idol_core.body.params import body_vertices
     from idol_core.fit.synthetic import make_case
 
     c = make_case(free_body, seed=3, width=360, height=480)
@@ -118,7 +118,7 @@ def test_fit_metrics_and_json_round_trip_with_and_without_the_layer(tmp_path, fr
     assert d["clothing"]["num_vertices"] == free_body.num_vertices and d["clothing"]["body_model"] == "free"
     back = load_fit_json(tmp_path / "fit.json")
     assert np.allclose(back["clothing"]["vertex_offsets"], res.clothing, atol=6e-5)
-    for k, v in res.params.items():
+    for k, v in res.params.to_idol_json().items():
         assert np.allclose(back[k], v)
     # older files have no layer
     del d["clothing"]
@@ -137,25 +137,30 @@ def test_fit_without_the_layer_gives_the_same_body(free_body, case, quick_fit):
     res = fit_image(c.image, free_body, FitConfig(iters=(10, 10, 10)), detection=c.detection, make_crop=False,
                     clothing=False)
     assert res.clothing is None and "mask_iou_clothed" not in res.metrics
-    for k, v in res.params.items():
-        assert np.allclose(quick_fit.params[k], v)
+    for k, v in res.params.to_idol_json().items():
+        assert np.allclose(quick_fit.params.to_idol_json()[k], v)
 
 
 def test_reconstruct_puts_the_gaussians_on_the_layer(free_body):
     from types import SimpleNamespace
 
+    from idol_core.avatar.photo import CLOTHING_MARGIN, clothing_offsets
+    from idol_core.body import joints as J
+    from idol_core.body.params import BodyParams
     from idol_core.body.sampling import sample_surface_by_uv
-    from idol_core.pipeline.reconstruct import CLOTHING_MARGIN, clothing_offsets
+
+    def fit(clothing):  # the part of a BodyFit that clothing_offsets reads
+        return SimpleNamespace(params=BodyParams(np.zeros((J.NUM_JOINTS, 3)), np.zeros(10), np.zeros(3), np.zeros(10),
+                                                 clothing=clothing))
 
     samples = sample_surface_by_uv(free_body, 2000, 0)
     v = free_body.num_vertices
-    off = clothing_offsets(free_body, samples, SimpleNamespace(clothing=np.full(v, CLOTHING_MARGIN + 0.03)))
+    off = clothing_offsets(free_body, samples, fit(np.full(v, CLOTHING_MARGIN + 0.03)))
     assert np.allclose(np.linalg.norm(off, axis=1), 0.03, atol=1e-6)
     tri = free_body.v_template[free_body.faces[samples.face]]
     fn = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
     assert ((off * fn).sum(1) > 0).mean() > 0.97  # outward
-    loaded = {"vertex_offsets": np.full(v, CLOTHING_MARGIN + 0.03)}  # a loaded fit JSON's form
-    assert np.allclose(clothing_offsets(free_body, samples, SimpleNamespace(clothing=loaded)), off)
-    assert clothing_offsets(free_body, samples, SimpleNamespace(clothing=np.full(v, 0.5 * CLOTHING_MARGIN))) is None
-    assert clothing_offsets(free_body, samples, SimpleNamespace(clothing=None)) is None
-    assert clothing_offsets(free_body, samples, SimpleNamespace(params={})) is None  # a dataset's known fit
+    loaded = {**fit(None).params.to_idol_json(), "clothing": {"vertex_offsets": np.full(v, CLOTHING_MARGIN + 0.03)}}
+    assert np.allclose(clothing_offsets(free_body, samples, SimpleNamespace(params=BodyParams.from_idol_json(loaded))), off)
+    assert clothing_offsets(free_body, samples, fit(np.full(v, 0.5 * CLOTHING_MARGIN))) is None
+    assert clothing_offsets(free_body, samples, fit(None)) is None  # no layer (a dataset's known fit)

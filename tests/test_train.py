@@ -377,15 +377,15 @@ def test_eval_writes_metrics_and_grid(tmp_path, body, micro_ckpt):
 
 def test_refine_fits_the_input_view_and_only_changes_what_it_sees(body):
     from idol_core.body.sampling import sample_surface_by_uv
-    from idol_core.pipeline.reconstruct import _baseline_avatar
-    from idol_core.pipeline.refine import refine_avatar
+    from idol_core.avatar.photo import baseline_avatar
+    from idol_core.avatar.refine import refine_avatar
     from idol_core.train.datasets import open_dataset
     from idol_core.train.evaluate import known_fit
     from idol_core.train.forward import cached_weight_volume
     rec = open_dataset("synthetic:1:96x128", "all")[0]
     fit = known_fit(rec)
     samples = sample_surface_by_uv(body, 3000, 0)
-    av = _baseline_avatar(body, samples, fit, fit.crop.image, cached_weight_volume(body))
+    av = baseline_avatar(body, samples, fit, fit.crop.image, cached_weight_volume(body))
     out = refine_avatar(av, body, fit, fit.crop.image, 25)
     r = out.meta["refine"]
     assert r["loss_last"] < 0.95 * r["loss_first"]

@@ -22,6 +22,7 @@ import mathutils
 import numpy as np
 
 from idol_core import conventions as C
+from idol_core.body.params import full_pose_from_params
 from idol_core.data import huge100k as H
 from idol_core.data import scans as SC
 from idol_core.data.cameras import huge100k_ring
@@ -256,7 +257,7 @@ def _posed(model, p: dict) -> np.ndarray:
     import torch
 
     with torch.no_grad():
-        out = model(betas=torch.as_tensor(p["betas"])[None], full_pose=torch.as_tensor(H.full_pose_from_params(p))[None])
+        out = model(betas=torch.as_tensor(p["betas"])[None], full_pose=torch.as_tensor(full_pose_from_params(p))[None])
     scale = float(np.asarray(p.get("scale", [1.0])).reshape(-1)[0])
     return scale * out.vertices[0].numpy() + np.asarray(p["transl"], np.float64)  # world = scale * LBS + transl
 
@@ -282,7 +283,7 @@ def _fit_front_view(scene: RenderScene, ring, s: ScanSettings, body, model, tmp:
     k = scene.ring.intrinsics[ring.front_view]
     res = fit_image(np.concatenate([rgb, alpha[..., None]], -1), body, focal_px=float(k[0]))
     save_fit_json(res, tmp / "fit.json")
-    params = SC.params_from_fit_json({**{k: v for k, v in res.params.items()}})
+    params = SC.params_from_fit_json(res.params.to_idol_json())
     j0 = _rest_pelvis(model, params["betas"])
     pl = SC.camera_to_world_placement(res.camera["R"], res.camera["t"], ring.world_to_camera[ring.front_view])
     pp = np.asarray(res.camera["princpt"], np.float64)

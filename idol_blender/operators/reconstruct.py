@@ -55,19 +55,13 @@ def job_for(scene) -> BackgroundJob | None:
 
 
 def build_in_scene(context, settings: ReconstructSettings, result) -> tuple:
-    """Main thread: objects from a finished ReconstructResult."""
-    from idol_core.body import load_body
-
+    """Main thread: objects from a finished ReconstructResult (on the body it was made for)."""
     from ..scene.build import build_avatar_objects
     from ..scene.pose import smplx_pose_to_pose_bones
 
-    body = load_body(settings.body, settings.smplx_dir)
-    rig, splats = build_avatar_objects(result.avatar, settings.name, context.collection, body=body)
+    rig, splats = build_avatar_objects(result.avatar, settings.name, context.collection, body=result.body)
     if settings.pose_to_photo:
-        from idol_core.fit.api import full_pose_from_params
-
-        pose = full_pose_from_params(result.fit.params)[0].numpy()
-        smplx_pose_to_pose_bones(rig, pose, None)
+        smplx_pose_to_pose_bones(rig, result.fit.params.pose_tensor()[0].numpy(), None)
     rig[L.PROP_AVATAR_FILE] = result.files.get("avatar.npz", "")
     for obj in context.view_layer.objects.selected:
         obj.select_set(False)

@@ -33,7 +33,7 @@ def _part_of_joint() -> np.ndarray:
     return part
 
 
-def _bilinear(img: np.ndarray, xy: np.ndarray) -> np.ndarray:
+def bilinear(img: np.ndarray, xy: np.ndarray) -> np.ndarray:
     h, w = img.shape[:2]
     x = np.clip(xy[:, 0] - 0.5, 0, w - 1)
     y = np.clip(xy[:, 1] - 0.5, 0, h - 1)
@@ -78,7 +78,7 @@ def baseline_colors(canonical: np.ndarray, posed: np.ndarray, normals: np.ndarra
     colors = np.full((len(posed), 3), 0.5)
     if not vis.any():
         return colors, vis
-    colors[vis] = _bilinear(photo, xy[vis])
+    colors[vis] = bilinear(photo, xy[vis])
     part = _part_of_joint()[weights.argmax(1)]
     hidden = ~vis
     for p in np.unique(part[hidden]):

@@ -27,7 +27,6 @@ from typing import Sequence
 
 import numpy as np
 
-from ..body import joints as J
 from ..errors import IdolError
 from ..io.atomic import atomic_path, write_text_atomic
 from ..io.images import read_image, write_image
@@ -78,15 +77,6 @@ def vector_to_params(vec: np.ndarray) -> dict[str, np.ndarray]:
         out[key] = vec[i:i + n].copy()
         i += n
     return out
-
-
-def full_pose_from_params(params: dict) -> np.ndarray:
-    """[55, 3] axis-angle full pose from the named groups (missing groups zero)."""
-    pose = np.zeros((J.NUM_JOINTS, 3))
-    for g in J.POSE_GROUPS:
-        if g.name in params:
-            pose[list(g.joints)] = np.asarray(params[g.name], np.float64).reshape(g.num_joints, 3)
-    return pose
 
 
 # --------------------------------------------------------------------------- split

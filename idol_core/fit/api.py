@@ -14,14 +14,15 @@ from __future__ import annotations
 import json
 import re
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 import torch
 
 from ..body import joints as J
-from ..body.model import BodyModel, BodyModelData, full_pose_from_groups
+from ..body.model import BodyModelData
+from ..body.params import BodyParams, body_vertices
 from ..errors import FitFileError, ImageError
 from ..io.atomic import write_text_atomic
 from ..io.images import LoadedImage, as_rgb, read_image
@@ -40,7 +41,7 @@ _POSE_SIZES = {k: J.POSE_GROUP[g].size for k, g in J.IDOL_JSON_POSE_KEYS.items()
 
 @dataclass
 class FitResult:
-    params: dict[str, np.ndarray]  # IDOL keys: root_pose [3], body_pose [63], ..., expr [10], trans [3], betas [S]
+    params: BodyParams  # full pose, betas, transl, expression [10], clothing layer (None: not fitted)
     camera: dict[str, np.ndarray]  # R [3, 3], t [3], focal [2], princpt [2] (photo pixels)
     body_model: dict  # {"name", "num_betas"}
     image_size: tuple[int, int]  # (W, H)
@@ -52,7 +53,11 @@ class FitResult:
     warnings: list[str] = field(default_factory=list)
     timings: dict[str, float] = field(default_factory=dict)
     metrics: dict[str, float] = field(default_factory=dict)  # reprojection px, mask IoU (body, body + clothing)
-    clothing: np.ndarray | None = None  # [V] clothing / hair offsets (m) along the posed body's vertex normals
+
+    @property
+    def clothing(self) -> np.ndarray | None:
+        """[V] clothing / hair offsets (m) along the posed body's vertex normals (params.clothing)."""
+        return self.params.clothing
 
     @property
     def intrinsics(self) -> np.ndarray:
@@ -67,22 +72,7 @@ class FitResult:
 
     def full_pose(self) -> torch.Tensor:
         """[1, J, 3] axis-angle full pose for BodyModel (add_hands_mean=False)."""
-        return full_pose_from_params(self.params)
-
-
-def full_pose_from_params(params: dict) -> torch.Tensor:
-    groups = {g: torch.as_tensor(np.asarray(params[k], np.float32)) for k, g in J.IDOL_JSON_POSE_KEYS.items() if k in params}
-    return full_pose_from_groups(1, torch.float32, **groups)
-
-
-def body_vertices(body: BodyModelData | BodyModel, params: dict) -> tuple[np.ndarray, np.ndarray]:
-    """Posed vertices [V, 3] and joints [J, 3] (world) for fit parameters."""
-    model = body if isinstance(body, BodyModel) else BodyModel(body)
-    with torch.no_grad():
-        out = model(betas=torch.as_tensor(np.asarray(params["betas"], np.float32))[None],
-                    full_pose=full_pose_from_params(params),
-                    transl=torch.as_tensor(np.asarray(params["trans"], np.float32))[None])
-    return out.vertices[0].numpy().astype(np.float64), out.joints[0].numpy().astype(np.float64)
+        return self.params.pose_tensor()
 
 
 def model_keypoints(body: BodyModelData, verts: np.ndarray, joints: np.ndarray) -> np.ndarray:
@@ -129,14 +119,7 @@ def fit_image(image, body: BodyModelData, config: FitConfig | None = None, *, fo
     fb = fit_body if fit_body is not None and fit_body.data is body else FitBody(body, cfg.num_betas, cfg.sil_points, cfg.seed)
     out = fit_smplify(fb, obs, cfg, focal_px)
     timings["fit"] = out.timings["total"]
-    pose = out.full_pose
-    params: dict[str, np.ndarray] = {}
-    for key, group in J.IDOL_JSON_POSE_KEYS.items():
-        g = J.POSE_GROUP[group]
-        params[key] = pose[list(g.joints)].reshape(-1).copy()
-    params["expr"] = np.zeros(NUM_EXPR)
-    params["trans"] = out.trans
-    params["betas"] = out.betas
+    params = BodyParams(full_pose=out.full_pose, betas=out.betas, transl=out.trans, expression=np.zeros(NUM_EXPR))
     camera = {"R": CAM_R.copy(), "t": np.zeros(3), "focal": np.array([out.focal, out.focal]),
               "princpt": np.array(out.princpt)}
     res = FitResult(params=params, camera=camera, body_model={"name": body.name, "num_betas": int(len(out.betas))},
@@ -145,8 +128,9 @@ def fit_image(image, body: BodyModelData, config: FitConfig | None = None, *, fo
     if clothing is not False:
         t = time.perf_counter()
         verts, _ = body_vertices(body, params)
-        res.clothing, _ = fit_clothing(body, verts, res.intrinsics, res.camera["R"], res.camera["t"], det.mask,
-                                       clothing if isinstance(clothing, ClothingConfig) else None)
+        offsets, _ = fit_clothing(body, verts, res.intrinsics, res.camera["R"], res.camera["t"], det.mask,
+                                  clothing if isinstance(clothing, ClothingConfig) else None)
+        res.params = replace(params, clothing=offsets)
         timings["clothing"] = time.perf_counter() - t
     if make_crop:
         t = time.perf_counter()
@@ -211,7 +195,7 @@ def _camera_json(r: np.ndarray, t: np.ndarray, k: np.ndarray) -> dict:
 
 def fit_to_json(res: FitResult) -> dict:
     d = {"format": FORMAT, "version": VERSION}
-    d.update({k: np.asarray(v, np.float64).tolist() for k, v in res.params.items()})
+    d.update({k: np.asarray(v, np.float64).tolist() for k, v in res.params.to_idol_json().items()})
     d["camera"] = _camera_json(res.camera["R"], res.camera["t"], res.intrinsics)
     if res.crop is not None:
         d["crop_camera"] = _camera_json(res.camera["R"], res.camera["t"], crop_intrinsics(res.intrinsics, res.crop.affine))
@@ -296,7 +280,8 @@ def validate_fit_json(d: dict, name: str = "fit") -> dict:
 
 
 def load_fit_json(path: str | Path) -> dict:
-    """The validated JSON as a dict with numpy arrays for the parameters and the camera."""
+    """The validated JSON as a dict with numpy arrays for the parameters and the camera
+    (BodyParams.from_idol_json(d): its body parameters)."""
     p = Path(path)
     try:
         d = json.loads(p.read_text())

@@ -14,7 +14,7 @@ Parameterisation: d = damp * min(S^k x, cap) with x >= 0 (projected Adam) and S 
 neighbour-averaging operator, so every step moves a smooth patch, not single vertices.
 
 The offsets are scalars: the fit applies them along the posed (photo) body's vertex normals;
-`reconstruct` applies them (less a 2 cm margin, pipeline/reconstruct.py) along the canonical
+`reconstruct` applies them (less a 2 cm margin, avatar/photo.py) along the canonical
 template's vertex normals.
 """
 from __future__ import annotations

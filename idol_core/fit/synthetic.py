@@ -9,8 +9,9 @@ import numpy as np
 
 from ..body import joints as J
 from ..body.model import BodyModelData
+from ..body.params import BodyParams, body_vertices
 from . import render
-from .api import body_vertices, model_keypoints
+from .api import model_keypoints
 from .detect import Detection
 from .landmarks import MP_HAND_NAMES, hand_targets, vertex_landmarks
 from .smplify import CAM_R, focal_from_mm
@@ -18,7 +19,7 @@ from .smplify import CAM_R, focal_from_mm
 
 @dataclass
 class SyntheticCase:
-    params: dict[str, np.ndarray]  # IDOL keys (ground truth)
+    params: BodyParams  # the ground truth
     detection: Detection  # exact mask + noisy projected keypoints
     image: np.ndarray  # [H, W, 3] shaded render on grey
     k: np.ndarray  # [3, 3] true intrinsics
@@ -26,8 +27,9 @@ class SyntheticCase:
     mask: np.ndarray  # [H, W] bool true silhouette
 
 
-def random_params(body: BodyModelData, rng: np.random.Generator, num_betas: int = 10, shape_sigma: float = 0.8) -> dict:
-    """A-pose-like random pose and shape (IDOL JSON keys)."""
+def random_params(body: BodyModelData, rng: np.random.Generator, num_betas: int = 10,
+                  shape_sigma: float = 0.8) -> BodyParams:
+    """A-pose-like random pose and shape (transl zero)."""
     ix = J.JOINT_INDEX
     pose = rng.normal(0.0, 0.05, (J.NUM_JOINTS, 3))
     pose[list(J.HAND_JOINTS)] = 0.0
@@ -40,9 +42,8 @@ def random_params(body: BodyModelData, rng: np.random.Generator, num_betas: int 
     pose[0] = [rng.normal(0, 0.05), rng.uniform(-0.5, 0.5), rng.normal(0, 0.03)]
     s = min(num_betas, body.num_betas)
     std = body.shape_std[:s] if body.shape_std is not None else np.ones(s)
-    params = {k: pose[list(J.POSE_GROUP[g].joints)].reshape(-1) for k, g in J.IDOL_JSON_POSE_KEYS.items()}
-    params.update(betas=rng.normal(0.0, shape_sigma, s) * std, trans=np.zeros(3), expr=np.zeros(10))
-    return params
+    return BodyParams(full_pose=pose, betas=rng.normal(0.0, shape_sigma, s) * std, transl=np.zeros(3),
+                      expression=np.zeros(10))
 
 
 def make_case(body: BodyModelData, seed: int = 0, width: int = 720, height: int = 960, kp_noise: float = 0.004,
@@ -57,7 +58,7 @@ def make_case(body: BodyModelData, seed: int = 0, width: int = 720, height: int 
     tall = verts[:, 1].max() - verts[:, 1].min()
     dist = f * tall / (rng.uniform(0.65, 0.85) * height)
     centre = 0.5 * (verts.max(0) + verts.min(0))
-    params["trans"] = np.array([rng.normal(0, 0.05), 0.0, -dist]) - centre
+    params = replace(params, transl=np.array([rng.normal(0, 0.05), 0.0, -dist]) - centre)
     verts, joints = body_vertices(body, params)
     cam = verts @ CAM_R.T
     uv = render.project(cam, k)
@@ -87,7 +88,7 @@ def make_case(body: BodyModelData, seed: int = 0, width: int = 720, height: int 
     return SyntheticCase(params=params, detection=det, image=image, k=k, joints=joints, mask=mask)
 
 
-def mpjpe_mm(body: BodyModelData, fitted: dict, truth_joints: np.ndarray, joints: int = 22,
+def mpjpe_mm(body: BodyModelData, fitted: BodyParams, truth_joints: np.ndarray, joints: int = 22,
              procrustes: bool = False) -> float:
     """Mean joint position error (mm) over the first `joints` SMPL-X joints (the body, no hands)
     after aligning the pelvis, or (procrustes=True) after the best similarity transform."""
@@ -105,11 +106,10 @@ def mpjpe_mm(body: BodyModelData, fitted: dict, truth_joints: np.ndarray, joints
     return float(np.linalg.norm(a - b, axis=1).mean() * 1000.0)
 
 
-def shape_fullness(body: BodyModelData, params: dict) -> float:
+def shape_fullness(body: BodyModelData, params: BodyParams) -> float:
     """Volume / height^3 of the shaped body in the zero pose: how full (thin or fat) a shape is,
     independent of its size (which one photo cannot tell)."""
-    zero = {k: np.zeros(J.POSE_GROUP[g].size) for k, g in J.IDOL_JSON_POSE_KEYS.items()}
-    verts, _ = body_vertices(body, {**params, **zero, "trans": np.zeros(3)})
+    verts, _ = body_vertices(body, replace(params, full_pose=np.zeros((J.NUM_JOINTS, 3)), transl=np.zeros(3)))
     tri = verts[body.faces]
     volume = abs(np.einsum("ij,ij->i", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])).sum()) / 6.0
     return float(volume / (verts[:, 1].max() - verts[:, 1].min()) ** 3)

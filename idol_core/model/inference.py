@@ -106,7 +106,7 @@ def predict_attributes(model: Union[str, Path, IdolNet], image: np.ndarray, uv: 
                        name: Union[str, Path, None] = None) -> PredictedAttributes:
     """image [H, W, 3] float RGB in [0, 1] (the framed crop, person on white), uv [N, 2] (v up);
     color_prior [N, 4] (projected RGB, visible) for networks with config.color_prior
-    (pipeline.reconstruct.photo_color_prior). `name`: the spec to report for a loaded IdolNet."""
+    (avatar.photo.photo_color_prior). `name`: the spec to report for a loaded IdolNet."""
     net = model if isinstance(model, IdolNet) else load_model(model, device)
     img = np.asarray(image, dtype=np.float32)
     if img.ndim != 3 or img.shape[2] != 3:

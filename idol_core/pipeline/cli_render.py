@@ -40,10 +40,11 @@ def pose_from_fit_json(path: str | Path | None) -> tuple[torch.Tensor, torch.Ten
     """[1, J, 3] full pose and [1, 3] translation from an IDOL per-image JSON (T-pose if None)."""
     if path is None:
         return torch.zeros(1, J.NUM_JOINTS, 3), torch.zeros(1, 3)
-    from ..fit.api import full_pose_from_params, load_fit_json
+    from ..body.params import BodyParams
+    from ..fit.api import load_fit_json
 
-    d = load_fit_json(path)
-    return full_pose_from_params(d), torch.as_tensor(np.asarray(d["trans"], np.float32))[None]
+    p = BodyParams.from_idol_json(load_fit_json(path))
+    return p.pose_tensor(), p.transl_tensor()
 
 
 def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:

@@ -1,5 +1,6 @@
 """`reconstruct`: photo -> fitted body -> canonical Gaussians -> Avatar, written atomically to
-an output folder (avatar.npz, avatar.ply, smplx.json, crop.png, preview.png, report.json)."""
+an output folder (avatar.npz, avatar.ply, smplx.json, crop.png, preview.png, report.json).
+The job only: the avatar-building rules it runs are avatar/photo.py's (and avatar/refine.py)."""
 from __future__ import annotations
 
 import json
@@ -8,28 +9,25 @@ import tempfile
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
-import numpy as np
-import torch
+from typing import TYPE_CHECKING
 
 from ..avatar.avatar import Avatar, save_avatar
-from ..avatar.baseline import baseline_colors
-from ..avatar.build import build_avatar
 from ..avatar.deform import AvatarDeformer
+from ..avatar.photo import baseline_avatar, canonical_shaped, network_avatar, posed_to_photo
 from ..avatar.preview import gaussians_from_arrays, render_views, sheet
 from ..body import BodyModel, load_body
 from ..body.model import BodyModelData
-from ..body.sampling import SurfaceSamples, sample_surface_by_uv
+from ..body.sampling import sample_surface_by_uv
 from ..errors import IdolError
 from ..io.images import read_image, write_image
-from ..io.ply import PlyGaussians, write_ply
+from ..io.ply import write_ply
 from ..progress import Progress
-from ..skinning import compute_skinning_weights, weight_volume_for
+from ..skinning import weight_volume_for
+
+if TYPE_CHECKING:
+    from ..fit.api import FitResult
 
 MODELS = ("baseline", "tiny", "paper")
-# Clothing offsets up to this are not clothing: the mask's blended edge band and the Gaussians'
-# own overhang beyond the surface (a layer fitted to the mesh silhouette, unreduced, makes the
-# avatar ~1 px fatter in every view: -2 dB on the held-out eval; docs/FIT.md).
-CLOTHING_MARGIN = 0.02  # metres
 
 
 @dataclass(frozen=True)
@@ -47,104 +45,10 @@ class ReconstructOptions:
 @dataclass
 class ReconstructResult:
     avatar: Avatar
-    fit: object  # idol_core.fit.api.FitResult
+    fit: "FitResult"
+    body: BodyModelData  # the body the avatar was made for (callers need not load it again)
     files: dict[str, str]
     timings: dict[str, float]
-
-
-def _clothing(fit) -> np.ndarray | None:
-    """The fit's clothing / hair offsets [V] (metres along the vertex normals), if it has them."""
-    d = getattr(fit, "clothing", None)
-    if isinstance(d, dict):  # a loaded fit JSON
-        d = d.get("vertex_offsets")
-    return None if d is None else np.asarray(d, np.float64)
-
-
-def clothing_offsets(body: BodyModelData, samples: SurfaceSamples, fit) -> np.ndarray | None:
-    """[N, 3] canonical offsets putting the samples on the fit's clothing layer: the per-vertex
-    offsets less CLOTHING_MARGIN, interpolated at each sample's host face / barycentrics, along the
-    template's (interpolated, unit) vertex normals. None when the fit has no layer."""
-    from ..body.sampling import vertex_normals
-
-    d = _clothing(fit)
-    if d is None or len(d) != body.num_vertices:
-        return None
-    d = np.maximum(d - CLOTHING_MARGIN, 0.0)
-    if not d.any():
-        return None
-    n = samples.interpolate(vertex_normals(body.v_template, body.faces), body.faces)
-    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
-    return samples.interpolate(d[:, None], body.faces) * n
-
-
-def _posed_surface(body: BodyModelData, samples: SurfaceSamples, fit) -> tuple[np.ndarray, np.ndarray]:
-    """Sample points and their face normals [N, 3] on the body posed as in the photo (world)."""
-    from ..fit.api import body_vertices
-
-    verts, _ = body_vertices(body, fit.params)
-    tri = verts[body.faces[samples.face]]
-    n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
-    return samples.points(verts, body.faces), n
-
-
-def photo_color_prior(body: BodyModelData, samples: SurfaceSamples, fit, photo: np.ndarray, volume
-                      ) -> tuple[np.ndarray, np.ndarray]:
-    """The baseline's rule (avatar.baseline) for the N samples -> (prior [N, 4] = projected photo
-    RGB + visible 0/1, template skinning weights [N, J]). The network's colour prior, too.
-    The colours are projected from the body without the clothing layer (its rim would pick up
-    the mask's blended edge pixels); the skinning weights are taken on the layer."""
-    canonical = samples.points(body.v_template, body.faces)
-    off = clothing_offsets(body, samples, fit)
-    if off is not None:
-        canonical = canonical + off
-    weights = compute_skinning_weights(body, samples, torch.as_tensor(canonical, dtype=torch.float32), volume).numpy()
-    posed, normals = _posed_surface(body, samples, fit)
-    colors, vis = baseline_colors(canonical, posed, normals, weights, photo, fit.mask, fit.intrinsics, fit.world_to_camera)
-    return np.concatenate([colors, vis[:, None]], 1).astype(np.float32), weights
-
-
-def _baseline_avatar(body, samples, fit, photo, volume) -> Avatar:
-    prior, weights = photo_color_prior(body, samples, fit, photo, volume)
-    return build_avatar(body, samples, colors=prior[:, :3].astype(np.float64), betas=np.asarray(fit.params["betas"]),
-                        offsets=clothing_offsets(body, samples, fit), weights=weights,
-                        meta={"model": "baseline", "visible_fraction": float(prior[:, 3].mean())})
-
-
-def network_avatar(model, body, samples, fit, photo, volume, device: str = "cpu") -> Avatar:
-    """The network path: model spec or IdolNet + the fit's crop (+ the colour prior from the
-    photo when the network reads one) -> Avatar."""
-    from ..model.inference import load_model, predict_attributes  # the trained network path
-
-    net = model if not isinstance(model, (str, Path)) else load_model(model, device)
-    prior = photo_color_prior(body, samples, fit, photo, volume)[0] if net.config.color_prior else None
-    attrs = predict_attributes(net, fit.crop.image, samples.uv, device=device, color_prior=prior,
-                               name=None if net is model else model)
-    off = clothing_offsets(body, samples, fit)
-    return build_avatar(body, samples, colors=attrs.colors, betas=np.asarray(fit.params["betas"]),
-                        offsets=attrs.offsets if off is None else attrs.offsets + off, radius=attrs.radius,
-                        rotation_aa=attrs.rotation_aa, volume=volume,
-                        meta={"model": attrs.model_name})
-
-
-def posed_to_photo(avatar: Avatar, body: BodyModelData, fit) -> PlyGaussians:
-    """The avatar in the photo's pose (world frame of the photo camera)."""
-    from ..fit.api import full_pose_from_params
-
-    d = AvatarDeformer(avatar, BodyModel(body))
-    with torch.no_grad():
-        out = d(full_pose_from_params(fit.params), transl=torch.as_tensor(np.asarray(fit.params["trans"], np.float32))[None])
-    return PlyGaussians(means=out.means[0].numpy(), quats=out.quats[0].numpy(), scales=avatar.scales,
-                        opacities=avatar.opacities, colors=avatar.colors)
-
-
-def canonical_shaped(avatar: Avatar, body: BodyModelData) -> PlyGaussians:
-    """The avatar in its own shape, T-pose (the .ply users import)."""
-    d = AvatarDeformer(avatar, BodyModel(body))
-    with torch.no_grad():
-        out = d(torch.zeros(1, 55, 3))
-    return PlyGaussians(means=out.means[0].numpy(), quats=out.quats[0].numpy(), scales=avatar.scales,
-                        opacities=avatar.opacities, colors=avatar.colors)
 
 
 def reconstruct(image_path: str | Path, out_dir: str | Path, options: ReconstructOptions = ReconstructOptions(),
@@ -182,11 +86,11 @@ def reconstruct(image_path: str | Path, out_dir: str | Path, options: Reconstruc
     volume = timed("weight_volume", weight_volume_for, body)
     stage(f"predicting Gaussians ({options.model})", 0.55)
     if options.model == "baseline":
-        avatar = timed("model", _baseline_avatar, body, samples, fit, image.rgb, volume)
+        avatar = timed("model", baseline_avatar, body, samples, fit, image.rgb, volume)
     else:
         avatar = timed("model", network_avatar, options.model, body, samples, fit, image.rgb, volume, options.device)
     if options.refine_steps > 0:
-        from .refine import refine_avatar
+        from ..avatar.refine import refine_avatar
 
         stage(f"refining against the photo ({options.refine_steps} steps)", 0.7)
         avatar = timed("refine", refine_avatar, avatar, body, fit, image.rgb, options.refine_steps)
@@ -198,10 +102,11 @@ def reconstruct(image_path: str | Path, out_dir: str | Path, options: Reconstruc
     tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", dir=out_dir.parent))
     try:
         save_avatar(tmp / "avatar.npz", avatar)
-        write_ply(tmp / "avatar.ply", timed("ply", canonical_shaped, avatar, body))
+        deformer = AvatarDeformer(avatar, BodyModel(body))  # one for the .ply and the preview
+        write_ply(tmp / "avatar.ply", timed("ply", canonical_shaped, avatar, deformer))
         save_fit_json(fit, tmp / "smplx.json")
         write_image(tmp / "crop.png", fit.crop.image)
-        posed = posed_to_photo(avatar, body, fit)
+        posed = posed_to_photo(avatar, deformer, fit)
         g = gaussians_from_arrays(posed.means, posed.quats, posed.scales, posed.opacities, posed.colors)
         views = timed("preview", render_views, g, ("front", "left", "back"))
         write_image(tmp / "preview.png", sheet([fit.crop.image, *views]))
@@ -218,4 +123,4 @@ def reconstruct(image_path: str | Path, out_dir: str | Path, options: Reconstruc
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     stage("done", 1.0)
-    return ReconstructResult(avatar=avatar, fit=fit, files=files, timings=timings)
+    return ReconstructResult(avatar=avatar, fit=fit, body=body, files=files, timings=timings)

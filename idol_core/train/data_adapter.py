@@ -36,7 +36,8 @@ class _LazyViews:
 
 def record_from_reader(rec, cache_views: bool = False) -> SubjectRecord:
     """One idol_core.data.huge100k.SubjectRecord -> our SubjectRecord."""
-    from ..data.huge100k import full_pose_from_params, read_params, read_views
+    from ..body.params import full_pose_from_params
+    from ..data.huge100k import read_params, read_views
 
     p = read_params(rec)
     w2c = np.asarray(p["cameras"], np.float64).reshape(-1, 4, 4).copy()

@@ -2,11 +2,11 @@
 SSIM, LPIPS-VGG) on the test split; all models of one call see the same subjects and views.
 
 Models (`--model`, repeatable): "baseline" (template + projected photo colours, the reconstruct
-pipeline's `_baseline_avatar` with the dataset's KNOWN SMPL-X parameters and front camera instead
+pipeline's rule, avatar.photo.baseline_avatar, with the dataset's KNOWN SMPL-X parameters and front camera instead
 of a fit, so the comparison is about appearance), "untrained" (the tiny network at its seeded
 initialisation), "tiny" / "paper" / a checkpoint path (idol_core.model.inference). Every model
 goes the product route: attributes -> build_avatar -> AvatarDeformer -> render (white).
-`refine_steps` > 0 adds "<model>+refine" rows (pipeline/refine.py on the input view).
+`refine_steps` > 0 adds "<model>+refine" rows (avatar/refine.py on the input view).
 
 Writes OUT/metrics.json and OUT/grid.png (per subject: ground truth row = input + views; one row
 per model = its render of the input view + the same views).
@@ -23,8 +23,10 @@ import torch
 
 from ..avatar.avatar import Avatar
 from ..avatar.build import build_avatar
+from ..avatar.deform import AvatarDeformer
+from ..avatar.photo import baseline_avatar, network_avatar, posed_to_photo
 from ..avatar.preview import gaussians_from_arrays
-from ..body.model import BodyModelData
+from ..body.model import BodyModel, BodyModelData
 from ..body.sampling import sample_surface_by_uv
 from ..io.atomic import write_text_atomic
 from ..render import Camera, render
@@ -47,24 +49,18 @@ def make_avatar(spec, body: BodyModelData, samples, volume, fit: KnownFit, devic
     a model spec). "baseline:radius=R" is a diagnostic: the baseline's colours on Gaussians of
     scale (R + 1) * knn instead of 1 * knn (how much of a gap is only sharpness)."""
     if isinstance(spec, str) and spec.startswith("baseline"):
-        from ..pipeline.reconstruct import _baseline_avatar
-
-        av = _baseline_avatar(body, samples, fit, fit.crop.image, volume)
+        av = baseline_avatar(body, samples, fit, fit.crop.image, volume)
         if spec.startswith("baseline:radius="):
             r = float(spec.split("=", 1)[1])
             av = build_avatar(body, samples, colors=av.colors, betas=av.betas, radius=np.full((len(samples), 3), r),
                               volume=volume, meta={**av.meta, "model": spec})
         return av
-    from ..pipeline.reconstruct import network_avatar
-
     return network_avatar(spec, body, samples, fit, fit.crop.image, volume, device)
 
 
 def render_avatar(avatar: Avatar, body: BodyModelData, fit: KnownFit, cameras: Sequence[Camera]) -> torch.Tensor:
     """The avatar in the subject's pose, seen by `cameras` -> [V, H, W, 3] (white background)."""
-    from ..pipeline.reconstruct import posed_to_photo
-
-    p = posed_to_photo(avatar, body, fit)
+    p = posed_to_photo(avatar, AvatarDeformer(avatar, BodyModel(body)), fit)
     g = gaussians_from_arrays(p.means, p.quats, p.scales, p.opacities, p.colors)
     with torch.no_grad():
         return render(g, list(cameras), antialias=True).image.clamp(0, 1)
@@ -114,7 +110,7 @@ def evaluate(records: Sequence[SubjectRecord], models: Sequence[str], out_dir, b
         avatars: dict[str, Avatar] = {}
         for r in rows:
             if r.endswith("+refine"):
-                from ..pipeline.refine import refine_avatar
+                from ..avatar.refine import refine_avatar
 
                 avatars[r] = refine_avatar(avatars[r[:-7]], body, fit, fit.crop.image, refine_steps)
             else:

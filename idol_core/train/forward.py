@@ -175,7 +175,7 @@ class GaussianTemplate(nn.Module):
 
 class ColorPriors:
     """Per-subject colour priors of the template's samples, from each record's input (front)
-    view and its KNOWN parameters and camera (pipeline.reconstruct.photo_color_prior, the
+    view and its KNOWN parameters and camera (avatar.photo.photo_color_prior, the
     baseline's rule), computed once per subject."""
 
     def __init__(self, template: "GaussianTemplate") -> None:
@@ -183,7 +183,7 @@ class ColorPriors:
 
     def __call__(self, records) -> Tensor:
         """records (SubjectRecord) -> [B, N, 4]."""
-        from ..pipeline.reconstruct import photo_color_prior
+        from ..avatar.photo import photo_color_prior
         from .records import known_fit
 
         for r in records:
@@ -191,7 +191,7 @@ class ColorPriors:
                 fit = known_fit(r)
                 t = self.template
                 self.cache[r.name] = torch.from_numpy(
-                    photo_color_prior(t.data, t.samples, fit, fit.crop.image, t.volume)[0])
+                    photo_color_prior(t.data, t.samples, fit, fit.crop.image, t.volume).prior)
         return torch.stack([self.cache[r.name] for r in records])
 
 

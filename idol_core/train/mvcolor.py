@@ -15,7 +15,8 @@ import numpy as np
 import torch
 from scipy.spatial import cKDTree
 
-from ..avatar.baseline import _bilinear, visible_points
+from ..avatar.baseline import bilinear, visible_points
+from ..avatar.photo import posed_surface
 from ..body.model import BodyModelData
 from ..body.sampling import SurfaceSamples
 from .records import SubjectRecord
@@ -24,11 +25,10 @@ from .records import SubjectRecord
 def multiview_colors(body: BodyModelData, samples: SurfaceSamples, rec: SubjectRecord,
                      views: list[int] | None = None) -> tuple[np.ndarray, np.ndarray]:
     """-> colours [N, 3] in [0, 1] and the number of views that saw each point [N]."""
-    from ..pipeline.reconstruct import _posed_surface
     from .records import known_fit, person_mask
 
     fit = known_fit(rec)
-    posed, normals = _posed_surface(body, samples, fit)
+    posed, normals = posed_surface(body, samples, fit)
     acc = np.zeros((len(posed), 3))
     wsum = np.zeros(len(posed))
     seen = np.zeros(len(posed), np.int64)
@@ -42,7 +42,7 @@ def multiview_colors(body: BodyModelData, samples: SurfaceSamples, rec: SubjectR
         cam_pts = posed[vis] @ w2c[:3, :3].T + w2c[:3, 3]
         view_dir = -cam_pts / np.linalg.norm(cam_pts, axis=1, keepdims=True)
         cos = np.clip((normals[vis] @ w2c[:3, :3].T * view_dir).sum(1), 0, 1)
-        acc[vis] += cos[:, None] * _bilinear(img, xy[vis])
+        acc[vis] += cos[:, None] * bilinear(img, xy[vis])
         wsum[vis] += cos
         seen[vis] += 1
     out = np.full((len(posed), 3), 0.5)

@@ -15,7 +15,7 @@ from typing import Callable, Optional, Sequence, Union
 import numpy as np
 import torch
 
-from ..body import joints as J
+from ..body.params import BodyParams
 from ..render import Camera
 from .forward import SubjectBatch
 
@@ -101,9 +101,10 @@ class _Crop:
 
 @dataclass
 class KnownFit:
-    """What the baseline / refine / posing need from a FitResult, from a dataset's known values."""
+    """A body.params.BodyFit from a dataset's known values (what the photo fit's FitResult gives
+    the avatar rules, avatar/photo.py and avatar/refine.py)."""
 
-    params: dict  # IDOL JSON keys (absolute hand poses)
+    params: BodyParams  # absolute hand poses, no clothing layer
     mask: np.ndarray  # [H, W] person mask of the input view
     K: np.ndarray  # [3, 3]
     w2c: np.ndarray  # [4, 4]
@@ -118,12 +119,9 @@ class KnownFit:
         return self.w2c
 
 
-def params_from_record(rec: SubjectRecord) -> dict:
-    """full pose [J, 3] + betas + transl -> the IDOL JSON parameter dict."""
-    pose = np.asarray(rec.full_pose, np.float64).reshape(J.NUM_JOINTS, 3)
-    out = {key: pose[list(J.POSE_GROUP[g].joints)].reshape(-1) for key, g in J.IDOL_JSON_POSE_KEYS.items()}
-    out.update(betas=np.asarray(rec.betas, np.float64), trans=np.asarray(rec.transl, np.float64), expr=np.zeros(10))
-    return out
+def params_from_record(rec: SubjectRecord) -> BodyParams:
+    """full pose [J, 3] + betas + transl -> BodyParams (expression zero)."""
+    return BodyParams(full_pose=rec.full_pose, betas=rec.betas, transl=rec.transl, expression=np.zeros(10))
 
 
 def person_mask(img: np.ndarray, tol: float = 0.03) -> np.ndarray:

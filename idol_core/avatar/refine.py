@@ -11,8 +11,8 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from ..avatar.avatar import Avatar
-from ..avatar.deform import AvatarDeformer
+from .avatar import Avatar
+from .deform import AvatarDeformer
 from ..body import BodyModel
 from ..body.model import BodyModelData
 from ..render import Camera, GaussianSet, render
@@ -45,7 +45,7 @@ def _downsample(img: np.ndarray, f: int) -> np.ndarray:
 
 def _seen_by_camera(d: AvatarDeformer, pose, transl, cam: Camera, mask: np.ndarray) -> np.ndarray:
     """[N] bool: Gaussians the photo sees (avatar.baseline's rule; normal = each Gaussian's local z)."""
-    from ..avatar.baseline import visible_points
+    from .baseline import visible_points
     from ..rotations import quat_to_matrix
 
     with torch.no_grad():
@@ -57,8 +57,6 @@ def _seen_by_camera(d: AvatarDeformer, pose, transl, cam: Camera, mask: np.ndarr
 
 
 def refine_avatar(avatar: Avatar, body: BodyModelData, fit, photo: np.ndarray, steps: int, lr: float = 0.02) -> Avatar:
-    from ..fit.api import full_pose_from_params
-
     f = render_factor(fit)
     cam = crop_camera(fit, 1.0 / f)
     target = torch.as_tensor(_downsample(fit.crop.image, f), dtype=torch.float32)[: cam.height, : cam.width]
@@ -66,8 +64,8 @@ def refine_avatar(avatar: Avatar, body: BodyModelData, fit, photo: np.ndarray, s
                             dtype=torch.float32)[: cam.height, : cam.width]
     matte_sum = matte.sum().clamp_min(1.0) * 3
     d = AvatarDeformer(avatar, BodyModel(body))
-    pose = full_pose_from_params(fit.params)
-    transl = torch.as_tensor(np.asarray(fit.params["trans"], np.float32))[None]
+    pose = fit.params.pose_tensor()
+    transl = fit.params.transl_tensor()
     seen = torch.as_tensor(_seen_by_camera(d, pose, transl, cam, matte[..., 0].numpy()))[:, None]
     c0 = torch.as_tensor(avatar.colors, dtype=torch.float32)
     logit = torch.logit(c0.clamp(0.01, 0.99)).requires_grad_()

@@ -1,0 +1,129 @@
+"""The avatar-building rules from one photo and its body fit (a photo fit, fit/api.FitResult, or a
+dataset's known fit, train/records.KnownFit; both are a body.params.BodyFit):
+
+- `clothing_offsets`: the fit's clothing / hair layer as canonical offsets of the samples;
+- `posed_surface`: the samples on the body posed as in the photo;
+- `photo_color_prior`: the baseline's colour rule (avatar.baseline), also the network's prior;
+- `baseline_avatar` / `network_avatar`: the two ways to an Avatar;
+- `posed_to_photo` / `canonical_shaped`: the avatar in the photo's pose / its own shape, T-pose.
+
+pipeline/reconstruct.py runs them as a job; train/ uses them for the known fits of a dataset."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from ..body.model import BodyModelData
+from ..body.sampling import SurfaceSamples
+from ..io.ply import PlyGaussians
+from ..skinning import compute_skinning_weights
+from .avatar import Avatar
+from .baseline import baseline_colors
+from .build import build_avatar
+from .deform import AvatarDeformer
+
+# Clothing offsets up to this are not clothing: the mask's blended edge band and the Gaussians'
+# own overhang beyond the surface (a layer fitted to the mesh silhouette, unreduced, makes the
+# avatar ~1 px fatter in every view: -2 dB on the held-out eval; docs/FIT.md).
+CLOTHING_MARGIN = 0.02  # metres
+
+
+def clothing_offsets(body: BodyModelData, samples: SurfaceSamples, fit) -> np.ndarray | None:
+    """[N, 3] canonical offsets putting the samples on the fit's clothing layer: the per-vertex
+    offsets less CLOTHING_MARGIN, interpolated at each sample's host face / barycentrics, along the
+    template's (interpolated, unit) vertex normals. None when the fit has no layer."""
+    from ..body.sampling import vertex_normals
+
+    d = fit.params.clothing
+    if d is None or len(d) != body.num_vertices:
+        return None
+    d = np.maximum(np.asarray(d, np.float64) - CLOTHING_MARGIN, 0.0)
+    if not d.any():
+        return None
+    n = samples.interpolate(vertex_normals(body.v_template, body.faces), body.faces)
+    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
+    return samples.interpolate(d[:, None], body.faces) * n
+
+
+def posed_surface(body: BodyModelData, samples: SurfaceSamples, fit) -> tuple[np.ndarray, np.ndarray]:
+    """Sample points and their face normals [N, 3] on the body posed as in the photo (world)."""
+    from ..body.params import body_vertices
+
+    verts, _ = body_vertices(body, fit.params)
+    tri = verts[body.faces[samples.face]]
+    n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
+    return samples.points(verts, body.faces), n
+
+
+@dataclass(frozen=True)
+class ColorPrior:
+    """The photo's colour prior at N samples, and what computing it needed on the way."""
+
+    prior: np.ndarray  # [N, 4] float32: projected photo RGB + visible 0/1
+    weights: np.ndarray  # [N, J] template skinning weights at the samples on the clothing layer
+    offsets: np.ndarray | None  # [N, 3] clothing_offsets (None: the fit has no layer)
+
+
+def photo_color_prior(body: BodyModelData, samples: SurfaceSamples, fit, photo: np.ndarray, volume) -> ColorPrior:
+    """The baseline's rule (avatar.baseline) for the N samples. The network's colour prior, too.
+    The colours are projected from the body without the clothing layer (its rim would pick up
+    the mask's blended edge pixels); the skinning weights are taken on the layer."""
+    canonical = samples.points(body.v_template, body.faces)
+    off = clothing_offsets(body, samples, fit)
+    if off is not None:
+        canonical = canonical + off
+    weights = compute_skinning_weights(body, samples, torch.as_tensor(canonical, dtype=torch.float32), volume).numpy()
+    posed, normals = posed_surface(body, samples, fit)
+    colors, vis = baseline_colors(canonical, posed, normals, weights, photo, fit.mask, fit.intrinsics, fit.world_to_camera)
+    return ColorPrior(np.concatenate([colors, vis[:, None]], 1).astype(np.float32), weights, off)
+
+
+def baseline_avatar(body: BodyModelData, samples: SurfaceSamples, fit, photo: np.ndarray, volume) -> Avatar:
+    """Gaussians on the fitted body (on its clothing layer) coloured by the photo's colour prior."""
+    c = photo_color_prior(body, samples, fit, photo, volume)
+    return build_avatar(body, samples, colors=c.prior[:, :3].astype(np.float64), betas=np.asarray(fit.params.betas),
+                        offsets=c.offsets, weights=c.weights,
+                        meta={"model": "baseline", "visible_fraction": float(c.prior[:, 3].mean())})
+
+
+def network_avatar(model, body: BodyModelData, samples: SurfaceSamples, fit, photo: np.ndarray, volume,
+                   device: str = "cpu") -> Avatar:
+    """The network path: model spec or IdolNet + the fit's crop (+ the colour prior from the
+    photo when the network reads one) -> Avatar."""
+    from ..model.inference import load_model, predict_attributes  # the trained network path
+
+    net = model if not isinstance(model, (str, Path)) else load_model(model, device)
+    if net.config.color_prior:
+        c = photo_color_prior(body, samples, fit, photo, volume)
+        prior, off = c.prior, c.offsets
+    else:
+        prior, off = None, clothing_offsets(body, samples, fit)
+    attrs = predict_attributes(net, fit.crop.image, samples.uv, device=device, color_prior=prior,
+                               name=None if net is model else model)
+    return build_avatar(body, samples, colors=attrs.colors, betas=np.asarray(fit.params.betas),
+                        offsets=attrs.offsets if off is None else attrs.offsets + off, radius=attrs.radius,
+                        rotation_aa=attrs.rotation_aa, volume=volume,
+                        meta={"model": attrs.model_name})
+
+
+def _ply(avatar: Avatar, out) -> PlyGaussians:
+    return PlyGaussians(means=out.means[0].numpy(), quats=out.quats[0].numpy(), scales=avatar.scales,
+                        opacities=avatar.opacities, colors=avatar.colors)
+
+
+def posed_to_photo(avatar: Avatar, deformer: AvatarDeformer, fit) -> PlyGaussians:
+    """The avatar in the photo's pose (world frame of the photo camera). deformer: the avatar's."""
+    with torch.no_grad():
+        out = deformer(fit.params.pose_tensor(), transl=fit.params.transl_tensor())
+    return _ply(avatar, out)
+
+
+def canonical_shaped(avatar: Avatar, deformer: AvatarDeformer) -> PlyGaussians:
+    """The avatar in its own shape, T-pose (the .ply users import). deformer: the avatar's."""
+    with torch.no_grad():
+        out = deformer(torch.zeros(1, 55, 3))
+    return _ply(avatar, out)
