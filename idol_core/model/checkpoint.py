@@ -5,14 +5,13 @@ Writes are atomic (temp file in the same folder, fsync, os.replace). Nothing is 
 """
 from __future__ import annotations
 
-import os
-import uuid
 from pathlib import Path
 from typing import Optional, Union
 
 import torch
 from torch import Tensor
 
+from ..io.atomic import write_atomic
 from .config import ConfigError, ModelConfig
 from .network import IdolNet
 from .weights_io import WeightsFileError, load_strict
@@ -27,27 +26,6 @@ class CheckpointError(WeightsFileError):
     """A checkpoint is missing, not ours, corrupt, or does not fit the expected config."""
 
 
-def _atomic_write(path: Path, write) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:8]}.tmp")
-    try:
-        write(tmp)
-        with open(tmp, "rb") as f:
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-        try:  # make the rename durable
-            fd = os.open(path.parent, os.O_RDONLY)
-            try:
-                os.fsync(fd)
-            finally:
-                os.close(fd)
-        except OSError:  # pragma: no cover - some filesystems refuse directory fsync
-            pass
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-
-
 def save_state(state: dict[str, Tensor], config: ModelConfig, path: Union[str, Path],
                metadata: Optional[dict[str, str]] = None) -> Path:
     """Save a state dict + config (used by `save_checkpoint` and the official-weights converter)."""
@@ -59,7 +37,7 @@ def save_state(state: dict[str, Tensor], config: ModelConfig, path: Union[str, P
         raise CheckpointError(f"metadata must be str -> str without reserved keys {sorted(_RESERVED)}")
     meta = {**extra, "format": FORMAT, "format_version": FORMAT_VERSION, CONFIG_KEY: config.to_json()}
     tensors = {k: v.detach().to("cpu").contiguous() for k, v in state.items()}
-    _atomic_write(path, lambda tmp: save_file(tensors, str(tmp), metadata=meta))
+    write_atomic(path, lambda tmp: save_file(tensors, str(tmp), metadata=meta), durable=True)
     return path
 
 

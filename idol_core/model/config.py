@@ -186,11 +186,11 @@ class ModelConfig:
 
     # ---- serialisation ----
     def to_dict(self) -> dict[str, Any]:
-        return _to_jsonable(self)
+        return config_to_jsonable(self)
 
     @classmethod
     def from_dict(cls, d: Any) -> "ModelConfig":
-        return _from_dict(cls, d, "ModelConfig")
+        return config_from_dict(cls, d, "ModelConfig")
 
     def to_json(self) -> str:
         return json.dumps(self.to_dict(), sort_keys=True, separators=(",", ":"))
@@ -283,18 +283,18 @@ def get_preset(name: str) -> ModelConfig:
 
 
 # ---------------------------------------------------------------- (de)serialisation helpers
-def _to_jsonable(obj: Any) -> Any:
+def config_to_jsonable(obj: Any) -> Any:
     if dataclasses.is_dataclass(obj):
-        return {f.name: _to_jsonable(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
+        return {f.name: config_to_jsonable(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
     if isinstance(obj, tuple):
-        return [_to_jsonable(v) for v in obj]
+        return [config_to_jsonable(v) for v in obj]
     return obj
 
 
 def _coerce(tp: Any, value: Any, where: str) -> Any:
     origin, args = typing.get_origin(tp), typing.get_args(tp)
     if dataclasses.is_dataclass(tp):
-        return _from_dict(tp, value, where)
+        return config_from_dict(tp, value, where)
     if origin is typing.Union:  # Optional[X]
         if value is None and type(None) in args:
             return None
@@ -332,7 +332,7 @@ def _coerce(tp: Any, value: Any, where: str) -> Any:
 _ADDED_LATER = {"ModelConfig": ("color_prior", "color_prior_hidden")}
 
 
-def _from_dict(cls: Any, d: Any, where: str) -> Any:
+def config_from_dict(cls: Any, d: Any, where: str) -> Any:
     if not isinstance(d, dict):
         raise ConfigError(f"{where}: expected an object, got {type(d).__name__}")
     hints = typing.get_type_hints(cls)

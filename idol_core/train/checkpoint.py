@@ -28,6 +28,7 @@ import torch
 import torch.nn as nn
 
 from ..errors import IdolError
+from ..io.atomic import fsync_dir, write_text_atomic
 from ..model.checkpoint import load_checkpoint, save_checkpoint
 from ..model.network import IdolNet
 from .config import TrainConfig
@@ -38,27 +39,6 @@ STATE_VERSION = 1
 
 class TrainCheckpointError(IdolError):
     pass
-
-
-def _fsync_dir(path: Path) -> None:
-    try:
-        fd = os.open(path, os.O_RDONLY)
-        try:
-            os.fsync(fd)
-        finally:
-            os.close(fd)
-    except OSError:  # pragma: no cover
-        pass
-
-
-def _write_json_atomic(path: Path, obj) -> None:
-    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:8]}.tmp")
-    with open(tmp, "w") as f:
-        json.dump(obj, f, indent=2, sort_keys=True)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
-    _fsync_dir(path.parent)
 
 
 def optimizer_tensors(opt: torch.optim.Optimizer, names: dict[int, str]) -> tuple[dict[str, torch.Tensor], list]:
@@ -118,15 +98,16 @@ def save_train_checkpoint(out_dir: Union[str, Path], step: int, model: IdolNet, 
         for p in tmp.iterdir():
             with open(p, "rb") as f:
                 os.fsync(f.fileno())
-        _fsync_dir(tmp)
+        fsync_dir(tmp)
         if final.exists():
             shutil.rmtree(final)
         os.replace(tmp, final)
-        _fsync_dir(root)
+        fsync_dir(root)
     finally:
         if tmp.exists():
             shutil.rmtree(tmp, ignore_errors=True)
-    _write_json_atomic(root / "latest.json", {"step": step, "dir": final.name})
+    write_text_atomic(root / "latest.json", json.dumps({"step": step, "dir": final.name}, indent=2, sort_keys=True),
+                      durable=True)
     old = sorted(p for p in root.glob("step_*") if p.is_dir() and p != final)
     for p in old[:max(0, len(old) - (keep - 1))]:
         shutil.rmtree(p, ignore_errors=True)

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Union
 
-from ..model.config import ConfigError, _from_dict, _to_jsonable
+from ..model.config import ConfigError, config_from_dict, config_to_jsonable
 
 
 @dataclass(frozen=True)
@@ -108,14 +108,14 @@ class TrainConfig:
                "log_every/plot_every/ckpt_every/keep_checkpoints must be >= 1")
 
     def to_dict(self) -> dict[str, Any]:
-        return _to_jsonable(self)
+        return config_to_jsonable(self)
 
     def to_json(self) -> str:
         return json.dumps(self.to_dict(), indent=2, sort_keys=True)
 
     @classmethod
     def from_dict(cls, d: Any) -> "TrainConfig":
-        return _from_dict(cls, d, "TrainConfig")
+        return config_from_dict(cls, d, "TrainConfig")
 
     @classmethod
     def from_json(cls, text: str) -> "TrainConfig":
