@@ -45,5 +45,11 @@ def test_begin_status_end_in_order_and_end_is_idempotent():
 def test_status_without_workspace_or_screen():
     op = ModalProgress()
     ctx = SimpleNamespace(window_manager=_Recorder(), workspace=None, screen=None, window=None)
-    op._modal_status(ctx, 0.5, "x")  # e.g. while Blender closes the file
+    op._modal_status(ctx, 0.5, "x")  # e.g. while Blender closes the file: no status line, no redraw
+    assert ctx.window_manager.calls == [("progress_update", (50,), {})]
+    op._modal_end(ctx)  # never begun: nothing to remove
+    assert ctx.window_manager.calls == [("progress_update", (50,), {})] and op._timer is None
+    op._timer = "timer-1"  # begun, then the workspace went away: the timer and the progress still end
     op._modal_end(ctx)
+    assert [c[0] for c in ctx.window_manager.calls[1:]] == ["event_timer_remove", "progress_end"]
+    assert op._timer is None

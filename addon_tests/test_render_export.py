@@ -265,10 +265,7 @@ def test_export_menu_entry(addon):
 @pytest.fixture
 def free_built(addon, tmp_path):
     from idol_core.body import load_body
-    from idol_core.body.free_body import ASSET_PATH
 
-    if not ASSET_PATH.is_file():
-        pytest.skip("free body asset not built")
     free = load_body("free")
     av = synthetic_avatar(free, 3000, seed=2)
     path = tmp_path / "free_avatar.npz"
@@ -449,8 +446,8 @@ def test_render_loop_worker_thread_progress_and_cancel(built, tmp_path):
     assert [p.name for p in (tmp_path / "cancel").iterdir()] == ["c_0001.png"]
 
 
-def test_numpy_matrix_to_quat_is_idol_cores():
-    from idol_blender.operators.splat_data import matrix_to_quat
+def test_numpy_matrix_to_quat_is_idol_cores():  # the read-back (operators/splat_data.py) uses idol_core.quat's
+    from idol_core.quat import from_matrix as matrix_to_quat
     from idol_core.rotations import axis_angle_to_matrix, matrix_to_quat as core
 
     rng = np.random.default_rng(5)

@@ -27,10 +27,6 @@ def _raise(ex):
 def world():
     """One scene for the module: add-on on, an avatar rig built from the free body, the scene
     at 30 fps, the CMU clip's file result from idol_core for comparison."""
-    from idol_core.body.free_body import ASSET_PATH
-
-    if not ASSET_PATH.is_file():
-        pytest.skip("free body asset not built")
     from idol_core.avatar.build import build_avatar
     from idol_core.body import load_body
     from idol_core.body.sampling import sample_surface_by_uv
@@ -55,7 +51,7 @@ def world():
 
 
 def _angle_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    from idol_core.motion import quat as Q
+    from idol_core import quat as Q
 
     return np.degrees(Q.angle(Q.mul(Q.conj(a), b)))
 
@@ -120,7 +116,7 @@ def test_bake_from_file_with_the_panel_operators(world):
     worst_rot, worst_t = 0.0, 0.0
     for k in CHECK_FRAMES:
         pose, transl = _read_back(rig, scene, 1 + k)
-        from idol_core.motion import quat as Q
+        from idol_core import quat as Q
 
         err = np.radians(_angle_deg(Q.from_axis_angle(pose), expected.local_rotations[k]))
         worst_rot = max(worst_rot, float(err.max()))
@@ -149,7 +145,7 @@ def test_evaluated_bone_directions(world):
     """Blender's evaluated bones point where the retargeting's target bones point (FK of the
     result) and where the SOURCE bones point (per-joint table printed)."""
     from idol_core.body import joints as J
-    from idol_core.motion import quat as Q
+    from idol_core import quat as Q
     from idol_core.motion.skeleton import resample, with_identity_rest
 
     rig, scene, res = world["rig"], world["scene"], world["expected"]

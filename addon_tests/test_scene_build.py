@@ -18,6 +18,7 @@ import torch
 
 from conftest import ROOT, blender_env
 from idol_core import conventions as C
+from idol_core import quat as Q
 from idol_core.avatar.build import build_avatar
 from idol_core.avatar.deform import AvatarDeformer
 from idol_core.body import BodyModel, joints as J
@@ -146,7 +147,7 @@ def evaluated_points(obj) -> dict[str, np.ndarray]:
 
 def quat_angle_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Angle between wxyz rotations (float64, robust for tiny angles)."""
-    rel = C._quat_mul(a * np.array([1.0, -1.0, -1.0, -1.0]), b)
+    rel = Q.mul(a * np.array([1.0, -1.0, -1.0, -1.0]), b)
     return np.degrees(2 * np.arctan2(np.linalg.norm(rel[:, 1:], axis=1), np.abs(rel[:, 0])))
 
 
@@ -275,10 +276,6 @@ def test_pose_matches_avatar_deformer(built, avatar, body):
 
 
 def test_pose_matches_avatar_deformer_free_body(factory_scene):
-    from idol_core.body.free_body import ASSET_PATH
-
-    if not ASSET_PATH.is_file():
-        pytest.skip("free body asset not built")
     from idol_core.body import load_body
 
     free = load_body("free")

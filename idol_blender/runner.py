@@ -239,14 +239,13 @@ def cmd_build_scene(args: argparse.Namespace) -> int:
     from mathutils import Matrix
     from idol_core.avatar.avatar import load_avatar
     from idol_core.avatar.preview import framing, orbit_camera
-    from idol_core.body import load_body
+    from idol_core.body import load_body_named
 
     from .scene import build_avatar_objects
     from .scene import layout as L
 
     avatar = load_avatar(args.avatar)
-    kind = "free" if avatar.body_name == "free" else "smplx"
-    body = load_body(kind, args.smplx_dir, avatar.body_name.split("_", 1)[-1] if kind == "smplx" else "neutral")
+    body = load_body_named(avatar.body_name, args.smplx_dir)
     bpy.ops.wm.read_factory_settings(use_empty=True)
     scene = bpy.context.scene
     rig, splats = build_avatar_objects(avatar, args.name, scene.collection, body=body)

@@ -17,6 +17,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import quat as Q
+
 # Rotation taking SMPL-X-frame vectors to Blender-frame vectors.
 SMPLX_TO_BLENDER: np.ndarray = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
 BLENDER_TO_SMPLX: np.ndarray = SMPLX_TO_BLENDER.T.copy()
@@ -129,30 +131,19 @@ def opencv_intrinsics_from_blender(lens: float, sensor_width: float, sensor_heig
 _Q_SMPLX_TO_BLENDER: np.ndarray = np.array([np.sqrt(0.5), np.sqrt(0.5), 0.0, 0.0])
 
 
-def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    aw, ax, ay, az = np.moveaxis(np.asarray(a, dtype=float), -1, 0)
-    bw, bx, by, bz = np.moveaxis(np.asarray(b, dtype=float), -1, 0)
-    return np.stack([
-        aw * bw - ax * bx - ay * by - az * bz,
-        aw * bx + ax * bw + ay * bz - az * by,
-        aw * by - ax * bz + ay * bw + az * bx,
-        aw * bz + ax * by - ay * bx + az * bw,
-    ], axis=-1)
-
-
 def orientation_quat_smplx_to_blender(q_wxyz: np.ndarray) -> np.ndarray:
     """[..., 4] wxyz ORIENTATION of an object (e.g. a Gaussian: its local axes -> SMPL-X world)
     -> its orientation in the Blender world (local axes -> Blender world): q_C * q.
 
     Not the same as quat_smplx_to_blender, which converts a rotation ACTING on world vectors
     (C R C^T). A Gaussian's covariance R S^2 R^T becomes (C R) S^2 (C R)^T in Blender."""
-    return _quat_mul(np.broadcast_to(_Q_SMPLX_TO_BLENDER, np.shape(q_wxyz)), q_wxyz)
+    return Q.mul(np.broadcast_to(_Q_SMPLX_TO_BLENDER, np.shape(q_wxyz)), q_wxyz)
 
 
 def orientation_quat_blender_to_smplx(q_wxyz: np.ndarray) -> np.ndarray:
     """Inverse of orientation_quat_smplx_to_blender."""
     inv = _Q_SMPLX_TO_BLENDER * np.array([1.0, -1.0, -1.0, -1.0])
-    return _quat_mul(np.broadcast_to(inv, np.shape(q_wxyz)), q_wxyz)
+    return Q.mul(np.broadcast_to(inv, np.shape(q_wxyz)), q_wxyz)
 
 
 def _bone_frame_in_smplx(bone_rest: np.ndarray) -> np.ndarray:

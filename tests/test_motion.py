@@ -17,7 +17,7 @@ from idol_core.body.model import BodyModel, BodyModelData, full_pose_from_groups
 from idol_core.motion import (PRESETS, BoneMap, MotionError, MotionWarning, Skeleton, detect_bone_map, direction_errors,
                               name_key, parse_bvh, read_bvh, read_motion, read_motion_json, read_motionx_npy,
                               read_smplx_npz, resample, retarget, with_identity_rest, write_bvh)
-from idol_core.motion import quat as Q
+from idol_core import quat as Q
 from idol_core.motion.bvh import convert_bvh
 from idol_core.motion.footcontact import sliding
 from idol_core.motion.skeleton import Z_UP_TO_Y_UP, Animation, fk
@@ -391,22 +391,13 @@ def _with_random_rest(anim: Animation, seed: int) -> Animation:
     return out
 
 
-def _free_body_or_none():
-    try:
-        from idol_core.body import load_body
-
-        return load_body("free")
-    except (FileNotFoundError, ValueError):
-        return None
-
-
 @pytest.mark.skipif(CMU is None, reason="CMU clip not available")
 @pytest.mark.parametrize("target", ["template", "free"])
 def test_cmu_clip_retargets_without_nan_and_follows_bone_directions(target):
     anim = read_motion(CMU)
-    body = None if target == "template" else _free_body_or_none()
-    if target == "free" and body is None:
-        pytest.skip("free body asset not built")
+    from idol_core.body import load_body
+
+    body = None if target == "template" else load_body("free")
     res = retarget(anim, body, fps=30)
     assert res.num_frames == 688 and res.fps == 30.0
     for k, v in res.params.items():

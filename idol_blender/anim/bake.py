@@ -40,7 +40,7 @@ def bake_channels(rig, result) -> tuple[np.ndarray, np.ndarray]:
     """The rig's pose-bone channels for every frame of `result`: rotation_quaternion
     [T, 55, 4] (wxyz, sign-continuous) and the root bone's location [T, 3] (bone-local)."""
     from idol_core import conventions as C
-    from idol_core.motion import quat as Q
+    from idol_core import quat as Q
     from idol_core.motion.smplx_rig import blender_pose_quaternions
 
     from ..scene.rig import bone_rest_rotations

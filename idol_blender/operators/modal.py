@@ -3,7 +3,28 @@ bake): a window timer that drives modal(), Blender's progress cursor, the status
 viewport redraws, all set up and torn down in one place."""
 from __future__ import annotations
 
+from typing import Generic, TypeVar
+
 _TIMER_ATTR = "_timer"
+T = TypeVar("T")
+
+
+class SceneJobs(Generic[T]):
+    """The running job of one long-running operator kind, per scene (scene name -> job): one at a
+    time per scene; the panels ask `get` for the progress, the cancel operators for the job."""
+
+    def __init__(self) -> None:
+        self._jobs: dict[str, T] = {}
+
+    def get(self, scene) -> T | None:
+        return self._jobs.get(scene.name)
+
+    def start(self, scene, job: T) -> T:
+        self._jobs[scene.name] = job
+        return job
+
+    def end(self, scene) -> None:
+        self._jobs.pop(scene.name, None)
 
 
 class ModalProgress:

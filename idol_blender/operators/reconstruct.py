@@ -16,9 +16,9 @@ from ..background import BackgroundJob
 from ..errors import IDOLError
 from ..scene import layout as L
 from .base import IDOLOperator
-from .modal import ModalProgress
+from .modal import ModalProgress, SceneJobs
 
-_jobs: dict[str, BackgroundJob] = {}  # scene name -> running job (one per scene)
+_jobs: SceneJobs[BackgroundJob] = SceneJobs()
 
 
 @dataclass(frozen=True)
@@ -51,7 +51,7 @@ def output_folder(name: str) -> str:
 
 
 def job_for(scene) -> BackgroundJob | None:
-    return _jobs.get(scene.name)
+    return _jobs.get(scene)
 
 
 def build_in_scene(context, settings: ReconstructSettings, result) -> tuple:
@@ -105,7 +105,7 @@ class IDOL_OT_reconstruct(ModalProgress, IDOLOperator, bpy.types.Operator):
                                   device=settings.device, num_gaussians=settings.num_gaussians,
                                   clothing=settings.clothing_layer)
         job = BackgroundJob(lambda progress: reconstruct(settings.image_path, settings.output_dir, opts, progress))
-        _jobs[scene.name] = job
+        _jobs.start(scene, job)
         return job.start()
 
     def run(self, context, settings: ReconstructSettings) -> set:
@@ -114,7 +114,7 @@ class IDOL_OT_reconstruct(ModalProgress, IDOLOperator, bpy.types.Operator):
         try:
             job.join()
         finally:
-            _jobs.pop(context.scene.name, None)
+            _jobs.end(context.scene)
         return self._finish(context, settings, job)
 
     def invoke(self, context, event):
@@ -143,7 +143,7 @@ class IDOL_OT_reconstruct(ModalProgress, IDOLOperator, bpy.types.Operator):
 
     def _cleanup(self, context) -> None:
         self._modal_end(context)
-        _jobs.pop(context.scene.name, None)
+        _jobs.end(context.scene)
 
     def _finish(self, context, settings: ReconstructSettings, job: BackgroundJob) -> set:
         st = job.state()

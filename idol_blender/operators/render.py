@@ -21,10 +21,10 @@ import numpy as np
 from ..background import BackgroundJob
 from ..errors import IDOLError
 from .base import IDOLOperator
-from .modal import ModalProgress
+from .modal import ModalProgress, SceneJobs
 
 IMAGE_NAME = "IDOL Render"
-_running: dict[str, "IDOL_OT_render_splats"] = {}  # scene name -> running modal render
+_running: SceneJobs["RenderLoop"] = SceneJobs()
 
 
 @dataclass(frozen=True)
@@ -225,7 +225,7 @@ class RenderLoop:
 
 
 def running_render(scene) -> RenderLoop | None:
-    return _running.get(scene.name)
+    return _running.get(scene)
 
 
 class IDOL_OT_render_splats(ModalProgress, IDOLOperator, bpy.types.Operator):
@@ -307,7 +307,7 @@ class IDOL_OT_render_splats(ModalProgress, IDOLOperator, bpy.types.Operator):
             return {'FINISHED'}
         self._loop = loop
         self._modal_begin(context, 0.1)
-        _running[context.scene.name] = loop
+        _running.start(context.scene, loop)
         self._status(context)
         return {'RUNNING_MODAL'}
 
@@ -352,7 +352,7 @@ class IDOL_OT_render_splats(ModalProgress, IDOLOperator, bpy.types.Operator):
 
     def _cleanup(self, context) -> None:
         self._modal_end(context)
-        _running.pop(context.scene.name, None)
+        _running.end(context.scene)
 
 
 class IDOL_OT_cancel_render_splats(bpy.types.Operator):

@@ -11,13 +11,13 @@ import bpy
 
 from ..errors import IDOLError
 from .base import IDOLOperator
-from .modal import ModalProgress
+from .modal import ModalProgress, SceneJobs
 
-_running: dict = {}  # scene name -> {"stage": str, "fraction": float, "cancel": bool}
+_running: SceneJobs[dict] = SceneJobs()  # the job: {"stage": str, "fraction": float, "cancel": bool}
 
 
 def job_for(scene):
-    return _running.get(scene.name)
+    return _running.get(scene)
 
 
 def target_rig(context, rs):
@@ -131,7 +131,7 @@ class IDOL_OT_retarget_bake(ModalProgress, IDOLOperator, bpy.types.Operator):
 
         self._settings = settings
         self._gen = iter_retarget(context.scene, settings.request)
-        self._state = _running[context.scene.name] = {"stage": "starting", "fraction": 0.0, "cancel": False}
+        self._state = _running.start(context.scene, {"stage": "starting", "fraction": 0.0, "cancel": False})
 
     def _step(self, budget_s: float):
         """Advance the work for about budget_s; returns (action, result) when finished, else None."""
@@ -158,7 +158,7 @@ class IDOL_OT_retarget_bake(ModalProgress, IDOLOperator, bpy.types.Operator):
         finally:
             wm.progress_end()
             self._gen.close()
-            _running.pop(context.scene.name, None)
+            _running.end(context.scene)
         return self._finish(context, *out)
 
     def invoke(self, context, event):
@@ -199,7 +199,7 @@ class IDOL_OT_retarget_bake(ModalProgress, IDOLOperator, bpy.types.Operator):
         if self._gen is not None:
             self._gen.close()  # a half-built action is removed by the bake's own clean-up
         self._modal_end(context)
-        _running.pop(context.scene.name, None)
+        _running.end(context.scene)
 
     def _finish(self, context, action, result) -> set:
         from ..anim.retarget import source_key

@@ -43,18 +43,18 @@ def avatar_file(rig) -> str:
 
 def load_body_for(body_name: str, context):
     """The BodyModelData an avatar was made with."""
-    from idol_core.body import load_body
+    from idol_core.body import body_kind_of, load_body_named
 
     from ..preferences import addon_settings
 
-    if body_name == "free":
-        return load_body("free")
-    if body_name.startswith("smplx"):
-        smplx_dir = addon_settings(context).smplx_dir
-        if smplx_dir is None:
-            raise IDOLError("this avatar uses SMPL-X: set the SMPL-X model folder in the add-on preferences")
-        return load_body("smplx", smplx_dir, body_name.split("_", 1)[1] if "_" in body_name else "neutral")
-    raise IDOLError(f"unknown body model '{body_name}'")
+    try:
+        kind, _ = body_kind_of(body_name)
+    except ValueError as e:
+        raise IDOLError(str(e)) from None
+    smplx_dir = addon_settings(context).smplx_dir if kind == "smplx" else None
+    if kind == "smplx" and smplx_dir is None:
+        raise IDOLError("this avatar uses SMPL-X: set the SMPL-X model folder in the add-on preferences")
+    return load_body_named(body_name, smplx_dir)
 
 
 def init_betas(rig, betas) -> None:

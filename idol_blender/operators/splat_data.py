@@ -9,7 +9,7 @@ Posed Gaussians (`gaussian_arrays(..., posed=True)`):
   skinning is computed here from the evaluated pose bones and the rotation weights.
 - rotations: recomputed from the evaluated pose bones: per Gaussian the blended skinning
   matrix sum_k w_k A_{j_k} (weights = the mesh's idol_j*/idol_w* attributes), its rotation by
-  idol_core's own extraction (rotations.matrix_to_quat, ported to numpy, in the SMPL-X frame), times the
+  idol_core's own extraction (idol_core.quat.from_matrix, numpy, in the SMPL-X frame), times the
   canonical orientation. This is idol_core's AvatarDeformer rule, so it matches idol_core to
   float precision (the display's Gram-Schmidt blend differs by up to a few degrees on strongly
   blended Gaussians, see docs/BLENDER_SCENE.md), works in every display mode, and needs
@@ -122,27 +122,6 @@ def _rotation_weights(mesh, n: int) -> tuple[np.ndarray, np.ndarray]:
     return np.clip(idx, 0, L.joints().NUM_JOINTS - 1), val
 
 
-def matrix_to_quat(m: np.ndarray) -> np.ndarray:
-    """[..., 3, 3] -> [..., 4] wxyz, w >= 0: idol_core.rotations.matrix_to_quat (Shepperd, the
-    best-conditioned of four candidates, normalised) in numpy. Single-threaded numpy is steadier
-    than torch's thread pool for this small per-frame work on a busy machine."""
-    m = np.asarray(m)
-    m00, m11, m22 = m[..., 0, 0], m[..., 1, 1], m[..., 2, 2]
-    a, b = m[..., 2, 1] - m[..., 1, 2], m[..., 0, 2] - m[..., 2, 0]
-    c, d = m[..., 1, 0] - m[..., 0, 1], m[..., 0, 1] + m[..., 1, 0]
-    e, f = m[..., 0, 2] + m[..., 2, 0], m[..., 1, 2] + m[..., 2, 1]
-    cands = np.stack([
-        np.stack([1 + m00 + m11 + m22, a, b, c], -1),
-        np.stack([a, 1 + m00 - m11 - m22, d, e], -1),
-        np.stack([b, d, 1 - m00 + m11 - m22, f], -1),
-        np.stack([c, e, f, 1 - m00 - m11 + m22], -1),
-    ], -2)
-    best = np.argmax(np.stack([m00 + m11 + m22, m00, m11, m22], -1), -1)
-    q = np.take_along_axis(cands, best[..., None, None], -2)[..., 0, :]
-    q = q / np.maximum(np.linalg.norm(q, axis=-1, keepdims=True), 1e-12)
-    return np.where(q[..., :1] < 0, -q, q)
-
-
 def joint_transforms(depsgraph, splats, rig) -> np.ndarray:
     """[55, 4, 4] per joint: splat object space (rest) -> world (posed), from the evaluated pose
     and object matrices: rig_world @ (pose @ rest^-1) @ rig_world^-1 @ splats_world."""
@@ -186,6 +165,7 @@ def gaussian_arrays(depsgraph, splats, posed: bool = True, frame: str = "SMPLX",
     in the mesh, object transforms ignored; posed=True: posed in the world as evaluated by
     `depsgraph` (see the module docstring). frame: 'SMPLX' or 'BLENDER'."""
     from idol_core import conventions as C
+    from idol_core import quat as Q
 
     if frame not in FRAMES:
         raise ValueError(f"frame must be one of {FRAMES}")
@@ -216,8 +196,8 @@ def gaussian_arrays(depsgraph, splats, posed: bool = True, frame: str = "SMPLX",
             for k in range(idx.shape[1]):
                 tk = t[idx[:, k]]
                 means_b += val[:, k, None] * (np.einsum("nab,nb->na", tk[:, :3, :3], co) + tk[:, :3, 3])
-        q_rot = matrix_to_quat(lin).astype(np.float64)
-        orient_s = C._quat_mul(q_rot, C.orientation_quat_blender_to_smplx(quats_b))
+        q_rot = Q.from_matrix(lin).astype(np.float64)
+        orient_s = Q.mul(q_rot, C.orientation_quat_blender_to_smplx(quats_b))
         scales = scales * s
     orient_s /= np.maximum(np.linalg.norm(orient_s, axis=1, keepdims=True), 1e-12)
     if frame == "SMPLX":

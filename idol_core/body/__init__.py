@@ -24,4 +24,21 @@ def load_body(kind: str = "free", smplx_dir: str | Path | None = None, gender: s
     raise ValueError(f"unknown body {kind!r}; choose one of {BODY_KINDS}")
 
 
-__all__ = ["BODY_KINDS", "BodyModel", "BodyModelData", "BodyOutput", "full_pose_from_groups", "load_body"]
+def body_kind_of(body_name: str) -> tuple[str, str]:
+    """A body model's name (BodyModelData.name, Avatar.body_name: "free", "smplx_<gender>")
+    -> (kind, gender) for load_body. The one parsing of that name."""
+    if body_name == "free":
+        return "free", "neutral"
+    if body_name == "smplx" or body_name.startswith("smplx_"):
+        return "smplx", body_name.split("_", 1)[1] if "_" in body_name else "neutral"
+    raise ValueError(f"unknown body model '{body_name}'")
+
+
+def load_body_named(body_name: str, smplx_dir: str | Path | None = None) -> BodyModelData:
+    """The body an avatar was made for, from its body_name (SMPL-X bodies need smplx_dir)."""
+    kind, gender = body_kind_of(body_name)
+    return load_body(kind, smplx_dir, gender)
+
+
+__all__ = ["BODY_KINDS", "BodyModel", "BodyModelData", "BodyOutput", "body_kind_of", "full_pose_from_groups", "load_body",
+           "load_body_named"]

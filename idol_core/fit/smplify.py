@@ -300,31 +300,164 @@ def fit_smplify(body: BodyModelData | FitBody, obs: Observation, config: FitConf
         torch.set_num_threads(threads)
 
 
-def _fit(body: BodyModelData | FitBody, obs: Observation, cfg: FitConfig, focal_px: float | None) -> SmplifyOutput:
-    t0 = time.perf_counter()
-    fb = body if isinstance(body, FitBody) else FitBody(body, cfg.num_betas, cfg.sil_points, cfg.seed)
-    torch.manual_seed(cfg.seed)
-    W, H = obs.image_size
-    cx, cy = W / 2.0, H / 2.0
-    f_prior = focal_px or focal_from_mm(cfg.focal_mm or cfg.focal_mm_prior, W, H)
-    fit_focal = focal_px is None and cfg.focal_mm is None
-    tg = _Targets(fb, obs)
-    ys, xs = np.nonzero(np.asarray(obs.mask) > 0.5)
-    person_px = float(max(ys.max() - ys.min(), xs.max() - xs.min(), 8)) if xs.size else float(max(W, H))
-    trans0, yaw = _initial_trans(fb, obs, f_prior, cx, cy)
+@dataclass(frozen=True)
+class Stage:
+    """One stage of the fit: what it optimises and which energy terms it minimises (the focal
+    length, when it is free, is optimised and priored in every stage)."""
 
-    go = torch.tensor([0.0, yaw, 0.0], requires_grad=True)
-    body_pose = fb.pose_mean[BODY.joints].clone().requires_grad_(True)
-    hands = fb.hands_mean.clone().requires_grad_(True)  # [30, 3] absolute hand rotations
-    z_betas = torch.zeros(fb.num_betas, requires_grad=True)
-    trans = torch.tensor(trans0, dtype=torch.float32, requires_grad=True)
-    log_f = torch.zeros(1, requires_grad=True)
-    hand_mask = torch.zeros(30, 1)
-    if "left" in tg.hands_found:
-        hand_mask[:15] = 1.0
-    if "right" in tg.hands_found:
-        hand_mask[15:] = 1.0
+    variables: tuple[str, ...]  # of _Variables, in this order (+ log_f when the focal is free)
+    terms: tuple[str, ...]  # of ENERGY, summed in this order (+ "focal" when the focal is free)
+    torso_keypoints: bool = False  # stage 0: the torso keypoints lead, the limbs' pull is weak
+    bone3d_scale: float = 1.0  # weight of the metric-landmark bone directions in this stage
 
+
+# The schedule: global orientation + translation on the torso, then the body pose, then shape,
+# hands and the silhouette (cfg.iters[i] and cfg.gm_sigma[i] per stage).
+STAGES: tuple[Stage, ...] = (
+    Stage(("go", "trans"), ("kp",), torso_keypoints=True),
+    Stage(("go", "trans", "body_pose"), ("kp", "pose", "limits", "collision", "bone3d")),
+    Stage(("go", "trans", "body_pose", "z_betas", "hands"),
+          ("kp", "pose", "limits", "collision", "bone3d", "shape", "hand_prior", "sil"), bone3d_scale=0.5),
+)
+
+# Fixed scalings that put the terms on one scale: keypoint and silhouette residuals are squared
+# fractions of the person's size (1e-4 = 1 %); a 1 cm overlap of one sphere pair ~ a 1 % keypoint
+# error; the joint limits and the focal range are near-hard walls.
+KP_SCALE = 1e-4
+SIL_SCALE = 1e-4
+COLLISION_SCALE = 1e4
+LIMITS_SCALE = 100.0
+BONE3D_SCALE = 10.0
+UPPER_BODY_LEGS_WEIGHT = 1.0  # upper-body photos: the unseen legs stay at the prior mean
+FOCAL_RANGE_WEIGHT = 10.0
+
+
+@dataclass
+class _Variables:
+    """The optimised tensors (leaves with requires_grad)."""
+
+    go: Tensor  # [3] global orientation
+    body_pose: Tensor  # [21, 3]
+    hands: Tensor  # [30, 3] absolute hand rotations
+    z_betas: Tensor  # [S] shape in units of the body's per-component scale
+    trans: Tensor  # [3]
+    log_f: Tensor  # [1] log of focal / prior focal
+
+    def full_pose(self) -> Tensor:
+        """[J, 3]: the pose groups at their joints (the face joints stay zero)."""
+        pose = torch.zeros(J.NUM_JOINTS, 3)
+        pose[0] = self.go
+        pose[BODY.joints] = self.body_pose
+        pose[list(J.HAND_JOINTS)] = self.hands
+        return pose
+
+
+@dataclass
+class _Problem:
+    """What the energy terms read besides the variables: the observation, fixed for the fit."""
+
+    fb: "FitBody"
+    obs: Observation
+    cfg: FitConfig
+    tg: "_Targets"
+    f_prior: float
+    cx: float
+    cy: float
+    person_px: float  # the person's size in the photo (pixels)
+    fit_focal: bool
+    hand_mask: Tensor  # [30, 1] 1 where that hand was detected
+    bones: tuple[Tensor, Tensor, Tensor, Tensor] | None  # joint a, joint b, metric direction, confidence
+    sil_target: SilhouetteTarget | None
+    legs: list[int]  # body_pose rows of the legs
+    torso_w: Tensor  # per-keypoint weights of stage 0
+
+
+@dataclass
+class _Evaluation:
+    """The body posed by the variables, shared by the terms of one step."""
+
+    stage: int
+    pose: Tensor  # [J, 3]
+    joints: Tensor
+    landmarks: Tensor
+    sil: Tensor | None  # silhouette points (world) or None
+    pen: Tensor  # sphere interpenetration
+    f: Tensor  # focal (pixels)
+
+
+def _e_keypoints(p: _Problem, v: _Variables, e: _Evaluation, sigma: float) -> Tensor:
+    """Geman-McClure keypoint reprojection, confidence- and target-weighted."""
+    uv = render.project_t(world_to_cam(p.tg.points(e.joints, e.landmarks)), e.f, e.f, p.cx, p.cy)
+    r2 = ((uv - p.tg.xy) ** 2).sum(-1) / p.person_px ** 2
+    stage_w = p.torso_w if STAGES[e.stage].torso_keypoints else torch.where(p.tg.is_hand, p.cfg.w_hand, 1.0)
+    wk = p.tg.conf * p.tg.weight * stage_w
+    return p.cfg.w_kp * (wk * _gm(r2, sigma)).sum() / wk.sum().clamp_min(1e-6) / KP_SCALE
+
+
+def _e_pose(p: _Problem, v: _Variables, e: _Evaluation, sigma: float) -> Tensor:
+    """Per-joint, per-axis L2 pose prior about the prior mean (body joints)."""
+    body = slice(1, BODY.joints.stop)
+    d = e.pose[body] - p.fb.pose_mean[body]
+    out = p.cfg.w_pose * (p.fb.pose_w[body] * d ** 2).sum()
+    if p.obs.upper_body_only:
+        out = out + UPPER_BODY_LEGS_WEIGHT * (d[p.legs] ** 2).sum()
+    return out
+
+
+def _e_limits(p: _Problem, v: _Variables, e: _Evaluation, sigma: float) -> Tensor:
+    lim = torch.relu(p.fb.pose_lo - e.pose) + torch.relu(e.pose - p.fb.pose_hi)
+    return p.cfg.w_limits * (lim ** 2).sum() * LIMITS_SCALE
+
+
+def _e_collision(p: _Problem, v: _Variables, e: _Evaluation, sigma: float) -> Tensor:
+    return p.cfg.w_collision * e.pen * COLLISION_SCALE
+
+
+def _e_bone3d(p: _Problem, v: _Variables, e: _Evaluation, sigma: float) -> Tensor | None:
+    """The depth part of each bone direction against the metric landmarks (x, y are the 2-D
+    keypoints' job)."""
+    if p.bones is None or p.cfg.w_bone3d <= 0:
+        return None
+    a, b, direction, conf = p.bones
+    d = world_to_cam(e.joints[b] - e.joints[a])
+    dz = d[:, 2] / d.norm(dim=-1).clamp_min(1e-6)
+    return (p.cfg.w_bone3d * (conf * (dz - direction[:, 2]) ** 2).sum() / conf.sum() * STAGES[e.stage].bone3d_scale
+            * BONE3D_SCALE)
+
+
+def _e_shape(p: _Problem, v: _Variables, e: _Evaluation, sigma: float) -> Tensor:
+    return p.cfg.w_shape * (v.z_betas ** 2).sum()
+
+
+def _e_hand_prior(p: _Problem, v: _Variables, e: _Evaluation, sigma: float) -> Tensor:
+    dh = (v.hands - p.fb.hands_mean) * p.hand_mask
+    return p.cfg.w_hand_prior * (p.fb.pose_w[J.HAND_JOINTS[0]:] * dh ** 2).sum()
+
+
+def _e_silhouette(p: _Problem, v: _Variables, e: _Evaluation, sigma: float) -> Tensor | None:
+    """Geman-McClure of the body's silhouette points outside the mask + the mask not covered."""
+    if e.sil is None:
+        return None
+    outside, cover = p.sil_target.distances(render.project_t(world_to_cam(e.sil), e.f, e.f, p.cx, p.cy))
+    o2, c2 = (outside / p.person_px) ** 2, (cover / p.person_px) ** 2
+    cfg = p.cfg
+    return cfg.w_sil * (_gm(o2, cfg.sil_sigma).mean() + cfg.w_cover * _gm(c2, cfg.cover_sigma).mean()) / SIL_SCALE
+
+
+def _e_focal(p: _Problem, v: _Variables, e: _Evaluation, sigma: float) -> Tensor:
+    """Log-focal prior + a wall at the full-frame-equivalent focal range."""
+    fmm = e.f * FULL_FRAME_DIAG_MM / math.hypot(*p.obs.image_size)
+    lo, hi = p.cfg.focal_mm_range
+    return (p.cfg.w_focal * (v.log_f ** 2).sum()
+            + FOCAL_RANGE_WEIGHT * (torch.relu(lo - fmm) / lo + torch.relu(fmm - hi) / hi).sum() ** 2)
+
+
+ENERGY = {"kp": _e_keypoints, "pose": _e_pose, "limits": _e_limits, "collision": _e_collision, "bone3d": _e_bone3d,
+          "shape": _e_shape, "hand_prior": _e_hand_prior, "sil": _e_silhouette, "focal": _e_focal}
+
+
+def _metric_bones(obs: Observation) -> tuple[Tensor, Tensor, Tensor, Tensor] | None:
+    """The confident bones of the metric landmarks: (joint a, joint b, unit direction, confidence)."""
     world = np.zeros((33, 3)) if obs.world is None else np.asarray(obs.world, np.float64)
     bones = []
     for a, b in MP_BONES:
@@ -333,99 +466,91 @@ def _fit(body: BodyModelData | FitBody, obs: Observation, cfg: FitConfig, focal_
         c = min(obs.keypoints[ia, 2], obs.keypoints[ib, 2])
         if np.linalg.norm(d) > 1e-3 and c > 0.5:
             bones.append((J.JOINT_INDEX[POSE_TARGETS[a].name], J.JOINT_INDEX[POSE_TARGETS[b].name], d / np.linalg.norm(d), c))
-    bone_a = torch.tensor([b[0] for b in bones], dtype=torch.long)
-    bone_b = torch.tensor([b[1] for b in bones], dtype=torch.long)
-    bone_d = torch.tensor(np.array([b[2] for b in bones]).reshape(-1, 3), dtype=torch.float32)
-    bone_c = torch.tensor([b[3] for b in bones], dtype=torch.float32)
+    if not bones:
+        return None
+    return (torch.tensor([b[0] for b in bones], dtype=torch.long), torch.tensor([b[1] for b in bones], dtype=torch.long),
+            torch.tensor(np.array([b[2] for b in bones]).reshape(-1, 3), dtype=torch.float32),
+            torch.tensor([b[3] for b in bones], dtype=torch.float32))
 
-    sil_target = SilhouetteTarget(obs.mask, cfg.sil_grid) if cfg.w_sil > 0 else None
-    legs = [J.JOINT_INDEX[f"{s}_{n}"] - 1 for s in ("left", "right") for n in ("hip", "knee", "ankle", "foot")]
+
+def _problem(fb: "FitBody", obs: Observation, cfg: FitConfig, focal_px: float | None) -> _Problem:
+    W, H = obs.image_size
+    tg = _Targets(fb, obs)
+    ys, xs = np.nonzero(np.asarray(obs.mask) > 0.5)
+    person_px = float(max(ys.max() - ys.min(), xs.max() - xs.min(), 8)) if xs.size else float(max(W, H))
+    hand_mask = torch.zeros(30, 1)
+    if "left" in tg.hands_found:
+        hand_mask[:15] = 1.0
+    if "right" in tg.hands_found:
+        hand_mask[15:] = 1.0
     torso_names = {"left_shoulder", "right_shoulder", "left_hip", "right_hip"}
-    stage1_w = torch.tensor([1.0 if n in torso_names else 0.2 if POSE_TARGETS[n].kind == "vertex" else 0.0
-                             for n in MP_POSE_NAMES] + [0.0] * (len(tg.xy) - 33))
+    torso_w = torch.tensor([1.0 if n in torso_names else 0.2 if POSE_TARGETS[n].kind == "vertex" else 0.0
+                            for n in MP_POSE_NAMES] + [0.0] * (len(tg.xy) - 33))
+    return _Problem(fb=fb, obs=obs, cfg=cfg, tg=tg, f_prior=focal_px or focal_from_mm(cfg.focal_mm or cfg.focal_mm_prior, W, H),
+                    cx=W / 2.0, cy=H / 2.0, person_px=person_px, fit_focal=focal_px is None and cfg.focal_mm is None,
+                    hand_mask=hand_mask, bones=_metric_bones(obs),
+                    sil_target=SilhouetteTarget(obs.mask, cfg.sil_grid) if cfg.w_sil > 0 else None,
+                    legs=[J.JOINT_INDEX[f"{s}_{n}"] - 1 for s in ("left", "right") for n in ("hip", "knee", "ankle", "foot")],
+                    torso_w=torso_w)
 
-    def full_pose() -> Tensor:
-        parts = [go[None], body_pose, torch.zeros(3, 3), hands]
-        return torch.cat(parts, 0)
 
+def _run_stage(p: _Problem, v: _Variables, stage: int, losses: dict[str, float], timings: dict[str, float]) -> None:
+    iters = p.cfg.iters[stage]
+    if iters <= 0:
+        return
+    ts = time.perf_counter()
+    st = STAGES[stage]
+    names = [n for n in st.variables if n != "hands" or p.tg.hands_found] + (["log_f"] if p.fit_focal else [])
+    params = [getattr(v, n) for n in names]
+    terms_of_stage = st.terms + (("focal",) if p.fit_focal else ())
+    opt = _Adam(params)
+    sigma = p.cfg.gm_sigma[stage]
+    silhouette = "sil" in st.terms and p.sil_target is not None
+    for it in range(iters):
+        for p_ in params:
+            p_.grad = None
+        pose = v.full_pose()
+        joints, lm, sil, pen = p.fb.forward(v.z_betas * p.fb.beta_scale, pose, v.trans, silhouette=silhouette)
+        e = _Evaluation(stage, pose, joints, lm, sil, pen, p.f_prior * torch.exp(v.log_f))
+        terms: dict[str, Tensor] = {}
+        for name in terms_of_stage:
+            value = ENERGY[name](p, v, e, sigma)
+            if value is not None:
+                terms[name] = value
+        loss = None
+        for value in terms.values():
+            loss = value if loss is None else loss + value
+        loss.backward()
+        if v.hands.grad is not None:
+            v.hands.grad *= p.hand_mask
+        opt.step(p.cfg.lr * (0.1 + 0.45 * (1.0 + math.cos(math.pi * it / iters))))
+    losses.update({f"s{stage}_{k}": float(t.detach()) for k, t in terms.items()})
+    timings[f"stage{stage}"] = time.perf_counter() - ts
+
+
+def _fit(body: BodyModelData | FitBody, obs: Observation, cfg: FitConfig, focal_px: float | None) -> SmplifyOutput:
+    t0 = time.perf_counter()
+    fb = body if isinstance(body, FitBody) else FitBody(body, cfg.num_betas, cfg.sil_points, cfg.seed)
+    torch.manual_seed(cfg.seed)
+    p = _problem(fb, obs, cfg, focal_px)
+    trans0, yaw = _initial_trans(fb, obs, p.f_prior, p.cx, p.cy)
+    v = _Variables(go=torch.tensor([0.0, yaw, 0.0], requires_grad=True),
+                   body_pose=fb.pose_mean[BODY.joints].clone().requires_grad_(True),
+                   hands=fb.hands_mean.clone().requires_grad_(True),
+                   z_betas=torch.zeros(fb.num_betas, requires_grad=True),
+                   trans=torch.tensor(trans0, dtype=torch.float32, requires_grad=True),
+                   log_f=torch.zeros(1, requires_grad=True))
     losses: dict[str, float] = {}
     timings: dict[str, float] = {"setup": time.perf_counter() - t0}
-
-    def run_stage(stage: int, params: list[Tensor], iters: int):
-        if iters <= 0:
-            return
-        ts = time.perf_counter()
-        opt = _Adam(params)
-        sigma = cfg.gm_sigma[stage]
-        for it in range(iters):
-            for p_ in params:
-                p_.grad = None
-            betas = z_betas * fb.beta_scale
-            pose = full_pose()
-            joints, lm, sil, pen = fb.forward(betas, pose, trans, silhouette=stage == 2 and sil_target is not None)
-            f = f_prior * torch.exp(log_f)
-            pts = world_to_cam(tg.points(joints, lm))
-            uv = render.project_t(pts, f, f, cx, cy)
-            r2 = ((uv - tg.xy) ** 2).sum(-1) / person_px ** 2
-            wk = tg.conf * tg.weight * (stage1_w if stage == 0 else torch.where(tg.is_hand, cfg.w_hand, 1.0))
-            e_kp = cfg.w_kp * (wk * _gm(r2, sigma)).sum() / wk.sum().clamp_min(1e-6) / 1e-4
-            loss = e_kp
-            terms = {"kp": e_kp}
-            if stage >= 1:
-                jp = pose[1:BODY.joints.stop]
-                e_pose = cfg.w_pose * (fb.pose_w[1:BODY.joints.stop] * (jp - fb.pose_mean[1:BODY.joints.stop]) ** 2).sum()
-                lim = torch.relu(fb.pose_lo - pose) + torch.relu(pose - fb.pose_hi)
-                e_lim = cfg.w_limits * (lim ** 2).sum() * 100
-                if obs.upper_body_only:
-                    e_pose = e_pose + 1.0 * ((jp - fb.pose_mean[1:BODY.joints.stop])[legs] ** 2).sum()
-                e_col = cfg.w_collision * pen * 1e4  # 1 cm overlap of one pair ~ a 1 % keypoint error
-                terms.update(pose=e_pose, limits=e_lim, collision=e_col)
-                loss = loss + e_pose + e_lim + e_col
-                if len(bones) and cfg.w_bone3d > 0:
-                    d = world_to_cam(joints[bone_b] - joints[bone_a])
-                    # only the depth part of each bone direction: x, y are the 2-D keypoints' job
-                    dz = d[:, 2] / d.norm(dim=-1).clamp_min(1e-6)
-                    e_b = cfg.w_bone3d * (bone_c * (dz - bone_d[:, 2]) ** 2).sum() / bone_c.sum() * (1.0 if stage == 1 else 0.5) * 10
-                    terms["bone3d"] = e_b
-                    loss = loss + e_b
-            if stage == 2:
-                e_shape = cfg.w_shape * (z_betas ** 2).sum()
-                dh = (hands - fb.hands_mean) * hand_mask
-                e_hand = cfg.w_hand_prior * (fb.pose_w[J.HAND_JOINTS[0]:] * dh ** 2).sum()
-                terms.update(shape=e_shape, hand_prior=e_hand)
-                loss = loss + e_shape + e_hand
-                if sil is not None:
-                    outside, cover = sil_target.distances(render.project_t(world_to_cam(sil), f, f, cx, cy))
-                    o2, c2 = (outside / person_px) ** 2, (cover / person_px) ** 2
-                    sg = cfg.sil_sigma
-                    e_sil = cfg.w_sil * (_gm(o2, sg).mean() + cfg.w_cover * _gm(c2, cfg.cover_sigma).mean()) / 1e-4
-                    terms["sil"] = e_sil
-                    loss = loss + e_sil
-            if fit_focal:
-                fmm = f * FULL_FRAME_DIAG_MM / math.hypot(W, H)
-                lo, hi = cfg.focal_mm_range
-                e_f = cfg.w_focal * (log_f ** 2).sum() + 10.0 * (torch.relu(lo - fmm) / lo + torch.relu(fmm - hi) / hi).sum() ** 2
-                loss = loss + e_f
-                terms["focal"] = e_f
-            loss.backward()
-            if hands.grad is not None:
-                hands.grad *= hand_mask
-            opt.step(cfg.lr * (0.1 + 0.45 * (1.0 + math.cos(math.pi * it / iters))))
-        losses.update({f"s{stage}_{k}": float(v.detach()) for k, v in terms.items()})
-        timings[f"stage{stage}"] = time.perf_counter() - ts
-
-    run_stage(0, [go, trans] + ([log_f] if fit_focal else []), cfg.iters[0])
-    run_stage(1, [go, trans, body_pose] + ([log_f] if fit_focal else []), cfg.iters[1])
-    p3 = [go, trans, body_pose, z_betas] + ([hands] if tg.hands_found else []) + ([log_f] if fit_focal else [])
-    run_stage(2, p3, cfg.iters[2])
+    for stage in range(len(STAGES)):
+        _run_stage(p, v, stage, losses, timings)
     with torch.no_grad():
-        f = float(f_prior * torch.exp(log_f))
         out = SmplifyOutput(
-            full_pose=full_pose().numpy().astype(np.float64),
-            betas=(z_betas * fb.beta_scale).numpy().astype(np.float64),
-            trans=trans.numpy().astype(np.float64),
-            focal=f,
-            princpt=(cx, cy),
+            full_pose=v.full_pose().numpy().astype(np.float64),
+            betas=(v.z_betas * fb.beta_scale).numpy().astype(np.float64),
+            trans=v.trans.numpy().astype(np.float64),
+            focal=float(p.f_prior * torch.exp(v.log_f)),
+            princpt=(p.cx, p.cy),
             losses=losses,
             timings=timings,
         )

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import quat as Q
+from .. import quat as Q
 from .errors import MotionError, warn
 from .skeleton import Z_UP_TO_Y_UP, Animation, Skeleton, change_basis, rest_height, scale
 

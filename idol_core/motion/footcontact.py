@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..body import joints as J
-from . import quat as Q
+from .. import quat as Q
 from .skeleton import fk
 from .smplx_rig import smplx_skeleton
 

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from ..body import joints as J
-from . import quat as Q
+from .. import quat as Q
 from .errors import MotionError
 from .skeleton import Animation, fk
 from .smplx_rig import animation_from_smplx, full_pose_array

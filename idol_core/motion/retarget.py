@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..body import joints as J
-from . import quat as Q
+from .. import quat as Q
 from .bonemap import BoneMap, detect_bone_map
 from .errors import MotionError
 from .skeleton import Animation, fk, resample, with_identity_rest

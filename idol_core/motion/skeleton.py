@@ -11,7 +11,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from ..conventions import BLENDER_TO_SMPLX
-from . import quat as Q
+from .. import quat as Q
 from .errors import MotionError
 
 # z-up world (AMASS; Blender / 3ds Max exports facing -y) -> the SMPL-X y-up world. It is the

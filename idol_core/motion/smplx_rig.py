@@ -10,7 +10,7 @@ import numpy as np
 
 from ..body import joints as J
 from ..conventions import quat_smplx_to_blender
-from . import quat as Q
+from .. import quat as Q
 from .errors import MotionError
 from .skeleton import Animation, Skeleton
 

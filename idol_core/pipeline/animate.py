@@ -13,7 +13,7 @@ import torch
 from ..avatar.avatar import Avatar, load_avatar
 from ..avatar.deform import AvatarDeformer
 from ..avatar.preview import framing, orbit_camera
-from ..body import BodyModel, joints as J, load_body
+from ..body import BodyModel, joints as J, load_body_named
 from ..errors import IdolError
 from ..io.images import write_image
 from ..io.ply import PlyGaussians, write_ply
@@ -85,8 +85,7 @@ def animate(avatar_path: str | Path, out_dir: str | Path, motion: str | None = N
             max_frames: int | None = None, progress: Progress | None = None, smplx_dir: str | None = None) -> dict:
     say = progress or (lambda s, f: None)
     avatar: Avatar = load_avatar(avatar_path)
-    body = load_body("free" if avatar.body_name == "free" else "smplx", smplx_dir,
-                     avatar.body_name.split("_", 1)[1] if avatar.body_name.startswith("smplx_") else "neutral")
+    body = load_body_named(avatar.body_name, smplx_dir)
     clip = turntable(fps=fps or 24.0) if motion in (None, "turntable") else load_motion_clip(motion, fps, body, avatar.betas)
     if max_frames:
         clip = MotionClip(clip.full_pose[:max_frames], clip.transl[:max_frames], clip.fps, clip.name)

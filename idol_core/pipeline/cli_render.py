@@ -14,7 +14,7 @@ import torch
 
 from ..avatar.avatar import load_avatar
 from ..avatar.deform import AvatarDeformer
-from ..body import BodyModel, joints as J, load_body
+from ..body import BodyModel, joints as J, load_body_named
 from ..errors import IdolError
 from ..io.images import write_image
 from ..render import Camera, GaussianSet, render
@@ -63,8 +63,7 @@ def run(args: argparse.Namespace) -> int:
     cam = load_camera_json(args.camera)
     pose_file = args.pose or (Path(args.avatar).with_name("smplx.json") if Path(args.avatar).with_name("smplx.json").is_file() else None)
     pose, transl = pose_from_fit_json(pose_file)
-    kind = "free" if avatar.body_name == "free" else "smplx"
-    body = load_body(kind, args.smplx_dir, avatar.body_name.split("_", 1)[-1] if kind == "smplx" else "neutral")
+    body = load_body_named(avatar.body_name, args.smplx_dir)
     with torch.no_grad():
         p = AvatarDeformer(avatar, BodyModel(body))(pose, transl=transl)
         g = GaussianSet(means=p.means[0], quats=p.quats[0], scales=p.scales, opacities=p.opacities, colors=p.colors)

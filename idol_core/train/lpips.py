@@ -41,7 +41,7 @@ _VGG_CFG = (64, 64, "M", 128, 128, "M", 256, 256, 256, "M", 512, 512, 512, "M", 
 _TAPS = (1, 4, 8, 12, 16)  # indices into _VGG_CFG whose ReLU output is used
 _SHIFT = (-0.030, -0.088, -0.188)
 _SCALE = (0.458, 0.448, 0.450)
-FETCH_HINT = "run `make lpips` (= .venv/bin/python scripts/fetch_lpips.py) once to fetch and convert them"
+FETCH_HINT = "run `.venv/bin/python scripts/fetch_lpips.py` once to fetch and convert them (tests/conftest.py does it for `make test`)"
 
 
 class LpipsWeightsError(IdolError):

@@ -1,5 +1,6 @@
-"""Vectorised numpy quaternion maths for the motion pipeline (wxyz, unit, active rotation;
-same conventions as idol_core.rotations, which is torch and batched for the networks).
+"""Vectorised numpy quaternion maths (wxyz, unit, active rotation), the one numpy home for the
+motion pipeline, conventions.py and the add-on's read-back; same conventions as
+idol_core.rotations, which is torch and batched for the networks (autograd).
 
 Motion data is many small rotations per frame; numpy keeps the readers and the retargeter
 free of torch dispatch overhead. tests/test_motion.py checks these against idol_core.rotations.
