@@ -262,7 +262,9 @@ def _check_pose_against_idol_core(rig, sp, avatar, body, label: str) -> None:
           f"all: max {rot_err.max():.3f} mean {rot_err.mean():.3f} p99 {np.percentile(rot_err, 99):.3f} deg")
     assert pos_err.max() < 1.0
     assert rot_err[single].max() < 1.0
-    assert rot_err.max() < 10.0 and rot_err.mean() < 0.5  # blended: Gram-Schmidt vs idol_core's Shepperd
+    # blended: Gram-Schmidt vs idol_core's Shepperd. Measured (bpy 5.0.1): max 3.1 / 3.3 deg, p99 1.8 / 2.5 deg,
+    # mean 0.08 / 0.22 deg (synthetic / free body)
+    assert rot_err.max() < 4.0 and np.percentile(rot_err, 99) < 3.0 and rot_err.mean() < 0.5
     np.testing.assert_allclose(got["scales"], avatar.scales, rtol=1e-5)
     # The fast points mode shows the same positions, radius = mean scale.
     nodes.set_points_mode(sp, True)

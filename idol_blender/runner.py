@@ -1,4 +1,5 @@
-"""Headless entry point for scripted work (data generation, training, ... in later issues).
+"""Headless entry point for scripted work: info, retarget, dataset generation, scan renders, scenes,
+training, fine-tuning and evaluation (the commands below).
 
     python -m idol_blender.runner info [--json]
     python -m idol_blender.runner retarget --blend FILE --rig NAME --motion FILE [--fps F] -o OUT.blend
