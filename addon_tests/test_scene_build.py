@@ -18,6 +18,7 @@ import torch
 
 from conftest import ROOT, blender_env
 from idol_core import conventions as C
+from idol_core import quat as Q
 from idol_core.avatar.build import build_avatar
 from idol_core.avatar.deform import AvatarDeformer
 from idol_core.body import BodyModel, joints as J
@@ -146,7 +147,7 @@ def evaluated_points(obj) -> dict[str, np.ndarray]:
 
 def quat_angle_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Angle between wxyz rotations (float64, robust for tiny angles)."""
-    rel = C._quat_mul(a * np.array([1.0, -1.0, -1.0, -1.0]), b)
+    rel = Q.mul(a * np.array([1.0, -1.0, -1.0, -1.0]), b)
     return np.degrees(2 * np.arctan2(np.linalg.norm(rel[:, 1:], axis=1), np.abs(rel[:, 0])))
 
 
@@ -263,7 +264,9 @@ def _check_pose_against_idol_core(rig, sp, avatar, body, label: str) -> None:
           f"all: max {rot_err.max():.3f} mean {rot_err.mean():.3f} p99 {np.percentile(rot_err, 99):.3f} deg")
     assert pos_err.max() < 1.0
     assert rot_err[single].max() < 1.0
-    assert rot_err.max() < 10.0 and rot_err.mean() < 0.5  # blended: Gram-Schmidt vs idol_core's Shepperd
+    # blended: Gram-Schmidt vs idol_core's Shepperd. Measured (bpy 5.0.1): max 3.1 / 3.3 deg, p99 1.8 / 2.5 deg,
+    # mean 0.08 / 0.22 deg (synthetic / free body)
+    assert rot_err.max() < 4.0 and np.percentile(rot_err, 99) < 3.0 and rot_err.mean() < 0.5
     np.testing.assert_allclose(got["scales"], avatar.scales, rtol=1e-5)
     # The fast points mode shows the same positions, radius = mean scale.
     nodes.set_points_mode(sp, True)
@@ -278,10 +281,6 @@ def test_pose_matches_avatar_deformer(built, avatar, body):
 
 
 def test_pose_matches_avatar_deformer_free_body(factory_scene):
-    from idol_core.body.free_body import ASSET_PATH
-
-    if not ASSET_PATH.is_file():
-        pytest.skip("free body asset not built")
     from idol_core.body import load_body
 
     free = load_body("free")

@@ -16,9 +16,9 @@ from ..background import BackgroundJob
 from ..errors import IDOLError
 from ..scene import layout as L
 from .base import IDOLOperator
-from .modal import ModalProgress
+from .modal import ModalProgress, SceneJobs
 
-_jobs: dict[str, BackgroundJob] = {}  # scene name -> running job (one per scene)
+_jobs: SceneJobs[BackgroundJob] = SceneJobs()
 
 
 @dataclass(frozen=True)
@@ -51,23 +51,17 @@ def output_folder(name: str) -> str:
 
 
 def job_for(scene) -> BackgroundJob | None:
-    return _jobs.get(scene.name)
+    return _jobs.get(scene)
 
 
 def build_in_scene(context, settings: ReconstructSettings, result) -> tuple:
-    """Main thread: objects from a finished ReconstructResult."""
-    from idol_core.body import load_body
-
+    """Main thread: objects from a finished ReconstructResult (on the body it was made for)."""
     from ..scene.build import build_avatar_objects
     from ..scene.pose import smplx_pose_to_pose_bones
 
-    body = load_body(settings.body, settings.smplx_dir)
-    rig, splats = build_avatar_objects(result.avatar, settings.name, context.collection, body=body)
+    rig, splats = build_avatar_objects(result.avatar, settings.name, context.collection, body=result.body)
     if settings.pose_to_photo:
-        from idol_core.fit.api import full_pose_from_params
-
-        pose = full_pose_from_params(result.fit.params)[0].numpy()
-        smplx_pose_to_pose_bones(rig, pose, None)
+        smplx_pose_to_pose_bones(rig, result.fit.params.pose_tensor()[0].numpy(), None)
     rig[L.PROP_AVATAR_FILE] = result.files.get("avatar.npz", "")
     for obj in context.view_layer.objects.selected:
         obj.select_set(False)
@@ -113,7 +107,7 @@ class IDOL_OT_reconstruct(ModalProgress, IDOLOperator, bpy.types.Operator):
                                   device=settings.device, num_gaussians=settings.num_gaussians,
                                   clothing=settings.clothing_layer)
         job = BackgroundJob(lambda progress: reconstruct(settings.image_path, settings.output_dir, opts, progress))
-        _jobs[scene.name] = job
+        _jobs.start(scene, job)
         return job.start()
 
     def run(self, context, settings: ReconstructSettings) -> set:
@@ -122,7 +116,7 @@ class IDOL_OT_reconstruct(ModalProgress, IDOLOperator, bpy.types.Operator):
         try:
             job.join()
         finally:
-            _jobs.pop(context.scene.name, None)
+            _jobs.end(context.scene)
         return self._finish(context, settings, job)
 
     def invoke(self, context, event):
@@ -151,7 +145,7 @@ class IDOL_OT_reconstruct(ModalProgress, IDOLOperator, bpy.types.Operator):
 
     def _cleanup(self, context) -> None:
         self._modal_end(context)
-        _jobs.pop(context.scene.name, None)
+        _jobs.end(context.scene)
 
     def _finish(self, context, settings: ReconstructSettings, job: BackgroundJob) -> set:
         st = job.state()
