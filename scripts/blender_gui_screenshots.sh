@@ -26,27 +26,19 @@ IMAGES=$REPO/docs/images
 PHOTO=/repo/examples/photos/pose2sim_cam01_frame000.jpg
 FRAME=${FRAME:-459}
 
-[ "$(id -u)" = 0 ] || { echo "run as root (debootstrap, chroot, mounts)" >&2; exit 2; }
+# shellcheck source=scripts/trixie_chroot.sh
+source "$REPO/scripts/trixie_chroot.sh"   # the bootstrap and bind mounts, shared with py313_env.sh
+trixie_require_root "debootstrap, chroot, mounts"
 [ -f "$REPO/out/demo/avatar.npz" ] || { echo "out/demo/avatar.npz missing: run \`make demo\` first" >&2; exit 2; }
 
 # ------------------------------------------------------------------ the chroot
-if [ ! -x "$CHROOT/usr/bin/apt-get" ]; then
-  command -v debootstrap >/dev/null || apt-get install -y debootstrap
-  debootstrap --variant=minbase trixie "$CHROOT" http://deb.debian.org/debian
-fi
-MOUNTED=()
+trixie_bootstrap "$CHROOT"
 cleanup() {
   [ -n "${XVFB_PID:-}" ] && kill "$XVFB_PID" 2>/dev/null || true
-  for ((i=${#MOUNTED[@]}-1; i>=0; i--)); do umount "${MOUNTED[$i]}" || true; done
+  trixie_umount_all
 }
 trap cleanup EXIT
-bind() {  # bind SRC DST (once)
-  mkdir -p "$2"
-  if ! mountpoint -q "$2"; then mount --bind "$1" "$2"; MOUNTED+=("$2"); fi
-}
-for d in proc sys dev dev/pts; do bind "/$d" "$CHROOT/$d"; done
-bind "$REPO" "$CHROOT/repo"
-cp /etc/resolv.conf "$CHROOT/etc/resolv.conf"
+trixie_mount "$CHROOT" "$REPO"   # /proc /sys /dev /dev/pts (/dev/shm), the checkout at /repo
 in_chroot() { chroot "$CHROOT" env HOME=/root PYTHONDONTWRITEBYTECODE=1 DISPLAY=":$DISPLAY_NUM" PATH=/usr/sbin:/usr/bin:/sbin:/bin bash -c "$1"; }
 
 # Blender + X + screenshot tools, then the add-on's dependencies as far as Debian has them
