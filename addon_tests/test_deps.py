@@ -405,15 +405,52 @@ def test_pip_command_construction(tmp_path):
         deps.split_args("--find-links 'unclosed")
 
 
-def test_a_numpy_left_in_the_private_folder_is_found_and_removed(tmp_path):
+def test_what_would_shadow_blenders_own_is_found_and_removed(tmp_path, monkeypatch):
     site = tmp_path / "site"
-    for d in ("numpy", "numpy.libs", "numpy-1.26.4.dist-info", "numpyro", "torch", "numpy_financial-1.0.dist-info"):
+    for d in ("numpy", "numpy.libs", "numpy-1.26.4.dist-info", "numpyro", "torch", "numpy_financial-1.0.dist-info",
+              "OpenImageIO", "OpenImageIO-3.0.21.0.dist-info"):
         (site / d).mkdir(parents=True)
     (site / "numpy" / "__init__.py").write_text("")
-    assert [p.name for p in deps.stale_numpy(site)] == ["numpy", "numpy-1.26.4.dist-info", "numpy.libs"]
-    deps.remove_stale_numpy(site)
+    (site / "OpenImageIO" / "__init__.py").write_text("")
+    numpy_only = ["numpy", "numpy-1.26.4.dist-info", "numpy.libs"]
+    # this Blender has no OpenImageIO of its own (4.2): the private folder's one stays
+    monkeypatch.setattr(deps, "found_outside", lambda module, folders: None)
+    assert [p.name for p in deps.shadowing(site)] == numpy_only
+    # Blender 4.5+: its own OpenImageIO exists, the private copy would shadow it
+    monkeypatch.setattr(deps, "found_outside", lambda module, folders: "/blender/site-packages/x/__init__.py")
+    assert [p.name for p in deps.shadowing(site)] == ["OpenImageIO", "OpenImageIO-3.0.21.0.dist-info"] + numpy_only
+    deps.remove_shadowing(site)
     assert sorted(p.name for p in site.iterdir()) == ["numpy_financial-1.0.dist-info", "numpyro", "torch"]
-    assert deps.stale_numpy(tmp_path / "nope") == []
+    assert deps.shadowing(tmp_path / "nope") == []
+
+
+def test_found_outside_leaves_the_private_folder_out(tmp_path, monkeypatch):
+    site = tmp_path / "site"
+    (site / "idol_fake_oiio").mkdir(parents=True)
+    (site / "idol_fake_oiio" / "__init__.py").write_text("")
+    monkeypatch.syspath_prepend(str(site))
+    assert deps.found_outside("idol_fake_oiio", []) == str(site / "idol_fake_oiio" / "__init__.py")
+    assert deps.found_outside("idol_fake_oiio", [site]) is None
+
+
+def test_openimageio_is_left_to_blender_where_it_has_one(tmp_path, monkeypatch):
+    choice = deps.lock_choice((3, 11), "linux", "x86_64")
+    target = tmp_path / "private" / "site-packages"
+    # here the test env has OpenImageIO outside the private folder, as Blender 4.5+ do
+    assert deps.install_lines(choice, target)[1] == ("openimageio",)
+    monkeypatch.setattr(deps, "found_outside", lambda module, folders: None)          # Blender 4.2
+    lines, elsewhere = deps.install_lines(choice, target)
+    assert lines == choice.lines and elsewhere == ()
+    assert deps.install_requirements(choice, target, lines) == choice.lock.path
+    monkeypatch.setattr(deps, "found_outside",                                         # Blender 4.5+
+                        lambda module, folders: "/blender/OpenImageIO/__init__.py" if module == "OpenImageIO" else None)
+    lines, elsewhere = deps.install_lines(choice, target)
+    assert elsewhere == ("openimageio",) and len(lines) == len(choice.lines) - 1
+    req = deps.install_requirements(choice, target, lines)
+    assert req == tmp_path / "private" / "requirements-install-py311.txt"
+    written = deps.read_requirements(req)
+    assert written == [ln.requirement for ln in lines] and "torch==2.13.0+cpu" in written
+    assert not [w for w in written if w.lower().startswith(("openimageio", "numpy"))]
 
 
 # --------------------------------------------------------------------------- resolving for a platform

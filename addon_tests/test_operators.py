@@ -126,7 +126,11 @@ def test_install_runs_pip_command_into_private_folder(addon, prefs, recording_jo
     target = deps.private_site_dir()
     assert cmd[:4] == [sys.executable, "-m", "pip", "install"]
     assert cmd[cmd.index("--target") + 1] == str(target)
-    assert cmd[cmd.index("-r") + 1] == str(deps.REQUIREMENTS_FILE)
+    # the lock for this Python, less what is importable outside the private folder (OpenImageIO)
+    choice = deps.lock_choice()
+    lines, _ = deps.install_lines(choice, target)
+    assert cmd[cmd.index("-r") + 1] == str(deps.install_requirements(choice, target, lines))
+    assert "--no-deps" in cmd
     assert cmd[-3:] == ["--no-index", "--find-links", "/wheels"]
     assert str(target) in sys.path and target.is_dir()
     assert deps.last_result.startswith("Installed")

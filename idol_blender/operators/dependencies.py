@@ -2,7 +2,8 @@
 
 The install never runs at register time and never by itself: only the button. It picks the
 pinned set for this Blender's Python and platform (`deps.lock_choice()`; one line when there is
-none), removes a numpy an earlier version left in the private folder, and runs
+none), leaves out what this Blender already has (OpenImageIO in 4.5+), removes from the private
+folder what would shadow Blender's own (a numpy an earlier version installed), and runs
 `python -m pip install --no-deps --only-binary=:all: --target <private site folder> -r
 requirements-blender-py3XX.txt` as a subprocess (numpy is never installed: Blender's own is
 used), polled by a modal timer so the UI stays live; Esc or Cancel stops it. In background
@@ -45,11 +46,13 @@ def install_settings(context) -> InstallSettings:
         raise IDOLError(f"The {choice.platform.label} set pins the CPU build of torch (+cpu), which only "
                         f"{deps.PYTORCH_CPU_INDEX} has: turn 'CPU-only torch' on, or give --find-links/--index-url")
     target = deps.private_site_dir(create=False)
-    cmd = deps.pip_command(target, python=sys.executable, requirements=choice.lock.path,
+    lines, _ = deps.install_lines(choice, target)   # less what this Blender has (OpenImageIO 4.5+)
+    requirements = deps.install_requirements(choice, target, lines)
+    cmd = deps.pip_command(target, python=sys.executable, requirements=requirements,
                            use_pytorch_cpu_index=prefs.use_pytorch_cpu_index,
                            extra_args=prefs.pip_extra_args)
     # bpy.app.online_access: Preferences > System > Network > Allow Online Access (4.2+).
-    return InstallSettings(tuple(cmd), target, choice.lock.path, len(choice.lines),
+    return InstallSettings(tuple(cmd), target, requirements, len(lines),
                            bool(getattr(bpy.app, "online_access", True)))
 
 
@@ -90,8 +93,8 @@ class IDOL_OT_install_dependencies(IDOLOperator, bpy.types.Operator):
             raise IDOLError(f"pip is missing in Blender's Python; run '{settings.command[0]} -m ensurepip' "
                             "once, or point 'External Python site-packages' at a ready folder")
         settings.target.mkdir(parents=True, exist_ok=True)
-        for p in deps.remove_stale_numpy(settings.target):  # would shadow Blender's numpy
-            print("IDOL: removed", p, "(Blender's own numpy is used)")
+        for p in deps.remove_shadowing(settings.target):  # would shadow Blender's own numpy & co
+            print("IDOL: removed", p, "(Blender's own copy is used)")
         self._job = deps.start_job(settings.command, expected=settings.expected)
         self._target = settings.target
         print("IDOL: installing dependencies:", command_text(settings.command))
