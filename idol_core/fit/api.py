@@ -27,6 +27,7 @@ from ..errors import FitFileError, ImageError
 from ..io.atomic import write_text_atomic
 from ..io.images import LoadedImage, as_rgb, read_image
 from . import render
+from .camera import choose_focal, mm_from_focal, vertical_fov_deg
 from .clothing import ClothingConfig, clothed_vertices, fit_clothing
 from .detect import Detection, detect_person
 from .framing import Framing, crop_intrinsics, frame_person
@@ -53,6 +54,7 @@ class FitResult:
     warnings: list[str] = field(default_factory=list)
     timings: dict[str, float] = field(default_factory=dict)
     metrics: dict[str, float] = field(default_factory=dict)  # reprojection px, mask IoU (body, body + clothing)
+    focal_source: str = "estimated"  # camera.FocalChoice.source: given, user, exif:<tag> or estimated
 
     @property
     def clothing(self) -> np.ndarray | None:
@@ -85,29 +87,31 @@ def model_keypoints(body: BodyModelData, verts: np.ndarray, joints: np.ndarray) 
     return np.array(out)
 
 
-def _to_image(image) -> tuple[np.ndarray, np.ndarray | None, str]:
-    if isinstance(image, LoadedImage):
-        return image.rgb, image.alpha, Path(image.path).name or "image"
+def _to_image(image) -> tuple[np.ndarray, np.ndarray | None, str, dict[str, float]]:
+    """(rgb, alpha, name, EXIF camera tags) of a path, LoadedImage or array."""
     if isinstance(image, (str, Path)):
-        im = read_image(image)
-        return im.rgb, im.alpha, Path(image).name
+        image = read_image(image)
+    if isinstance(image, LoadedImage):
+        return image.rgb, image.alpha, Path(image.path).name or "image", image.meta.get("exif_camera", {})
     a = np.asarray(image)
     if a.ndim == 3 and a.shape[2] == 4:
-        return as_rgb(a[..., :3]), as_rgb(a[..., 3:])[..., 0], "image"
+        return as_rgb(a[..., :3]), as_rgb(a[..., 3:])[..., 0], "image", {}
     if a.ndim not in (2, 3):
         raise ImageError(f"expected an image path or an [H, W, 3] array, got shape {a.shape}")
-    return as_rgb(a), None, "image"
+    return as_rgb(a), None, "image", {}
 
 
 def fit_image(image, body: BodyModelData, config: FitConfig | None = None, *, focal_px: float | None = None,
               detection: Detection | None = None, make_crop: bool = True, evaluate: bool = True,
               fit_body: FitBody | None = None, clothing: bool | ClothingConfig = True) -> FitResult:
     """Fit the body to one photo (path, LoadedImage or [H, W, 3] array in [0, 1]).
-    focal_px fixes the focal length (pixels); detection skips mediapipe (e.g. synthetic inputs).
+    focal_px fixes the focal length (pixels); otherwise config.focal_mm, then the photo's EXIF,
+    else the fit estimates it (camera.choose_focal; FitResult.focal_source says which).
+    detection skips the detector (e.g. synthetic inputs).
     clothing: also fit the clothing / hair layer (clothing.py) on the frozen body (False: skip)."""
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
-    rgb, alpha, name = _to_image(image)
+    rgb, alpha, name, exif = _to_image(image)
     h, w = rgb.shape[:2]
     timings["read"] = time.perf_counter() - t0
     t = time.perf_counter()
@@ -117,14 +121,16 @@ def fit_image(image, body: BodyModelData, config: FitConfig | None = None, *, fo
     obs = Observation(keypoints=det.keypoints, mask=det.mask, image_size=(w, h), hands=det.hands,
                       world=det.world, upper_body_only=det.upper_body_only)
     fb = fit_body if fit_body is not None and fit_body.data is body else FitBody(body, cfg.num_betas, cfg.sil_points, cfg.seed)
-    out = fit_smplify(fb, obs, cfg, focal_px)
+    focal = choose_focal(w, h, exif, focal_px, cfg.focal_mm)
+    out = fit_smplify(fb, obs, cfg, focal.focal_px)
     timings["fit"] = out.timings["total"]
     params = BodyParams(full_pose=out.full_pose, betas=out.betas, transl=out.trans, expression=np.zeros(NUM_EXPR))
     camera = {"R": CAM_R.copy(), "t": np.zeros(3), "focal": np.array([out.focal, out.focal]),
               "princpt": np.array(out.princpt)}
     res = FitResult(params=params, camera=camera, body_model={"name": body.name, "num_betas": int(len(out.betas))},
                     image_size=(w, h), mask=det.mask, keypoints=det.keypoints, hands=det.hands, crop=None,
-                    upper_body_only=det.upper_body_only, warnings=list(det.warnings), timings=timings)
+                    upper_body_only=det.upper_body_only, warnings=list(det.warnings), timings=timings,
+                    focal_source=focal.source)
     if clothing is not False:
         t = time.perf_counter()
         verts, _ = body_vertices(body, params)
@@ -197,6 +203,9 @@ def fit_to_json(res: FitResult) -> dict:
     d = {"format": FORMAT, "version": VERSION}
     d.update({k: np.asarray(v, np.float64).tolist() for k, v in res.params.to_idol_json().items()})
     d["camera"] = _camera_json(res.camera["R"], res.camera["t"], res.intrinsics)
+    w, h = res.image_size
+    d["focal_info"] = {"source": res.focal_source, "mm_35mm_equivalent": round(mm_from_focal(res.intrinsics[0, 0], w, h), 2),
+                       "vertical_fov_deg": round(vertical_fov_deg(res.intrinsics[1, 1], h), 2)}
     if res.crop is not None:
         d["crop_camera"] = _camera_json(res.camera["R"], res.camera["t"], crop_intrinsics(res.intrinsics, res.crop.affine))
         d["crop"] = {"size": [640, 896], "affine": np.asarray(res.crop.affine).tolist()}

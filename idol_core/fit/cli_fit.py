@@ -31,7 +31,7 @@ def _arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--crop", help="PNG: IDOL's matted 640x896 reference image for the network")
     p.add_argument("--no-clothing", action="store_true",
                    help="skip the clothing / hair layer (per-vertex offsets fitted to the mask after the body)")
-    p.add_argument("--focal-mm", type=float, help="fix the full-frame-equivalent focal length (mm); default: estimated")
+    p.add_argument("--focal-mm", type=float, help="fix the full-frame-equivalent focal length (mm); default: the photo's EXIF, else estimated")
     p.add_argument("--quiet", action="store_true", help="print nothing but errors")
 
 
@@ -75,7 +75,7 @@ def _run(args: argparse.Namespace) -> int:
         write_image(args.preview, preview_image(res, body, image.rgb))
     if not args.quiet:
         m = res.metrics
-        print(f"fit {Path(args.image).name}: {body.name} body, focal {res.camera['focal'][0]:.0f} px, "
+        print(f"fit {Path(args.image).name}: {body.name} body, focal {res.camera['focal'][0]:.0f} px ({res.focal_source}), "
               f"reprojection {m.get('reproj_px', float('nan')):.1f} px, mask IoU {m.get('mask_iou', float('nan')):.2f}"
               + (f" (with clothing {m['mask_iou_clothed']:.2f})" if "mask_iou_clothed" in m else "") + ", "
               f"{res.timings.get('total', 0.0):.1f} s -> {args.output}")

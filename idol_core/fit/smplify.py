@@ -27,12 +27,12 @@ from ..body.lbs import skin_points, transform_chain
 from ..body.model import BodyModelData
 from ..rotations import axis_angle_to_matrix
 from . import render
+from .camera import FULL_FRAME_DIAG_MM, focal_from_mm
 from .collision import SphereProxies
 from .silhouette import SilhouetteTarget
 from .landmarks import MP_BONES, MP_HAND_NAMES, MP_POSE_INDEX, MP_POSE_NAMES, POSE_TARGETS, correspondence, hand_targets
 
 CAM_R = np.diag([1.0, -1.0, -1.0])  # world -> camera rotation of the fitting camera
-FULL_FRAME_DIAG_MM = 43.27
 BODY = J.POSE_GROUP["body_pose"]
 LHAND, RHAND = J.POSE_GROUP["left_hand_pose"], J.POSE_GROUP["right_hand_pose"]
 
@@ -255,10 +255,6 @@ class _Targets:
 
 def world_to_cam(p: Tensor) -> Tensor:
     return p * torch.tensor([1.0, -1.0, -1.0], dtype=p.dtype)
-
-
-def focal_from_mm(mm: float, width: int, height: int) -> float:
-    return mm * math.hypot(width, height) / FULL_FRAME_DIAG_MM
 
 
 def _initial_trans(fb: FitBody, obs: Observation, f: float, cx: float, cy: float) -> tuple[np.ndarray, float]:

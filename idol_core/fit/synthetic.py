@@ -14,7 +14,8 @@ from . import render
 from .api import model_keypoints
 from .detect import Detection
 from .landmarks import MP_HAND_NAMES, hand_targets, vertex_landmarks
-from .smplify import CAM_R, focal_from_mm
+from .camera import focal_from_mm
+from .smplify import CAM_R
 
 
 @dataclass

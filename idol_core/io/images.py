@@ -83,6 +83,27 @@ def _is_linear(spec, fmt_name: str) -> bool:
     return fmt_name in _LINEAR_FORMATS
 
 
+# EXIF tags that tell the camera's focal length (fit/camera.py turns them into pixels).
+EXIF_CAMERA_TAGS = ("FocalLengthIn35mmFilm", "FocalLength", "FocalPlaneXResolution", "FocalPlaneYResolution",
+                    "FocalPlaneResolutionUnit", "PixelXDimension", "PixelYDimension")
+
+
+def _exif_camera(spec) -> dict[str, float]:
+    """The camera tags of EXIF EXIF_CAMERA_TAGS that are present, finite and positive."""
+    out = {}
+    for tag in EXIF_CAMERA_TAGS:
+        value = spec.getattribute(f"Exif:{tag}")
+        if isinstance(value, (tuple, list)):
+            value = value[0] if value else None
+        try:
+            value = float(value)
+        except (TypeError, ValueError):
+            continue
+        if np.isfinite(value) and value > 0:
+            out[tag] = value
+    return out
+
+
 def read_image(path: str | os.PathLike, max_mp: float | None = None) -> LoadedImage:
     """Read an image file. Raises ImageError (one line) for missing, corrupt, non-image or
     too large (> max_mp megapixels; default DEFAULT_MAX_MEGAPIXELS or $IDOL_MAX_IMAGE_MEGAPIXELS) files."""
@@ -122,6 +143,7 @@ def read_image(path: str | os.PathLike, max_mp: float | None = None) -> LoadedIm
         alpha_idx = spec.alpha_channel
         names = [n.upper() for n in spec.channelnames]
         linear = _is_linear(spec, fmt_name)
+        exif = _exif_camera(spec)
     finally:
         inp.close()
 
@@ -145,7 +167,7 @@ def read_image(path: str | os.PathLike, max_mp: float | None = None) -> LoadedIm
         alpha = np.ascontiguousarray(apply_orientation(alpha, orientation), dtype=np.float32)
         if alpha.min() >= 1.0 - 1e-6:
             alpha = None  # an all-opaque alpha carries no information
-    meta = {"format": fmt_name, "stored_size": (w, h), "linear_source": linear}
+    meta = {"format": fmt_name, "stored_size": (w, h), "linear_source": linear, "exif_camera": exif}
     return LoadedImage(rgb=rgb, alpha=alpha, path=str(p), orientation=orientation, meta=meta)
 
 
