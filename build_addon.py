@@ -194,17 +194,20 @@ def _get(url: str, accept: str | None = None, timeout: float = 60) -> bytes:
 
 def index_files(project: str, simple: str = PYPI_SIMPLE) -> list[dict]:
     """Files of `project` on a PEP 691 (JSON) or PEP 503 (HTML) simple index: filename, url."""
+    base = f"{simple}/{project}/"
+    return parse_simple_index(_get(base, accept="application/vnd.pypi.simple.v1+json, text/html;q=0.1"), base)
+
+
+def parse_simple_index(body: bytes, base: str) -> list[dict]:
     import json
-    body = _get(f"{simple}/{project}/", accept="application/vnd.pypi.simple.v1+json, text/html;q=0.1")
     try:
         return [{"filename": f["filename"], "url": f["url"]} for f in json.loads(body)["files"]]
-    except ValueError:
+    except ValueError:   # PEP 503 HTML (the PyTorch index)
         import html
         import urllib.parse
         found = re.findall(r'<a [^>]*href="([^"]+)"[^>]*>([^<]+)</a>', body.decode("utf-8", "replace"))
         return [{"filename": html.unescape(name).strip(),
-                 "url": urllib.parse.urljoin(f"{simple}/{project}/", html.unescape(href))}
-                for href, name in found]
+                 "url": urllib.parse.urljoin(base, html.unescape(href))} for href, name in found]
 
 
 def _wheel_matches(filename: str, name: str, version: str, python: tuple[int, int], tags: tuple[str, ...]) -> bool:

@@ -479,6 +479,43 @@ def test_resolution_uses_the_target_platforms_markers(tmp_path):
     assert [i["metadata"]["name"] for i in json.loads(report.read_text())["install"]] == ["idolfake-app"]
 
 
+TORCH_CPU_HTML = b"""<!DOCTYPE html><html><body><h1>Links for torch</h1>
+<a href="/whl/cpu/torch-2.13.0%2Bcpu-cp313-cp313-manylinux_2_28_x86_64.whl#sha256=ab" data-requires-python="&gt;=3.10">torch-2.13.0+cpu-cp313-cp313-manylinux_2_28_x86_64.whl</a><br/>
+<a href="/whl/cpu/torch-2.13.0%2Bcpu-cp313-cp313-win_amd64.whl#sha256=cd">torch-2.13.0+cpu-cp313-cp313-win_amd64.whl</a><br/>
+</body></html>"""
+
+
+def test_the_linux_torch_pin_is_looked_up_on_the_cpu_index(monkeypatch):
+    """The PyTorch CPU index (PEP 503 HTML) could not be reached where the locks were made:
+    its parsing and the three outcomes are checked here on a listing of its shape."""
+    files = build_addon.parse_simple_index(TORCH_CPU_HTML, "https://example.invalid/whl/cpu/torch/")
+    assert files[0] == {"filename": "torch-2.13.0+cpu-cp313-cp313-manylinux_2_28_x86_64.whl",
+                        "url": "https://example.invalid/whl/cpu/torch-2.13.0%2Bcpu-cp313-cp313-manylinux_2_28_x86_64.whl#sha256=ab"}
+    monkeypatch.setattr(build_addon, "index_files", lambda project, simple=None: files)
+    line, wheel, note = build_addon.torch_wheel("2.13.0", (3, 13), "linux-x86_64")
+    assert line == "torch==2.13.0+cpu" and wheel == files[0]["filename"] and "on https" in note
+    with pytest.raises(build_addon.BuildError, match="cp311"):
+        build_addon.torch_wheel("2.13.0", (3, 11), "linux-x86_64")
+
+    def unreachable(project, simple=None):
+        raise OSError("no route")
+    monkeypatch.setattr(build_addon, "index_files", unreachable)
+    line, wheel, note = build_addon.torch_wheel("2.13.0", (3, 13), "linux-x86_64")
+    assert (line, wheel) == ("torch==2.13.0+cpu", None) and "not checked" in note
+
+
+def test_pypi_torch_wheels_set_the_macos_floor(monkeypatch):
+    listing = [{"filename": f"torch-2.13.0-cp313-cp313-{t}.whl", "url": "u"}
+               for t in ("macosx_14_0_arm64", "win_amd64", "manylinux_2_28_x86_64")]
+    monkeypatch.setattr(build_addon, "index_files", lambda project, simple=None: listing)
+    line, wheel, _ = build_addon.torch_wheel("2.13.0", (3, 13), "macos-arm64")
+    assert (line, wheel) == ("torch==2.13.0", "torch-2.13.0-cp313-cp313-macosx_14_0_arm64.whl")
+    assert build_addon._mac_min([wheel, "scipy-1.15.3-cp313-cp313-macosx_12_0_arm64.whl"]) == (14, 0)
+    assert build_addon.torch_wheel("2.13.0", (3, 13), "windows-x64")[1].endswith("win_amd64.whl")
+    with pytest.raises(build_addon.BuildError, match="no torch 2.13.0 wheel"):
+        build_addon.torch_wheel("2.13.0", (3, 12), "macos-arm64")
+
+
 # --------------------------------------------------------------------------- private folder, job
 
 def test_private_site_dir_as_extension_and_as_plain_module(user_dir):
