@@ -100,7 +100,7 @@ def photos(body, cfg: FitConfig, previews: Path | None) -> list[dict]:
                      "wall": wall, "cpu": cpu, "detect": res.timings["detect"], "fit": res.timings["fit"],
                      "clothing": res.timings.get("clothing", 0.0), "warnings": res.warnings})
         if previews is not None:
-            pic = preview_image(res, body, im.rgb, max_side=560)
+            pic = preview_image(res, body, im.rgb, max_side=560, side_view=True)
             pic = np.round(pic * 31.0) / 31.0  # 5 bits per channel: docs PNGs stay small
             write_image(previews / f"fit_{PREVIEW_NAMES.get(p.name, p.stem)}.png", pic)
     return rows

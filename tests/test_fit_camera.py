@@ -79,3 +79,19 @@ def test_the_fit_uses_the_exif_focal_and_smplx_json_says_so(free_body):
     plain = fit_image(case.image, free_body, cfg, detection=case.detection, make_crop=False, evaluate=False,
                       clothing=False)
     assert plain.focal_source == "estimated"
+
+
+def test_preview_side_view_shows_the_body_and_the_camera(free_body):
+    from idol_core.fit.api import fit_image, preview_image
+    from idol_core.fit.smplify import FitConfig
+    from idol_core.fit.synthetic import make_case
+
+    case = make_case(free_body, seed=4, width=300, height=400)
+    res = fit_image(case.image, free_body, FitConfig(iters=(5, 5, 5)), detection=case.detection, make_crop=False,
+                    evaluate=False, clothing=False)
+    front = preview_image(res, free_body, case.image)
+    both = preview_image(res, free_body, case.image, side_view=True)
+    assert both.shape[0] == front.shape[0] and both.shape[1] > front.shape[1]
+    side = both[:, front.shape[1]:]
+    background = np.all(np.abs(side - 0.18) < 1e-3, axis=-1)
+    assert 0.005 < (~background).mean() < 0.5  # the body, the camera and its lines, on the grey

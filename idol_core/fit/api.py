@@ -180,9 +180,11 @@ def clothing_metrics(res: FitResult, body: BodyModelData, verts: np.ndarray, sil
             "clothing_mean_mm": float(1000 * d.mean()), "clothing_max_mm": float(1000 * d.max())}
 
 
-def preview_image(res: FitResult, body: BodyModelData, photo: np.ndarray, max_side: int = 720) -> np.ndarray:
+def preview_image(res: FitResult, body: BodyModelData, photo: np.ndarray, max_side: int = 720,
+                  side_view: bool = False) -> np.ndarray:
     """The fitted body shaded over the photo, detected (red) and fitted (green) keypoints, the
-    mask (yellow) and, with a clothing layer, the clothed silhouette (cyan)."""
+    mask (yellow) and, with a clothing layer, the clothed silhouette (cyan). side_view: also
+    the body and the photo's camera seen from the side (side_view_image), to the right."""
     verts, joints = body_vertices(body, res.params)
     cam = verts @ res.camera["R"].T + res.camera["t"]
     kp3 = model_keypoints(body, verts, joints) @ res.camera["R"].T + res.camera["t"]
@@ -190,8 +192,52 @@ def preview_image(res: FitResult, body: BodyModelData, photo: np.ndarray, max_si
     outline = None
     if res.clothing is not None:
         outline = clothed_vertices(verts, body.faces, res.clothing) @ res.camera["R"].T + res.camera["t"]
-    return render.render_overlay(photo, cam, body.faces, res.intrinsics, res.keypoints, fitted, max_side=max_side,
-                                 mask=res.mask, outline_cam=outline)
+    front = render.render_overlay(photo, cam, body.faces, res.intrinsics, res.keypoints, fitted, max_side=max_side,
+                                  mask=res.mask, outline_cam=outline)
+    if not side_view:
+        return front
+    return np.concatenate([front, side_view_image(res, body, front.shape[0])], axis=1)
+
+
+def side_view_image(res: FitResult, body: BodyModelData, height: int) -> np.ndarray:
+    """[height, ~0.8 height, 3]: the fitted body seen from its right (a camera on the world +x
+    axis), with the photo's camera (white frustum at the origin) and the line of sight to the
+    pelvis, labelled with the depth and the field of view: lean and depth at a glance."""
+    import cv2
+
+    verts, joints = body_vertices(body, res.params)
+    to_cam = res.camera["R"].T @ -np.asarray(res.camera["t"])  # the photo camera's centre, world
+    look = res.camera["R"].T @ np.array([0.0, 0.0, 1.0])  # its viewing direction, world
+    pelvis = joints[0]
+    lo = np.minimum(verts.min(0), to_cam)
+    hi = np.maximum(verts.max(0), to_cam)
+    centre = 0.5 * (lo + hi)
+    span = float(max(hi[1] - lo[1], hi[2] - lo[2], 1.0)) * 1.15
+    width = int(round(0.8 * height))
+    r_side = np.array([[0.0, 0.0, -1.0], [0.0, -1.0, 0.0], [-1.0, 0.0, 0.0]])  # looks along world -x
+    dist = 20.0 * span  # far away: nearly orthographic
+    c_side = centre + np.array([dist, 0.0, 0.0])
+    f = min(width, height) * dist / span
+    k = render.intrinsics(f, (width / 2.0, height / 2.0))
+    to_side = lambda p: (np.asarray(p) - c_side) @ r_side.T  # noqa: E731
+    canvas = np.full((height, width, 3), 0.18, np.float32)
+    img = render.render_overlay(canvas, to_side(verts), body.faces, k, max_side=max(height, width), opacity=1.0)
+    px = lambda p: tuple(int(round(v)) for v in render.project(to_side(np.asarray(p)[None]), k)[0])  # noqa: E731
+    w_img, h_img = res.image_size
+    half_v = 0.5 * h_img / res.intrinsics[1, 1]
+    depth = float(np.dot(pelvis - to_cam, look))
+    lw = max(1, height // 300)
+    for sign in (-1.0, 1.0):  # the vertical field of view, out to the person's depth
+        up = res.camera["R"].T @ np.array([0.0, sign * half_v, 1.0]) * depth
+        cv2.line(img, px(to_cam), px(to_cam + up), (0.75, 0.75, 0.75), lw, cv2.LINE_AA)
+    cv2.line(img, px(to_cam), px(pelvis), (1.0, 0.85, 0.1), lw, cv2.LINE_AA)
+    cv2.circle(img, px(to_cam), 3 * lw + 2, (1.0, 1.0, 1.0), -1, cv2.LINE_AA)
+    fov = vertical_fov_deg(res.intrinsics[1, 1], h_img)
+    scale = height / 900.0
+    for i, text in enumerate((f"side view: depth {depth:.2f} m", f"vertical FOV {fov:.0f} deg ({res.focal_source})")):
+        cv2.putText(img, text, (int(8 * scale), int((28 + 30 * i) * scale)), cv2.FONT_HERSHEY_SIMPLEX, 0.7 * scale,
+                    (1.0, 1.0, 1.0), max(1, lw), cv2.LINE_AA)
+    return np.clip(img, 0.0, 1.0).astype(np.float32)
 
 
 def _camera_json(r: np.ndarray, t: np.ndarray, k: np.ndarray) -> dict:

@@ -72,7 +72,7 @@ def _run(args: argparse.Namespace) -> int:
     if args.crop:
         write_image(args.crop, res.crop.image)
     if args.preview:
-        write_image(args.preview, preview_image(res, body, image.rgb))
+        write_image(args.preview, preview_image(res, body, image.rgb, side_view=True))
     if not args.quiet:
         m = res.metrics
         print(f"fit {Path(args.image).name}: {body.name} body, focal {res.camera['focal'][0]:.0f} px ({res.focal_source}), "
