@@ -48,13 +48,27 @@ def random_params(body: BodyModelData, rng: np.random.Generator, num_betas: int 
 
 
 def make_case(body: BodyModelData, seed: int = 0, width: int = 720, height: int = 960, kp_noise: float = 0.004,
-              num_betas: int = 10, world_noise: float = 0.03, with_hands: bool = False) -> SyntheticCase:
+              num_betas: int = 10, world_noise: float = 0.03, with_hands: bool = False,
+              vfov_deg: tuple[float, float] | None = None, yaw_deg: float | None = None,
+              lean_deg: float = 0.0) -> SyntheticCase:
     """Render one case. kp_noise is the keypoint noise as a fraction of the person's height
-    (mediapipe is ~0.5-1 %), world_noise the metric-landmark noise in metres."""
+    (mediapipe is ~0.5-1 %), world_noise the metric-landmark noise in metres.
+    Camera and orientation (default: 35-80 mm full-frame equivalent, yaw +-29 degrees, no lean):
+    vfov_deg draws the vertical field of view from that range, yaw_deg the body's turn from
+    +-yaw_deg, lean_deg a forward/backward lean (about x) from +-lean_deg."""
     rng = np.random.default_rng(seed)
     params = random_params(body, rng, num_betas)
+    if yaw_deg is not None or lean_deg:
+        pose = params.full_pose.copy()
+        yaw = np.radians(rng.uniform(-yaw_deg, yaw_deg)) if yaw_deg is not None else pose[0, 1]
+        lean = np.radians(rng.uniform(-lean_deg, lean_deg))
+        pose[0] = _rotvec(_rot(1, yaw) @ _rot(0, lean))  # turned about the vertical, leaning about its own x
+        params = replace(params, full_pose=pose)
     verts, joints = body_vertices(body, params)
-    f = focal_from_mm(rng.uniform(35.0, 80.0), width, height)
+    if vfov_deg is not None:
+        f = 0.5 * height / np.tan(np.radians(rng.uniform(*vfov_deg)) / 2.0)
+    else:
+        f = focal_from_mm(rng.uniform(35.0, 80.0), width, height)
     k = render.intrinsics(f, (width / 2.0, height / 2.0))
     tall = verts[:, 1].max() - verts[:, 1].min()
     dist = f * tall / (rng.uniform(0.65, 0.85) * height)
@@ -87,6 +101,33 @@ def make_case(body: BodyModelData, seed: int = 0, width: int = 720, height: int 
     image = np.full((height, width, 3), 0.5, np.float32)
     image = render.render_overlay(image, cam, body.faces, k, max_side=max(width, height), opacity=1.0)
     return SyntheticCase(params=params, detection=det, image=image, k=k, joints=joints, mask=mask)
+
+
+def _rot(axis: int, angle: float) -> np.ndarray:
+    c, s = np.cos(angle), np.sin(angle)
+    i, j = [a for a in range(3) if a != axis]
+    r = np.eye(3)
+    r[i, i], r[i, j], r[j, i], r[j, j] = c, -s, s, c
+    return r
+
+
+def _rotvec(r: np.ndarray) -> np.ndarray:
+    from scipy.spatial.transform import Rotation
+
+    return Rotation.from_matrix(r).as_rotvec()
+
+
+def root_angle_deg(a: BodyParams, b: BodyParams) -> float:
+    """Angle (degrees) between two bodies' global orientations."""
+    from scipy.spatial.transform import Rotation
+
+    ra, rb = Rotation.from_rotvec(a.full_pose[0]), Rotation.from_rotvec(b.full_pose[0])
+    return float(np.degrees((ra.inv() * rb).magnitude()))
+
+
+def pelvis_depth(joints: np.ndarray) -> float:
+    """Distance (m) of the pelvis along the fitting camera's axis (the camera looks down -z)."""
+    return float(-joints[0, 2])
 
 
 def mpjpe_mm(body: BodyModelData, fitted: BodyParams, truth_joints: np.ndarray, joints: int = 22,
