@@ -5,7 +5,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test venv clean-venv free-body addon bench
+.PHONY: demo test test-py313 venv clean-venv free-body addon bench
 
 $(STAMP): requirements.lock pyproject.toml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -22,6 +22,11 @@ demo: $(STAMP)
 test: $(STAMP)
 	$(PY) -m pytest tests
 	$(PY) -m pytest addon_tests
+
+# The same two suites on Python 3.13 / numpy 2 / bpy 5.2.3 (Blender 5.2 LTS), in a Debian trixie
+# chroot outside the checkout (root; made on first use, ~2-3 min; scripts/py313_env.sh).
+test-py313:
+	scripts/py313_env.sh test
 
 # Rebuild the embedded free body from the anny package (needs anny==0.6.2, ~3 min, large cache).
 free-body: $(STAMP)

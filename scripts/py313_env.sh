@@ -91,8 +91,10 @@ in_chroot() {  # in_chroot [--cwd DIR] CMD-LINE
     case "$v" in IDOL_PY313_*) ;; IDOL_*|PYTEST_ADDOPTS|OMP_NUM_THREADS) pass+=("$v=${!v}") ;; esac
   done
   [ -s "$CHROOT$CA_IN" ] && pass+=("PIP_CERT=$CA_IN" "SSL_CERT_FILE=$CA_IN" "REQUESTS_CA_BUNDLE=$CA_IN")
+  # USE_LIBUV=0: Debian's python3-torch is built without libuv, which torch.distributed's TCPStore
+  # asks for by default (PyPI's torch, what the add-on installs, has it).
   chroot "$CHROOT" env -i HOME=/root LANG=C.UTF-8 TERM="${TERM:-dumb}" PYTHONDONTWRITEBYTECODE=1 \
-    PIP_DISABLE_PIP_VERSION_CHECK=1 PIP_ROOT_USER_ACTION=ignore \
+    PIP_DISABLE_PIP_VERSION_CHECK=1 PIP_ROOT_USER_ACTION=ignore USE_LIBUV=0 \
     PATH="$VENV/bin:/usr/sbin:/usr/bin:/sbin:/bin" "${pass[@]}" bash -c "cd $cwd && $1"
 }
 
