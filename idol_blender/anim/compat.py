@@ -31,7 +31,18 @@ class ActionChannels:
     def new_fcurve(self, data_path: str, index: int, group: str):
         if self.slot is None:  # 4.2 / 4.3: action.fcurves.new(data_path, index, action_group)
             return self.fcurves.new(data_path, index=index, action_group=group)
-        return self.fcurves.new(data_path, index=index, group_name=group)
+        if _takes(self.fcurves, "new", "group_name"):  # 5.0+: the channelbag makes the group
+            return self.fcurves.new(data_path, index=index, group_name=group)
+        # 4.4 / 4.5: channelbag.fcurves.new(data_path, index) only; the group is set afterwards
+        fc = self.fcurves.new(data_path, index=index)
+        fc.group = self.groups.get(group) or self.groups.new(group)
+        return fc
+
+
+def _takes(collection, function: str, parameter: str) -> bool:
+    """Whether the RNA function `collection.<function>` has `parameter` (API differences by version)."""
+    fn = collection.bl_rna.functions.get(function)
+    return fn is not None and parameter in fn.parameters
 
 
 def new_action(name: str, id_owner) -> ActionChannels:
