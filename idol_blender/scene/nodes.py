@@ -59,7 +59,7 @@ def _input(node, key):
 
 def _compare(b: _Builder, op: str, a, c, data_type: str):
     """Compare node output. Sockets by name ("A", "B"), resolved by `_input` to the enabled one
-    of the data type: 4.2-5.0 have one pair per type (identifiers A_INT / B_INT, A_VEC3, ...,
+    of the data type: 4.2-5.1 have one pair per type (identifiers A_INT / B_INT, A_VEC3, ...,
     the others disabled), 5.2 a single pair A / B whose type follows data_type."""
     return b.node('FunctionNodeCompare', {"A": a, "B": c}, data_type=data_type, operation=op).outputs[0]
 
