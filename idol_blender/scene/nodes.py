@@ -208,8 +208,8 @@ def ensure_material() -> bpy.types.Material:
         return mat
     mat = bpy.data.materials.new(MATERIAL_NAME)
     mat["idol_version"] = MATERIAL_VERSION
-    if bpy.app.version < (5, 0, 0):
-        mat.use_nodes = True  # always on (and deprecated) from 5.0
+    if mat.node_tree is None:  # Blender < 5 (from 5.0 always on; use_nodes deprecated, no effect)
+        mat.use_nodes = True
     nt = mat.node_tree
     nt.nodes.clear()
     b = _Builder(nt)
