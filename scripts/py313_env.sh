@@ -27,8 +27,8 @@
 # SETUP_VERSION) makes a second setup a no-op that needs no network. Every mount is made in this
 # script's own mount namespace and undone on exit (trap), so nothing stays mounted.
 # Needs: root, a Debian/Ubuntu host (debootstrap is apt-installed when missing), network to
-# deb.debian.org and pypi.org for the first setup. First setup: ~15 min on 2 cores (measured in
-# the commit that added this script); later ones: seconds.
+# deb.debian.org and pypi.org for the first setup. First setup: 2 min 15 s here (2 cores:
+# debootstrap 28 s, apt 89 s, pip 17 s; ~1 GB downloaded); later ones: 0.1 s, offline.
 set -euo pipefail
 
 REPO=$(cd "$(dirname "$0")/.." && pwd)
@@ -62,7 +62,8 @@ cmd=${1:-}
 case "$cmd" in
   setup|test|run|shell|status) shift ;;
   -h|--help|help) usage; exit 0 ;;
-  *) usage >&2; exit 2 ;;
+  "") usage >&2; exit 2 ;;
+  *) trixie_die "unknown command '$cmd' (setup, test, run, shell or status; --help)" ;;
 esac
 
 stamp_value() {
@@ -125,6 +126,9 @@ setup() {
   mkdir -p "$(dirname "$CHROOT")"
   exec 9>"$CHROOT.lock"
   flock 9
+  if [ -f "$STAMP" ] && [ "$(cat "$STAMP")" = "$want" ]; then  # set up meanwhile by another run
+    flock -u 9; setup; return 0
+  fi
   t0=$SECONDS
   trixie_bootstrap "$CHROOT"
   t=$SECONDS; echo "py313: chroot ready ($((t - t0)) s)"
