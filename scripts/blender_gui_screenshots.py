@@ -9,6 +9,7 @@ installed and enabled as an extension. Everything runs from a timer on Blender's
 the window really draws between steps (shots in this order, each optional):
 
 - prefs:       Preferences > Add-ons, search "IDOL", the add-on expanded (dependency status);
+               with get_extensions also Preferences > Get Extensions;
 - sidebar:     the avatar posed by its baked clip at --frame, the N sidebar on the IDOL tab
                (clicked with xdotool: Region.active_panel_category is read-only), photo picked;
 - viewport:    the same view, sidebar closed, bones as wires;
@@ -16,7 +17,19 @@ the window really draws between steps (shots in this order, each optional):
 - prefs_again: the Preferences page once more (Blender computes the extension policy warnings
                on the first display, so this one lists what the session imported meanwhile);
                with --import-core idol_core and its sub-modules are imported first (as
-               Reconstruct would) and the warnings Blender computes are written to the log.
+               Reconstruct would) and the warnings Blender computes are written to the log;
+- press:       Reconstruct really pressed in the window, for a scene with no avatar yet: the
+               sidebar on the IDOL tab with the photo picked (shot `ready`), the Reconstruct
+               button found under the mouse (moved with xdotool; `ui.copy_python_command_button`
+               names the button it hovers, as Ctrl+Shift+C would) and clicked with xdotool
+               (a real X button event: Blender invokes the operator itself, INVOKE_DEFAULT, in
+               the sidebar's context). Then, while the modal job runs: `progress` (sidebar +
+               status bar) after --progress-after s; its stages and the seconds from the click
+               to the end go to the log; `done_1` .. `done_6` once a second after the job ends
+               (the operator's report in the status bar; the reports are also read from an Info editor into the log),
+               or `error` if no avatar was made; the new avatar framed, bones as wires, the
+               sidebar open: `reconstructed_solid` after --settle s, then `reconstructed` in
+               --shading after --final-settle s.
 
 Shots are the X server's framebuffer (xwd): bpy.ops.screen.screenshot reads the GL front
 buffer, which is black with Mesa llvmpipe on Xvfb. Blender quits when done; exit code 1 on
@@ -46,14 +59,21 @@ def parse_args():
     p = argparse.ArgumentParser(prog="blender_gui_screenshots.py")
     p.add_argument("--out", required=True)
     p.add_argument("--photo", required=True)
-    p.add_argument("--frame", type=int, default=459)
+    p.add_argument("--frame", type=int, default=None, help="the scene frame for the avatar shots (default: as is)")
     p.add_argument("--shots", default="prefs,sidebar,viewport",
-                   help="comma list of prefs, sidebar, viewport, reconstruct, prefs_again (run in this order)")
+                   help="comma list of prefs, get_extensions, sidebar, viewport, reconstruct, press, prefs_again "
+                        "(run in this order)")
     p.add_argument("--prefix", default="blender_gui_")
     p.add_argument("--shading", default="SOLID", choices=("SOLID", "MATERIAL"))
     p.add_argument("--view-yaw", type=float, default=-30.0, help="degrees about Z from the avatar's front")
     p.add_argument("--zoom", type=float, default=1.4, help="view distance / avatar height")
     p.add_argument("--settle", type=float, default=8.0, help="seconds of redraws before each shot")
+    p.add_argument("--progress-after", type=float, default=20.0,
+                   help="press: seconds after the click for the progress shot")
+    p.add_argument("--final-settle", type=float, default=90.0,
+                   help="press: seconds of redraws before the `reconstructed` shot (Material Preview "
+                        "of 50K splats takes about a minute to draw with software GL)")
+    p.add_argument("--job-timeout", type=float, default=900.0, help="press: give up after this many seconds")
     p.add_argument("--import-core", action="store_true",
                    help="before prefs_again: import idol_core's modules and log the extension policy warnings")
     return p.parse_args(argv)
@@ -102,10 +122,12 @@ def open_idol_subpanels() -> None:
     log(f"sub-panels opened: {[c.__name__ for c in panels]}")
 
 
-def frame_avatar(area, region) -> None:
+def frame_avatar(area, region, shading: str | None = None) -> None:
     """3/4 front view of the posed avatar, the sidebar open on the IDOL tab."""
     scene = bpy.context.scene
-    scene.frame_set(ARGS.frame)
+    shading = shading or ARGS.shading
+    if ARGS.frame is not None:
+        scene.frame_set(ARGS.frame)
     rig = next(o for o in scene.objects if o.type == 'ARMATURE')
     splats = next(o for o in scene.objects if o.type == 'MESH' and o.name.endswith("_splats"))
     heads = [rig.matrix_world @ pb.head for pb in rig.pose.bones]
@@ -115,8 +137,8 @@ def frame_avatar(area, region) -> None:
     space = area.spaces.active
     space.show_region_ui = True
     space.overlay.show_bones = True
-    space.shading.type = ARGS.shading
-    if ARGS.shading == 'SOLID':
+    space.shading.type = shading
+    if shading == 'SOLID':
         space.shading.light = 'FLAT'  # the splat colours already contain the lighting
         space.shading.color_type = 'OBJECT'  # = the avatar's mean colour (docs/BLENDER_SCENE.md)
     r3d = space.region_3d
@@ -136,7 +158,7 @@ def frame_avatar(area, region) -> None:
         o.select_set(False)
     rig.select_set(True)
     bpy.context.view_layer.objects.active = rig
-    log(f"frame {ARGS.frame}, rig {rig.name}, splats {splats.name}, view centre {tuple(round(c, 2) for c in centre)}")
+    log(f"frame {scene.frame_current}, {shading}, rig {rig.name}, splats {splats.name}, view centre {tuple(round(c, 2) for c in centre)}")
 
 
 def pick_photo() -> None:
@@ -250,6 +272,135 @@ def leave_preferences(win) -> None:
     area.ui_type = 'VIEW_3D'
 
 
+def addon_submodule(name: str):
+    from importlib import import_module
+
+    return import_module(sys.modules[addon_module()].__name__ + "." + name)
+
+
+def find_button(win, area, python_command: str):
+    """Move the mouse (xdotool) down the middle of the sidebar until the button under it is the
+    one whose Python command starts with `python_command` (ui.copy_python_command_button, what
+    Ctrl+Shift+C over a button does, names the hovered button). Returns its X11 position."""
+    ui = next(r for r in area.regions if r.type == 'UI')
+    wm = bpy.context.window_manager
+    scale = bpy.context.preferences.system.ui_scale
+    step = max(6, int(8 * scale))
+    for dy in range(int(30 * scale), ui.height - step, step):
+        x, y = region_x11(win, ui, ui.width * 0.45, dy)
+        xdotool("mousemove", str(x), str(y))
+        yield 0.25
+        wm.clipboard = ""
+        try:
+            with bpy.context.temp_override(window=win, area=area, region=ui):
+                bpy.ops.ui.copy_python_command_button()
+        except RuntimeError:  # poll: no button with an operator under the mouse
+            continue
+        if wm.clipboard.startswith(python_command):
+            log(f"button {wm.clipboard!r} under the mouse at X11 ({x}, {y})")
+            return x, y
+    raise RuntimeError(f"no {python_command} button found in the sidebar")
+
+
+def press_reconstruct_in_window(win, area):
+    """The sidebar on the IDOL tab, the photo picked; Reconstruct clicked with xdotool; the modal
+    job followed to its end with shots on the way (see the module docstring)."""
+    scene = bpy.context.scene
+    space = area.spaces.active
+    space.show_region_ui = True
+    pick_photo()
+    yield 2.0
+    yield from select_sidebar_tab(win, area)
+    park_mouse(win)
+    yield ARGS.settle
+    bpy.context.scene.idol.image.preview_ensure()
+    yield ARGS.settle
+    screenshot("ready")
+    recon = addon_submodule("operators.reconstruct")
+    before = {o.name for o in scene.objects}
+    x, y = yield from find_button(win, area, "bpy.ops.idol.reconstruct")
+    xdotool("mousemove", str(x), str(y), "click", "1")
+    t0 = time.monotonic()
+    yield 0.5
+    park_mouse(win)
+    yield 1.0
+    job = recon.job_for(scene)
+    if job is None:
+        yield 3.0
+        screenshot("error")
+        raise RuntimeError("Reconstruct was clicked but no job is running (see the error shot)")
+    log(f"Reconstruct clicked: job running, stage {job.state().stage!r}")
+    shot_progress, last = False, ""
+    while recon.job_for(scene) is not None:
+        st = job.state()
+        el = time.monotonic() - t0
+        if st.stage != last:
+            log(f"  {el:6.1f} s  {st.stage} ({100 * st.fraction:.0f} %)")
+            last = st.stage
+        if not shot_progress and el >= ARGS.progress_after:
+            screenshot("progress")
+            log(f"  progress shot at {el:.1f} s: {st.stage} ({100 * st.fraction:.0f} %)")
+            shot_progress = True
+        if el > ARGS.job_timeout:
+            raise RuntimeError(f"Reconstruct still running after {el:.0f} s")
+        yield 0.5
+    t1 = time.monotonic() - t0
+    st = job.state()
+    new = sorted({o.name for o in scene.objects} - before)
+    log(f"Reconstruct ended after {t1:.1f} s (click to the end of the modal job): new objects {new}, "
+        f"error {st.error!r}, cancelled {st.cancelled}")
+    if st.result is not None:
+        r = st.result
+        log(f"  result: {r.avatar.num_gaussians} Gaussians, timings "
+            f"{ {k: round(v, 1) for k, v in r.timings.items()} }, files {sorted(r.files)}")
+    # The operator's report shows in the status bar for a while: one shot per second (and a
+    # synchronous redraw of the whole window before the first).
+    with bpy.context.temp_override(window=win):
+        bpy.ops.wm.redraw_timer(type='DRAW_WIN_SWAP', iterations=1)
+    for i in range(1, 7):
+        screenshot(f"done_{i}")
+        yield 1.0
+    if not any(n.endswith("_splats") for n in new):
+        yield 2.0
+        screenshot("error")
+        raise RuntimeError("Reconstruct ended without an avatar (see the error shot)")
+    log(f"reports: {info_reports(win)}")
+    view = next(r for r in area.regions if r.type == 'WINDOW')
+    frame_avatar(area, view, 'SOLID')
+    for o in scene.objects:  # the bones as wires: the splats stay visible
+        if o.type == 'ARMATURE':
+            o.data.display_type = 'WIRE'
+    park_mouse(win)
+    yield ARGS.settle
+    screenshot("reconstructed_solid")
+    frame_avatar(area, view)
+    t2 = time.monotonic()
+    yield ARGS.final_settle
+    screenshot("reconstructed")
+    log(f"reconstructed shot {time.monotonic() - t2:.0f} s after switching to {ARGS.shading}")
+
+
+def info_reports(win) -> list[str]:
+    """The session's reports (what the status bar showed), read from an Info editor: the
+    timeline area becomes one for a moment, Select All + Copy, the clipboard read."""
+    area = next((a for a in win.screen.areas if a.type in {'DOPESHEET_EDITOR', 'TIMELINE'}), None)
+    if area is None:
+        return []
+    old, wm = area.ui_type, bpy.context.window_manager
+    area.ui_type = 'INFO'
+    try:
+        region = next(r for r in area.regions if r.type == 'WINDOW')
+        wm.clipboard = ""
+        with bpy.context.temp_override(window=win, area=area, region=region):
+            bpy.ops.info.select_all(action='SELECT')
+            bpy.ops.info.report_copy()
+        return [line for line in wm.clipboard.splitlines() if line.strip() and not line.startswith("bpy.")]
+    except Exception as e:  # noqa: BLE001 - only for the log
+        return [f"(could not read the Info log: {e})"]
+    finally:
+        area.ui_type = old
+
+
 def steps():
     """Generator of (seconds to wait before the next step). Order: preferences (as after
     installing the extension), sidebar, viewport, Reconstruct pressed, preferences again."""
@@ -261,6 +412,10 @@ def steps():
         park_mouse(win)
         yield ARGS.settle
         screenshot("preferences")
+        if "get_extensions" in shots:  # Preferences > Get Extensions (where Install from Disk is)
+            bpy.context.preferences.active_section = 'EXTENSIONS'
+            yield ARGS.settle
+            screenshot("get_extensions")
         leave_preferences(win)
         win, area, region = main_window_and_view()
     if "sidebar" in shots:
@@ -293,6 +448,9 @@ def steps():
         park_mouse(win)
         yield 3 * ARGS.settle
         screenshot("reconstruct")
+    if "press" in shots:
+        win, area, region = main_window_and_view()
+        yield from press_reconstruct_in_window(win, area)
     if "prefs_again" in shots:
         if ARGS.import_core:
             import_core_and_log_policy_warnings()

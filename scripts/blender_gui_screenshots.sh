@@ -1,24 +1,37 @@
 #!/usr/bin/env bash
-# Screenshots of the IDOL add-on in a REAL Blender window (issue #6; a developer tool, not run by
-# CI or the tests). Debian bookworm's Blender is 3.4, so this makes a Debian trixie chroot with
-# Debian's Blender 4.3, runs it on Xvfb with Mesa's software OpenGL (llvmpipe) and drives it with
+# Screenshots of the IDOL add-on in a REAL Blender window (issues #6, #14; a developer tool, not run
+# by CI or the tests). Debian bookworm's Blender is 3.4, so this runs Debian's Blender from a newer
+# Debian in a chroot, on Xvfb with Mesa's software OpenGL (llvmpipe), driven by
 # scripts/blender_gui_screenshots.py. What is shown and what does not work there: docs/BLENDER_GUI.md.
 #
-#   sudo scripts/blender_gui_screenshots.sh            # -> docs/images/blender_gui_*.png
+#   sudo scripts/blender_gui_screenshots.sh            # trixie, Blender 4.3 -> docs/images/blender_gui_*.png
 #   sudo POLICY_ONLY=1 scripts/blender_gui_screenshots.sh
 #       # only the Preferences shots and the extension-policy check (~1 min with the chroot):
 #       # install the zip, Preferences > Add-ons, import idol_core's modules in Blender, the page
 #       # again -> docs/images/blender_gui_preferences{,_policy}.png; the warnings Blender computes
 #       # are in $RAW/policy/gui_shots.log
+#   sudo SUITE=sid scripts/blender_gui_screenshots.sh
+#       # Debian sid's Blender 5.2 (Python 3.14) with Debian's python3-* packages: Preferences >
+#       # Add-ons, then Reconstruct really pressed in the sidebar (an xdotool click) on the bundled
+#       # photo, the modal job followed to its end -> docs/images/blender_gui_5.2_*.png (~10 min)
 #
-# Needs: root, a Debian/Ubuntu host with network to deb.debian.org and PyPI, ~3 GB disk for the
-# chroot, and out/demo/avatar.npz + .venv (`make demo`). Environment: CHROOT (default /work/trixie,
-# outside the repo), DISPLAY_NUM (99), RAW (the full-size shots, default $CHROOT/tmp/idol_gui).
+# Needs: root, a Debian/Ubuntu host with network to deb.debian.org (and, for trixie, PyPI), ~3 GB
+# (trixie) / ~4 GB (sid) disk for the chroot; for trixie also out/demo/avatar.npz + .venv
+# (`make demo`). Environment: SUITE (trixie or sid), CHROOT (default /work/trixie or
+# /work/sid-blender, outside the repo), DISPLAY_NUM (99), RAW (the full-size shots, default
+# $CHROOT/tmp/idol_gui), APT (sid: 1 = apt-get update + install even when every package is there;
+# sid's Release files may be past Valid-Until, so apt runs with Check-Valid-Until=false),
+# SHADING (sid: MATERIAL or SOLID for the avatar shot).
 # Run time: ~10 min once the chroot exists (software GL: Material Preview takes ~1 min to draw).
 set -euo pipefail
 
 REPO=$(cd "$(dirname "$0")/.." && pwd)
-CHROOT=${CHROOT:-/work/trixie}
+SUITE=${SUITE:-trixie}
+case $SUITE in
+  trixie) CHROOT=${CHROOT:-/work/trixie} ;;
+  sid) CHROOT=${CHROOT:-/work/sid-blender} ;;
+  *) echo "SUITE must be trixie or sid (not $SUITE)" >&2; exit 2 ;;
+esac
 DISPLAY_NUM=${DISPLAY_NUM:-99}
 RAW_IN=/tmp/idol_gui                      # inside the chroot
 RAW=${RAW:-$CHROOT$RAW_IN}
@@ -29,10 +42,25 @@ FRAME=${FRAME:-459}
 # shellcheck source=scripts/trixie_chroot.sh
 source "$REPO/scripts/trixie_chroot.sh"   # the bootstrap and bind mounts, shared with py313_env.sh
 trixie_require_root "debootstrap, chroot, mounts"
-[ -f "$REPO/out/demo/avatar.npz" ] || { echo "out/demo/avatar.npz missing: run \`make demo\` first" >&2; exit 2; }
+[ "$SUITE" = sid ] || [ -f "$REPO/out/demo/avatar.npz" ] ||
+  { echo "out/demo/avatar.npz missing: run \`make demo\` first" >&2; exit 2; }
 
 # ------------------------------------------------------------------ the chroot
-trixie_bootstrap "$CHROOT"
+sid_bootstrap() {  # CHROOT: a minimal sid unless one is there (trixie_bootstrap's steps, for sid)
+  local root=$1 partial="$1.partial"
+  [ -x "$root/usr/bin/apt-get" ] && return 0
+  [ -e "$root" ] && [ -n "$(ls -A "$root" 2>/dev/null)" ] &&
+    trixie_die "$root exists but holds no Debian system; remove it or choose another path"
+  command -v debootstrap >/dev/null || apt-get install -y -q debootstrap >/dev/null ||
+    trixie_die "debootstrap missing (apt-get install debootstrap)"
+  trixie_check_network "$(trixie_mirror_host)"
+  rm -rf "$partial"; mkdir -p "$(dirname "$root")"
+  echo "debootstrap sid -> $root (minbase, $TRIXIE_MIRROR)"
+  debootstrap --variant=minbase sid "$partial" "$TRIXIE_MIRROR" >"$partial.log" 2>&1 ||
+    { tail -5 "$partial.log" >&2; trixie_die "debootstrap failed (full log: $partial.log)"; }
+  rm -f "$partial.log"; rmdir "$root" 2>/dev/null || true; mv "$partial" "$root"
+}
+if [ "$SUITE" = sid ]; then sid_bootstrap "$CHROOT"; else trixie_bootstrap "$CHROOT"; fi
 cleanup() {
   [ -n "${XVFB_PID:-}" ] && kill "$XVFB_PID" 2>/dev/null || true
   trixie_umount_all
@@ -42,9 +70,18 @@ trixie_mount "$CHROOT" "$REPO"   # /proc /sys /dev /dev/pts (/dev/shm), the chec
 in_chroot() { chroot "$CHROOT" env HOME=/root PYTHONDONTWRITEBYTECODE=1 DISPLAY=":$DISPLAY_NUM" PATH=/usr/sbin:/usr/bin:/sbin:/bin bash -c "$1"; }
 
 # Blender + X + screenshot tools, then the add-on's dependencies as far as Debian has them
-# (torch 2.6 CPU, scipy, trimesh, safetensors, OpenImageIO 2.5, tqdm: Python 3.13 builds).
+# (trixie: torch 2.6 CPU, scipy, trimesh, safetensors, OpenImageIO 2.5, tqdm: Python 3.13 builds).
 # (POLICY_ONLY reuses an existing chroot's packages as they are.)
-if [ "${POLICY_ONLY:-0}" != 1 ] || [ ! -x "$CHROOT/usr/bin/blender" ]; then
+SID_PACKAGES="blender xvfb xauth xdotool x11-apps imagemagick libgl1-mesa-dri libglx-mesa0 \
+  python3-numpy python3-torch python3-scipy python3-trimesh python3-safetensors python3-openimageio python3-tqdm \
+  python3-opencv python3-pip"
+if [ "$SUITE" = sid ]; then
+  # sid: Blender 5.2 on Python 3.14; every module the add-on needs from Debian (cv2: python3-opencv).
+  if [ "${APT:-0}" = 1 ] || ! in_chroot "dpkg -s $SID_PACKAGES >/dev/null 2>&1"; then
+    in_chroot "export DEBIAN_FRONTEND=noninteractive; apt-get -o Acquire::Check-Valid-Until=false update -q &&
+      apt-get -o Acquire::Check-Valid-Until=false install -y -q --no-install-recommends $SID_PACKAGES"
+  fi
+elif [ "${POLICY_ONLY:-0}" != 1 ] || [ ! -x "$CHROOT/usr/bin/blender" ]; then
 in_chroot 'export DEBIAN_FRONTEND=noninteractive; apt-get update -q && apt-get install -y -q --no-install-recommends \
   blender xvfb xauth xdotool x11-apps imagemagick libgl1-mesa-dri libglx-mesa0 \
   python3-numpy python3-torch python3-scipy python3-trimesh python3-safetensors python3-openimageio python3-tqdm \
@@ -68,6 +105,36 @@ start_xvfb() {
 }
 png() { in_chroot "convert $1 $2 -strip +dither -colors 256 PNG8:$3"; }
 POLICY_CROP="-crop 1000x520+0+60 +repage"
+
+if [ "$SUITE" = sid ]; then
+  # A new file with the default cube deleted, saved (a .blend on the command line: no splash
+  # screen), then one Blender session: Preferences > Add-ons, the sidebar with the photo picked,
+  # Reconstruct clicked, the modal job followed, the avatar framed.
+  SHADING=${SHADING:-MATERIAL}
+  P=$RAW_IN/press
+  rm -rf "$RAW/press"; mkdir -p "$RAW/press"
+  in_chroot "blender --background --factory-startup --python-exit-code 1 --python-expr \"import bpy
+bpy.data.objects.remove(bpy.data.objects['Cube'])
+bpy.ops.wm.save_as_mainfile(filepath='$P/start.blend')\" >/dev/null"
+  start_xvfb
+  in_chroot "cd /tmp && timeout 1500 blender $P/start.blend --python /repo/scripts/blender_gui_screenshots.py -- \
+    --out $P --photo $PHOTO --shots prefs,get_extensions,press --shading $SHADING --settle ${SETTLE:-15} \
+    --progress-after ${PROGRESS_AFTER:-25} --final-settle ${FINAL_SETTLE:-90} --zoom 1.8" 2>&1 | tee "$RAW/press/blender.log" | grep -E "gui-shots|Error|error" || true
+  grep -q "\] done$" "$RAW/press/gui_shots.log" || { echo "the Blender session failed: $RAW/press/gui_shots.log" >&2; exit 1; }
+  # docs/images: 1600 px wide (or 1:1 crops), 256 colours; < 400 KB each.
+  I=/repo/docs/images/blender_gui_5.2
+  png "$P/blender_gui_preferences.png" "-crop 1920x860+0+0 +repage -resize 1600x" "${I}_preferences.png"
+  png "$P/blender_gui_ready.png" "-resize 1600x" "${I}_sidebar_ready.png"
+  png "$P/blender_gui_progress.png" "-resize 1600x" "${I}_progress.png"
+  # The status bar once a second after the job ended, one row each.
+  in_chroot "cd $P && for i in 1 2 3 4 5 6; do convert blender_gui_done_\$i.png -crop 1920x30+0+1050 +repage done_row_\$i.png; done &&
+    convert done_row_[1-6].png -append -strip +dither -colors 256 PNG8:${I}_status_done.png"
+  png "$P/blender_gui_get_extensions.png" "-crop 1920x340+0+0 +repage -resize 1600x" "${I}_get_extensions.png"
+  png "$P/blender_gui_reconstructed_solid.png" "-resize 1600x" "${I}_reconstructed_solid.png"
+  png "$P/blender_gui_reconstructed.png" "-resize 1600x" "${I}_reconstructed.png"
+  ls -la "$IMAGES"/blender_gui_5.2_*.png
+  exit 0
+fi
 
 if [ "${POLICY_ONLY:-0}" = 1 ]; then
   mkdir -p "$RAW"
