@@ -55,7 +55,8 @@ REQUIRED: tuple[tuple[str, str], ...] = (
 
 # Other distributions that provide the same module (for the version shown; any of them will do).
 ALTERNATE_DISTRIBUTIONS: dict[str, tuple[str, ...]] = {
-    "cv2": ("opencv-python", "opencv-contrib-python", "opencv-contrib-python-headless"),
+    "cv2": ("opencv-python", "opencv-contrib-python", "opencv-contrib-python-headless",
+            "opencv"),  # Debian's python3-opencv registers as "opencv"
 }
 
 # Never installed into the private folder: Blender's own copy is used.

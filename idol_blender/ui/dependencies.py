@@ -24,7 +24,8 @@ def draw_dependencies(layout, context, *, detailed: bool) -> deps.DependencyRepo
     choice = deps.lock_choice()
     if not choice.ok and (detailed or report.missing):
         # One line; the sidebar gets the short form (a long label is cut in the middle there).
-        layout.label(text=choice.problem if detailed else choice.short, icon='ERROR')
+        # With everything found (e.g. a distribution's Blender on its own packages) it is a note.
+        layout.label(text=choice.problem if detailed else choice.short, icon='ERROR' if report.missing else 'INFO')
 
     if detailed:
         col = layout.column(align=True)
