@@ -53,6 +53,32 @@ def test_reconstruct_builds_rig_and_splats(photo_scene, tmp_path):
     assert "clothing" not in json.loads((tmp_path / "idol_bare" / "smplx.json").read_text())
 
 
+def test_the_photo_camera_sees_the_posed_rig_as_the_photo_did(photo_scene, tmp_path):
+    """Reconstruct adds '<rig>_photo_camera' (the fit's focal, pitch, roll): through it the rig's
+    pelvis lands where the fitted body's pelvis projects in the photo."""
+    from bpy_extras.object_utils import world_to_camera_view
+
+    from idol_core.body import load_body
+    from idol_core.body.params import BodyParams, body_vertices
+    from idol_core.fit.api import load_fit_json
+
+    assert bpy.ops.idol.reconstruct() == {'FINISHED'}
+    rig, cam = bpy.data.objects["pose2sim_rig"], bpy.data.objects["pose2sim_rig_photo_camera"]
+    assert cam.type == 'CAMERA' and bpy.context.scene.camera is not cam  # added, not made the scene camera
+    w, h = cam["idol_photo_size"]
+    photo_scene.render.resolution_x, photo_scene.render.resolution_y = w, h
+    fit = load_fit_json(tmp_path / "idol_pose2sim" / "smplx.json")
+    _, joints = body_vertices(load_body("free"), BodyParams.from_idol_json(fit))
+    c = fit["camera"]
+    p = c["R"] @ joints[0] + c["t"]
+    expect = np.array([c["focal"][0] * p[0] / p[2] + c["princpt"][0], c["focal"][1] * p[1] / p[2] + c["princpt"][1]])
+    bpy.context.view_layer.update()
+    ndc = world_to_camera_view(photo_scene, cam, rig.matrix_world @ rig.pose.bones["pelvis"].head)
+    got = np.array([ndc.x * w, (1.0 - ndc.y) * h])
+    assert np.linalg.norm(got - expect) < 3.0, (got, expect)
+    assert abs(fit["camera_info"]["pitch_deg"]) > 3.0  # this photo is taken from above
+
+
 def test_bad_photo_reports_one_line_and_leaves_scene(photo_scene, tmp_path):
     bad = tmp_path / "bad.png"
     bad.write_bytes(b"\x89PNG\r\n\x1a\nnot really")

@@ -31,7 +31,7 @@ from idol_core.fit import render  # noqa: E402
 from idol_core.body.params import body_vertices  # noqa: E402
 from idol_core.fit.api import fit_image, preview_image  # noqa: E402
 from idol_core.fit.clothing import clothed_vertices  # noqa: E402
-from idol_core.fit.smplify import CAM_R, FitBody, FitConfig  # noqa: E402
+from idol_core.fit.smplify import FitBody, FitConfig  # noqa: E402
 from idol_core.fit.synthetic import loose_clothes, make_case, mpjpe_mm, shape_fullness  # noqa: E402
 from idol_core.io.images import read_image, write_image  # noqa: E402
 
@@ -52,7 +52,7 @@ def synthetic(body, cfg: FitConfig, n: int, with_hands: bool) -> list[dict]:
         w, h = res.image_size
 
         def sil(v, r):
-            cam = v @ CAM_R.T
+            cam = v @ r.camera["R"].T + r.camera["t"]
             return render.rasterize_silhouette(render.project(cam, r.intrinsics), body.faces, w, h, cam[:, 2])
 
         # the same person in loose clothes (mask dilated by 2 % of the height): the body must not fill them

@@ -73,8 +73,8 @@ def test_the_fit_uses_the_exif_focal_and_smplx_json_says_so(free_body):
     res = fit_image(image, free_body, cfg, detection=case.detection, make_crop=False, evaluate=False, clothing=False)
     assert res.focal_source == "exif:FocalLengthIn35mmFilm"
     assert res.camera["focal"][0] == pytest.approx(f_true, rel=1e-6)  # fixed, not re-estimated
-    info = fit_to_json(res)["focal_info"]
-    assert info["source"] == "exif:FocalLengthIn35mmFilm" and info["mm_35mm_equivalent"] == pytest.approx(f35, abs=0.01)
+    info = fit_to_json(res)["camera_info"]
+    assert info["focal_source"] == "exif:FocalLengthIn35mmFilm" and info["mm_35mm_equivalent"] == pytest.approx(f35, abs=0.01)
     assert info["vertical_fov_deg"] == pytest.approx(math.degrees(2 * math.atan(240 / f_true)), abs=0.01)
     plain = fit_image(case.image, free_body, cfg, detection=case.detection, make_crop=False, evaluate=False,
                       clothing=False)
@@ -95,3 +95,41 @@ def test_preview_side_view_shows_the_body_and_the_camera(free_body):
     side = both[:, front.shape[1]:]
     background = np.all(np.abs(side - 0.18) < 1e-3, axis=-1)
     assert 0.005 < (~background).mean() < 0.5  # the body, the camera and its lines, on the grey
+
+
+def test_rotate_world_turns_every_vertex_and_tilt_angles(free_body):
+    from idol_core.body.params import body_vertices
+    from idol_core.fit.gravity import _axis_angle_matrix, rotate_world, tilt_angles_deg
+    from idol_core.fit.smplify import CAM_R
+    from idol_core.fit.synthetic import make_case
+
+    params = make_case(free_body, seed=1, width=200, height=300).params
+    r_g = _axis_angle_matrix(np.array([1.0, 0.0, 0.3]), 0.4)
+    v0, _ = body_vertices(free_body, params)
+    v1, _ = body_vertices(free_body, rotate_world(free_body, params, r_g))
+    assert np.abs(v1 - v0 @ r_g.T).max() < 1e-6
+    pitch = np.radians(10.0)  # the level camera turned to look down by 10 degrees
+    look_down = np.array([[1, 0, 0], [0, np.cos(pitch), -np.sin(pitch)], [0, np.sin(pitch), np.cos(pitch)]]) @ CAM_R
+    assert tilt_angles_deg(look_down)[0] == pytest.approx(10.0, abs=1e-6)
+    assert tilt_angles_deg(CAM_R) == (pytest.approx(0.0), pytest.approx(0.0))
+
+
+def test_gravity_step_finds_a_camera_looking_down(free_body):
+    """A person photographed from 20 degrees above: the level-camera fit leans the body back;
+    the gravity step gives most of that tilt to the camera (the image is unchanged)."""
+    from idol_core.fit.api import fit_image, fit_to_json
+    from idol_core.fit.gravity import tilt_angles_deg
+    from idol_core.fit.smplify import FitConfig
+    from idol_core.fit.synthetic import make_case, root_angle_deg
+
+    case = next(c for c in (make_case(free_body, seed=s, width=360, height=480, pitch_deg=25.0) for s in range(20))
+                if tilt_angles_deg(c.camera_r)[0] > 15.0)
+    cfg = FitConfig(iters=(20, 30, 20))
+    kw = dict(detection=case.detection, make_crop=False, evaluate=False, clothing=False)
+    level = fit_image(case.image, free_body, cfg, gravity=False, **kw)
+    upright = fit_image(case.image, free_body, cfg, **kw)
+    true_pitch = tilt_angles_deg(case.camera_r)[0]
+    found = fit_to_json(upright)["camera_info"]["pitch_deg"]
+    assert found > 0 and abs(found - true_pitch) < 0.5 * true_pitch  # the level camera's error is true_pitch
+    assert root_angle_deg(upright.params, case.params) < root_angle_deg(level.params, case.params) - 5.0
+    np.testing.assert_allclose(upright.camera["R"] @ upright.camera["R"].T, np.eye(3), atol=1e-9)

@@ -11,6 +11,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import bpy
+import numpy as np
+from mathutils import Matrix
 
 from ..background import BackgroundJob
 from ..errors import IDOLError
@@ -62,12 +64,32 @@ def build_in_scene(context, settings: ReconstructSettings, result) -> tuple:
     rig, splats = build_avatar_objects(result.avatar, settings.name, context.collection, body=result.body)
     if settings.pose_to_photo:
         smplx_pose_to_pose_bones(rig, result.fit.params.pose_tensor()[0].numpy(), None)
+        add_photo_camera(context, rig, result.fit)
     rig[L.PROP_AVATAR_FILE] = result.files.get("avatar.npz", "")
     for obj in context.view_layer.objects.selected:
         obj.select_set(False)
     rig.select_set(True)
     context.view_layer.objects.active = rig
     return rig, splats
+
+
+def add_photo_camera(context, rig, fit) -> object:
+    """A camera object '<rig>_photo_camera' that sees the photo-posed rig as the photo did: the
+    fit's focal, principal point, pitch and roll (smplx.json camera_info), relative to the rig
+    (the rig carries the pose, not the fit's translation). Not made the scene camera."""
+    C = L.conventions()
+    w, h = fit.image_size
+    w2c = np.asarray(fit.world_to_camera, dtype=np.float64).copy()
+    w2c[:3, 3] = w2c[:3, :3] @ np.asarray(fit.params.transl, dtype=np.float64) + w2c[:3, 3]  # rig at the origin
+    data = bpy.data.cameras.new(f"{rig.name}_photo_camera")
+    lens = C.blender_intrinsics(fit.intrinsics, w, h)
+    data.sensor_fit, data.sensor_width, data.lens = 'AUTO', lens["sensor_width"], lens["lens"]
+    data.shift_x, data.shift_y = lens["shift_x"], lens["shift_y"]
+    cam = bpy.data.objects.new(data.name, data)
+    cam.matrix_world = Matrix((rig.matrix_world @ Matrix(C.opencv_to_blender_camera_world(w2c).tolist())))
+    cam["idol_photo_size"] = [int(w), int(h)]  # render at this size (or its aspect) to match the photo
+    (context.collection or context.scene.collection).objects.link(cam)
+    return cam
 
 
 class IDOL_OT_reconstruct(ModalProgress, IDOLOperator, bpy.types.Operator):

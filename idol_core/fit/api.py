@@ -30,6 +30,7 @@ from . import render
 from .camera import choose_focal, mm_from_focal, vertical_fov_deg
 from .clothing import ClothingConfig, clothed_vertices, fit_clothing
 from .detect import Detection, detect_person
+from .gravity import body_up, gravity_rotation, rotate_world, tilt_angles_deg
 from .framing import Framing, crop_intrinsics, frame_person
 from .landmarks import MP_POSE_NAMES, POSE_TARGETS, vertex_landmarks
 from .smplify import CAM_R, FitBody, FitConfig, Observation, fit_smplify
@@ -103,12 +104,15 @@ def _to_image(image) -> tuple[np.ndarray, np.ndarray | None, str, dict[str, floa
 
 def fit_image(image, body: BodyModelData, config: FitConfig | None = None, *, focal_px: float | None = None,
               detection: Detection | None = None, make_crop: bool = True, evaluate: bool = True,
-              fit_body: FitBody | None = None, clothing: bool | ClothingConfig = True) -> FitResult:
+              fit_body: FitBody | None = None, clothing: bool | ClothingConfig = True,
+              gravity: bool = True) -> FitResult:
     """Fit the body to one photo (path, LoadedImage or [H, W, 3] array in [0, 1]).
     focal_px fixes the focal length (pixels); otherwise config.focal_mm, then the photo's EXIF,
     else the fit estimates it (camera.choose_focal; FitResult.focal_source says which).
     detection skips the detector (e.g. synthetic inputs).
-    clothing: also fit the clothing / hair layer (clothing.py) on the frozen body (False: skip)."""
+    clothing: also fit the clothing / hair layer (clothing.py) on the frozen body (False: skip).
+    gravity: turn the world so that the body stands near upright and the camera takes the
+    pitch / roll (gravity.py; the image is unchanged); False keeps the level fitting camera."""
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
     rgb, alpha, name, exif = _to_image(image)
@@ -125,7 +129,12 @@ def fit_image(image, body: BodyModelData, config: FitConfig | None = None, *, fo
     out = fit_smplify(fb, obs, cfg, focal.focal_px)
     timings["fit"] = out.timings["total"]
     params = BodyParams(full_pose=out.full_pose, betas=out.betas, transl=out.trans, expression=np.zeros(NUM_EXPR))
-    camera = {"R": CAM_R.copy(), "t": np.zeros(3), "focal": np.array([out.focal, out.focal]),
+    cam_r = CAM_R.copy()
+    if gravity:
+        _, joints = body_vertices(body, params)
+        r_g = gravity_rotation(body_up(joints, det.upper_body_only), det.upper_body_only)
+        params, cam_r = rotate_world(body, params, r_g), CAM_R @ r_g.T
+    camera = {"R": cam_r, "t": np.zeros(3), "focal": np.array([out.focal, out.focal]),
               "princpt": np.array(out.princpt)}
     res = FitResult(params=params, camera=camera, body_model={"name": body.name, "num_betas": int(len(out.betas))},
                     image_size=(w, h), mask=det.mask, keypoints=det.keypoints, hands=det.hands, crop=None,
@@ -250,8 +259,11 @@ def fit_to_json(res: FitResult) -> dict:
     d.update({k: np.asarray(v, np.float64).tolist() for k, v in res.params.to_idol_json().items()})
     d["camera"] = _camera_json(res.camera["R"], res.camera["t"], res.intrinsics)
     w, h = res.image_size
-    d["focal_info"] = {"source": res.focal_source, "mm_35mm_equivalent": round(mm_from_focal(res.intrinsics[0, 0], w, h), 2),
-                       "vertical_fov_deg": round(vertical_fov_deg(res.intrinsics[1, 1], h), 2)}
+    pitch, roll = tilt_angles_deg(np.asarray(res.camera["R"]))
+    d["camera_info"] = {"focal_source": res.focal_source,
+                        "mm_35mm_equivalent": round(mm_from_focal(res.intrinsics[0, 0], w, h), 2),
+                        "vertical_fov_deg": round(vertical_fov_deg(res.intrinsics[1, 1], h), 2),
+                        "pitch_deg": round(pitch, 2), "roll_deg": round(roll, 2)}
     if res.crop is not None:
         d["crop_camera"] = _camera_json(res.camera["R"], res.camera["t"], crop_intrinsics(res.intrinsics, res.crop.affine))
         d["crop"] = {"size": [640, 896], "affine": np.asarray(res.crop.affine).tolist()}

@@ -3,7 +3,7 @@ seen by a known camera; the "detection" is the exact silhouette plus projected l
 (with pixel noise). Used by tests/test_fit.py and benchmarks/fit_bench.py."""
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -15,6 +15,7 @@ from .api import model_keypoints
 from .detect import Detection
 from .landmarks import MP_HAND_NAMES, hand_targets, vertex_landmarks
 from .camera import focal_from_mm
+from .gravity import rotate_world
 from .smplify import CAM_R
 
 
@@ -26,6 +27,7 @@ class SyntheticCase:
     k: np.ndarray  # [3, 3] true intrinsics
     joints: np.ndarray  # [J, 3] true posed joints, world
     mask: np.ndarray  # [H, W] bool true silhouette
+    camera_r: np.ndarray = field(default_factory=lambda: CAM_R.copy())  # [3, 3] true world -> camera rotation
 
 
 def random_params(body: BodyModelData, rng: np.random.Generator, num_betas: int = 10,
@@ -50,20 +52,28 @@ def random_params(body: BodyModelData, rng: np.random.Generator, num_betas: int 
 def make_case(body: BodyModelData, seed: int = 0, width: int = 720, height: int = 960, kp_noise: float = 0.004,
               num_betas: int = 10, world_noise: float = 0.03, with_hands: bool = False,
               vfov_deg: tuple[float, float] | None = None, yaw_deg: float | None = None,
-              lean_deg: float = 0.0) -> SyntheticCase:
+              lean_deg: float = 0.0, pitch_deg: float = 0.0) -> SyntheticCase:
     """Render one case. kp_noise is the keypoint noise as a fraction of the person's height
     (mediapipe is ~0.5-1 %), world_noise the metric-landmark noise in metres.
-    Camera and orientation (default: 35-80 mm full-frame equivalent, yaw +-29 degrees, no lean):
-    vfov_deg draws the vertical field of view from that range, yaw_deg the body's turn from
-    +-yaw_deg, lean_deg a forward/backward lean (about x) from +-lean_deg."""
+    Camera and orientation (default: 35-80 mm full-frame equivalent, level camera, yaw +-29
+    degrees, no lean): vfov_deg draws the vertical field of view from that range, yaw_deg the
+    body's turn from +-yaw_deg, lean_deg a torso lean at the hips (the legs stay where they
+    were) from +-lean_deg, pitch_deg the camera's pitch (looking down or up) from +-pitch_deg.
+    The truth (params, joints, camera_r) is in the gravity world (y up); the level fitting
+    camera sees it turned by the pitch."""
     rng = np.random.default_rng(seed)
     params = random_params(body, rng, num_betas)
     if yaw_deg is not None or lean_deg:
         pose = params.full_pose.copy()
         yaw = np.radians(rng.uniform(-yaw_deg, yaw_deg)) if yaw_deg is not None else pose[0, 1]
         lean = np.radians(rng.uniform(-lean_deg, lean_deg))
-        pose[0] = _rotvec(_rot(1, yaw) @ _rot(0, lean))  # turned about the vertical, leaning about its own x
+        pose[0] = _rotvec(_rot(1, yaw) @ _rot(0, lean))  # turned about the vertical, the pelvis leaning
+        for side in ("left", "right"):  # the thighs turned back: the torso leans, the legs do not
+            j = J.JOINT_INDEX[f"{side}_hip"]
+            pose[j] = _rotvec(_rot(0, -lean) @ _matrix(pose[j]))
         params = replace(params, full_pose=pose)
+    r_pitch = _rot(0, np.radians(rng.uniform(-pitch_deg, pitch_deg))) if pitch_deg else np.eye(3)
+    params = rotate_world(body, params, r_pitch)  # gravity world -> the level camera's world
     verts, joints = body_vertices(body, params)
     if vfov_deg is not None:
         f = 0.5 * height / np.tan(np.radians(rng.uniform(*vfov_deg)) / 2.0)
@@ -73,7 +83,7 @@ def make_case(body: BodyModelData, seed: int = 0, width: int = 720, height: int 
     tall = verts[:, 1].max() - verts[:, 1].min()
     dist = f * tall / (rng.uniform(0.65, 0.85) * height)
     centre = 0.5 * (verts.max(0) + verts.min(0))
-    params = replace(params, transl=np.array([rng.normal(0, 0.05), 0.0, -dist]) - centre)
+    params = replace(params, transl=params.transl + np.array([rng.normal(0, 0.05), 0.0, -dist]) - centre)
     verts, joints = body_vertices(body, params)
     cam = verts @ CAM_R.T
     uv = render.project(cam, k)
@@ -100,7 +110,10 @@ def make_case(body: BodyModelData, seed: int = 0, width: int = 720, height: int 
                     image_size=(width, height), bbox=bbox)
     image = np.full((height, width, 3), 0.5, np.float32)
     image = render.render_overlay(image, cam, body.faces, k, max_side=max(width, height), opacity=1.0)
-    return SyntheticCase(params=params, detection=det, image=image, k=k, joints=joints, mask=mask)
+    truth = rotate_world(body, params, r_pitch.T)
+    _, joints_true = body_vertices(body, truth)
+    return SyntheticCase(params=truth, detection=det, image=image, k=k, joints=joints_true, mask=mask,
+                         camera_r=CAM_R @ r_pitch)
 
 
 def _rot(axis: int, angle: float) -> np.ndarray:
@@ -109,6 +122,12 @@ def _rot(axis: int, angle: float) -> np.ndarray:
     r = np.eye(3)
     r[i, i], r[i, j], r[j, i], r[j, j] = c, -s, s, c
     return r
+
+
+def _matrix(rotvec: np.ndarray) -> np.ndarray:
+    from scipy.spatial.transform import Rotation
+
+    return Rotation.from_rotvec(rotvec).as_matrix()
 
 
 def _rotvec(r: np.ndarray) -> np.ndarray:
