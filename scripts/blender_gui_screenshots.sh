@@ -46,21 +46,7 @@ trixie_require_root "debootstrap, chroot, mounts"
   { echo "out/demo/avatar.npz missing: run \`make demo\` first" >&2; exit 2; }
 
 # ------------------------------------------------------------------ the chroot
-sid_bootstrap() {  # CHROOT: a minimal sid unless one is there (trixie_bootstrap's steps, for sid)
-  local root=$1 partial="$1.partial"
-  [ -x "$root/usr/bin/apt-get" ] && return 0
-  [ -e "$root" ] && [ -n "$(ls -A "$root" 2>/dev/null)" ] &&
-    trixie_die "$root exists but holds no Debian system; remove it or choose another path"
-  command -v debootstrap >/dev/null || apt-get install -y -q debootstrap >/dev/null ||
-    trixie_die "debootstrap missing (apt-get install debootstrap)"
-  trixie_check_network "$(trixie_mirror_host)"
-  rm -rf "$partial"; mkdir -p "$(dirname "$root")"
-  echo "debootstrap sid -> $root (minbase, $TRIXIE_MIRROR)"
-  debootstrap --variant=minbase sid "$partial" "$TRIXIE_MIRROR" >"$partial.log" 2>&1 ||
-    { tail -5 "$partial.log" >&2; trixie_die "debootstrap failed (full log: $partial.log)"; }
-  rm -f "$partial.log"; rmdir "$root" 2>/dev/null || true; mv "$partial" "$root"
-}
-if [ "$SUITE" = sid ]; then sid_bootstrap "$CHROOT"; else trixie_bootstrap "$CHROOT"; fi
+trixie_bootstrap "$CHROOT" "$SUITE"
 cleanup() {
   [ -n "${XVFB_PID:-}" ] && kill "$XVFB_PID" 2>/dev/null || true
   trixie_umount_all

@@ -1,10 +1,10 @@
-# Debian trixie chroot helpers, sourced (not run) by scripts/py313_env.sh (the Python 3.13 /
+# Debian (trixie by default) chroot helpers, sourced (not run) by scripts/py313_env.sh (the Python 3.13 /
 # bpy 5.2 test line) and scripts/blender_gui_screenshots.sh (Debian's Blender 4.3 on Xvfb).
 # Bash only; the caller sets `set -euo pipefail`. Everything needs root.
 #
 #   trixie_require_root WHAT           exit 2 with one line unless root
 #   trixie_check_network HOST...       exit 2 with one line unless each HOST:port answers
-#   trixie_bootstrap CHROOT            debootstrap --variant=minbase trixie (once; atomic)
+#   trixie_bootstrap CHROOT [SUITE]    debootstrap --variant=minbase SUITE (trixie; once; atomic)
 #   trixie_mount CHROOT REPO           bind /proc /sys /dev /dev/pts (/dev/shm) and REPO at /repo
 #   trixie_umount_all                  undo what trixie_mount / trixie_bind mounted (for a trap)
 #   trixie_private_mounts "$0" "$@"    re-run the caller in its own mount namespace (once), so
@@ -30,8 +30,8 @@ trixie_check_network() {  # HOST[:PORT]... (port 80 by default)
 
 trixie_mirror_host() { local h=${TRIXIE_MIRROR#*://}; echo "${h%%/*}"; }
 
-trixie_bootstrap() {  # CHROOT: a minimal trixie unless one is there (a finished debootstrap)
-  local root=$1 partial="$1.partial"
+trixie_bootstrap() {  # CHROOT [SUITE]: a minimal SUITE (trixie) unless one is there (finished)
+  local root=$1 suite=${2:-trixie} partial="$1.partial"
   [ -x "$root/usr/bin/apt-get" ] && return 0
   [ -e "$root" ] && [ -n "$(ls -A "$root" 2>/dev/null)" ] &&
     trixie_die "$root exists but holds no Debian system; remove it or choose another path"
@@ -46,8 +46,8 @@ trixie_bootstrap() {  # CHROOT: a minimal trixie unless one is there (a finished
   # Into $root.partial, renamed when complete: an interrupted run never looks finished.
   rm -rf "$partial"
   mkdir -p "$(dirname "$root")"
-  echo "debootstrap trixie -> $root (minbase, $TRIXIE_MIRROR)"
-  if ! debootstrap --variant=minbase trixie "$partial" "$TRIXIE_MIRROR" >"$partial.log" 2>&1; then
+  echo "debootstrap $suite -> $root (minbase, $TRIXIE_MIRROR)"
+  if ! debootstrap --variant=minbase "$suite" "$partial" "$TRIXIE_MIRROR" >"$partial.log" 2>&1; then
     tail -5 "$partial.log" >&2
     trixie_die "debootstrap failed (full log: $partial.log)"
   fi
