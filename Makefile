@@ -18,6 +18,8 @@ venv: $(STAMP)
 
 demo: $(STAMP)
 	$(PY) -m idol_core.cli demo -o out/demo
+	$(PY) -m idol_blender.runner build-scene --avatar out/demo/avatar.npz --name demo \
+	  --motion examples/motion/cmu_01_01.bvh --fps 30 -o out/demo/scene.blend
 
 test: $(STAMP)
 	$(PY) -m pytest tests

@@ -1,17 +1,15 @@
 """`idol demo` (`make demo`): the main job on the embedded defaults.
 
 bundled photo -> `reconstruct` (free body, default model) -> avatar files in OUT/ ->
-`animate` with the bundled CMU clip -> OUT/animation/ (splat-rendered frames + mp4) ->
-headless Blender -> OUT/scene.blend (rig + splats, the clip baked as an Action)."""
+`animate` with the bundled CMU clip -> OUT/animation/ (splat-rendered frames + mp4).
+OUT/scene.blend (rig + splats, the clip baked as an Action) is the add-on's job: `make demo`
+runs the headless runner after this (`python -m idol_blender.runner build-scene`; the core
+never calls the add-on)."""
 from __future__ import annotations
 
 import argparse
-import importlib.util
-import subprocess
-import sys
 from pathlib import Path
 
-from .errors import IdolError
 from .pipeline.animate import animate
 from .progress import tqdm_progress
 from .pipeline.reconstruct import ReconstructOptions, reconstruct
@@ -30,19 +28,6 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     return p
 
 
-def _blender_scene(out: Path, motion: str | None) -> Path | None:
-    """out/scene.blend: rig + splats with the motion baked, built by the headless runner in its
-    own process (Blender state stays out of this one). None when the bpy module is missing."""
-    if importlib.util.find_spec("bpy") is None:
-        return None
-    cmd = [sys.executable, "-m", "idol_blender.runner", "build-scene", "--avatar", str(out / "avatar.npz"),
-           "--name", "demo", "-o", str(out / "scene.blend")] + (["--motion", motion, "--fps", "30"] if motion else [])
-    r = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
-    if r.returncode != 0:
-        raise IdolError(f"building scene.blend failed: {(r.stderr.strip().splitlines() or ['?'])[-1]}")
-    return out / "scene.blend"
-
-
 def run(args: argparse.Namespace) -> int:
     out = Path(args.output)
     with tqdm_progress("reconstruct") as progress:
@@ -52,9 +37,7 @@ def run(args: argparse.Namespace) -> int:
     with tqdm_progress("animate") as progress:
         info = animate(out / "avatar.npz", out / "animation", motion=motion, fps=12.0 if have_motion else None,
                        camera="front", max_frames=args.frames, progress=progress)
-    scene = _blender_scene(out, motion if have_motion else None)
     print(f"avatar:    {result.files['avatar.npz']} ({result.avatar.num_gaussians} Gaussians, {result.timings['total']:.1f} s)")
     print(f"preview:   {result.files['preview.png']}")
     print(f"animation: {out / 'animation'} ({info['frames']} frames, motion: {info['motion']})")
-    print(f"blender:   {scene or 'skipped (no bpy module: pip install bpy==5.0.1)'}")
     return 0
