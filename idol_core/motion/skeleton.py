@@ -192,8 +192,13 @@ def scale(anim: Animation, s: float) -> Animation:
 def sample_times(num_frames: int, fps_in: float, fps_out: float) -> np.ndarray:
     """Fractional source frame indices [T'] of the output frames k / fps_out, k = 0.., that
     fall inside the clip."""
+    from ..limits import MAX_FRAMES
+
     duration = (num_frames - 1) / fps_in
-    n = int(np.floor(duration * fps_out + 1e-6)) + 1
+    n = float(np.floor(duration * fps_out + 1e-6)) + 1
+    if not n <= MAX_FRAMES:  # checked before allocating (also catches inf / nan)
+        raise MotionError(f"{duration:.1f} s at {fps_out:g} fps would be {n:,.0f} frames, over the cap of {MAX_FRAMES:,}")
+    n = int(n)
     return np.minimum(np.arange(n) * (fps_in / fps_out), num_frames - 1)
 
 

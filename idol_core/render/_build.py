@@ -29,7 +29,7 @@ SOURCES = [Path(__file__).with_name("csrc") / n for n in ("rasterize.cpp", "proj
 HEADERS = [Path(__file__).with_name("csrc") / "parallel.h"]
 FLAGS = ["-O3", "-std=c++17", "-shared", "-fPIC", "-pthread", "-fno-math-errno",
          "-ffp-contract=off"]
-ABI = 3
+ABI = 4
 
 _lock = threading.Lock()
 _state: dict = {}
@@ -72,11 +72,11 @@ def _declare(lib: ctypes.CDLL) -> None:
     lib.idol_raster_bin_count.argtypes = [i, i, i, p]
     for suf in ("f32", "f64"):
         fwd, bwd = getattr(lib, f"idol_raster_fwd_{suf}"), getattr(lib, f"idol_raster_bwd_{suf}")
-        fwd.restype = bwd.restype = None
+        fwd.restype = bwd.restype = i  # 0 = done, 1 = failed (no C++ exception crosses the ABI)
         fwd.argtypes = [i, i] + [p] * 14 + [i]
         bwd.argtypes = [i, i, i] + [p] * 20 + [i]
         pf, pb = getattr(lib, f"idol_project_fwd_{suf}"), getattr(lib, f"idol_project_bwd_{suf}")
-        pf.restype = pb.restype = None
+        pf.restype = pb.restype = i
         pf.argtypes = [i] + [p] * 5 + [i] + [p] * 5 + [i]
         pb.argtypes = [i] + [p] * 5 + [i] + [p] * 9 + [i]
         bn, nf = getattr(lib, f"idol_raster_bin_{suf}"), getattr(lib, f"idol_count_nonfinite_{suf}")

@@ -7,6 +7,7 @@ from typing import Sequence, Union
 import torch
 from torch import Tensor
 
+from ..limits import MAX_GAUSSIANS, check_image_size
 from .projection import Projected, project
 from .types import Camera, GaussianSet, RenderOutput
 
@@ -85,7 +86,8 @@ def render(gaussians: GaussianSet, cameras: Union[Camera, Sequence[Camera]],
         [C,H,W,3], [C,H,W], [C,H,W] for a sequence, in the Gaussians' dtype (float32 for
         half/bfloat16 inputs; autocast is disabled inside). Differentiable w.r.t. the
         Gaussians (and the camera pose when world_to_camera requires grad).
-    Raises ValueError on bad shapes, NaN/Inf inputs or mismatched camera sizes.
+    Raises ValueError on bad shapes, NaN/Inf inputs, mismatched camera sizes or sizes over the
+    caps of idol_core.limits (MAX_RENDER_SIDE, MAX_RENDER_PIXELS, MAX_GAUSSIANS).
     """
     if not isinstance(gaussians, GaussianSet):
         raise TypeError(f"gaussians must be a GaussianSet, got {type(gaussians).__name__}")
@@ -96,6 +98,9 @@ def render(gaussians: GaussianSet, cameras: Union[Camera, Sequence[Camera]],
         raise ValueError("cameras must be a Camera or a non-empty sequence of Cameras")
     if len({(c.width, c.height) for c in cams}) != 1:
         raise ValueError("all cameras of a batch must share width and height")
+    check_image_size(cams[0].width, cams[0].height, "render")  # before any image buffer is allocated
+    if len(gaussians) > MAX_GAUSSIANS:
+        raise ValueError(f"{len(gaussians):,} Gaussians is over the cap of {MAX_GAUSSIANS:,}")
     for c in cams:
         c.check_finite()
     bg = torch.as_tensor(background, dtype=gaussians.dtype, device=gaussians.device)

@@ -22,6 +22,12 @@ def _ptr(t: Tensor) -> int:
     return t.data_ptr()
 
 
+def _ok(status: int) -> None:
+    """The kernels return 0, or 1 when they could not run (e.g. no memory for a thread)."""
+    if status != 0:
+        raise MemoryError("the C++ rasterizer could not run (out of memory or threads)")
+
+
 def _suffix(dt: torch.dtype) -> str:
     return "f32" if dt == torch.float32 else "f64"
 
@@ -48,9 +54,9 @@ class _Project(torch.autograd.Function):
         m2d, con = torch.empty(n, 2, dtype=dt), torch.empty(n, 3, dtype=dt)
         op, dep = torch.empty(n, dtype=dt), torch.empty(n, dtype=dt)
         rects = torch.empty(n, 4, dtype=torch.int32)
-        getattr(_build.kernel(), f"idol_project_fwd_{_suffix(dt)}")(
+        _ok(getattr(_build.kernel(), f"idol_project_fwd_{_suffix(dt)}")(
             n, *map(_ptr, ins), _ptr(cam), int(antialias), _ptr(m2d), _ptr(con), _ptr(op),
-            _ptr(dep), _ptr(rects), torch.get_num_threads())
+            _ptr(dep), _ptr(rects), torch.get_num_threads()))
         ctx.save_for_backward(*ins, cam, rects)
         ctx.antialias = antialias
         ctx.set_materialize_grads(False)  # unused outputs: None -> null pointer, no zero fill
@@ -62,10 +68,10 @@ class _Project(torch.autograd.Function):
         m, q, s, o, cam, rects = ctx.saved_tensors
         gs_in = [_opt_ptr(g, m.dtype) for g in (g_m2d, g_con, g_op, g_dep)]
         gm, gq, gs, go = (torch.empty_like(x) for x in (m, q, s, o))
-        getattr(_build.kernel(), f"idol_project_bwd_{_suffix(m.dtype)}")(
+        _ok(getattr(_build.kernel(), f"idol_project_bwd_{_suffix(m.dtype)}")(
             m.shape[0], _ptr(m), _ptr(q), _ptr(s), _ptr(o), _ptr(cam), int(ctx.antialias),
             _ptr(rects), *[p for _, p in gs_in], _ptr(gm), _ptr(gq), _ptr(gs), _ptr(go),
-            torch.get_num_threads())
+            torch.get_num_threads()))
         return gm, gq, gs, go, None, None
 
 
@@ -81,9 +87,9 @@ class _Rasterize(torch.autograd.Function):
         img = torch.empty(height, width, 3, dtype=dt)
         alpha, depth, t_final = (torch.empty(height, width, dtype=dt) for _ in range(3))
         last = torch.empty(height, width, dtype=torch.int32)
-        getattr(_build.kernel(), f"idol_raster_fwd_{_suffix(dt)}")(
+        _ok(getattr(_build.kernel(), f"idol_raster_fwd_{_suffix(dt)}")(
             width, height, _ptr(offsets), _ptr(ids), *map(_ptr, ins), _ptr(rects), _ptr(bg),
-            _ptr(img), _ptr(alpha), _ptr(depth), _ptr(t_final), _ptr(last), torch.get_num_threads())
+            _ptr(img), _ptr(alpha), _ptr(depth), _ptr(t_final), _ptr(last), torch.get_num_threads()))
         ctx.save_for_backward(*ins, rects, offsets, ids, bg, depth, t_final, last)
         ctx.size = (width, height)
         ctx.set_materialize_grads(False)
@@ -95,10 +101,10 @@ class _Rasterize(torch.autograd.Function):
         (width, height), dt, n = ctx.size, m.dtype, m.shape[0]
         gs_in = [_opt_ptr(g, dt) for g in (g_img, g_alpha, g_depth)]  # None -> null = zeros
         outs = [torch.empty_like(x) for x in (m, c, o, col, dep)]
-        getattr(_build.kernel(), f"idol_raster_bwd_{_suffix(dt)}")(
+        _ok(getattr(_build.kernel(), f"idol_raster_bwd_{_suffix(dt)}")(
             width, height, n, _ptr(offsets), _ptr(ids), _ptr(m), _ptr(c), _ptr(o), _ptr(col),
             _ptr(dep), _ptr(rects), _ptr(bg), _ptr(depth), _ptr(t_final), _ptr(last),
-            *[p for _, p in gs_in], *map(_ptr, outs), torch.get_num_threads())
+            *[p for _, p in gs_in], *map(_ptr, outs), torch.get_num_threads()))
         return (*outs, None, None, None, None, None, None)
 
 
@@ -114,14 +120,18 @@ def _bin(rects: Tensor, depths: Tensor, width: int, height: int) -> tuple[Tensor
     """Depth-ordered per-tile Gaussian lists: offsets [ntiles+1] int32, ids [M] int32."""
     lib, n = _build.kernel(), rects.shape[0]
     ntiles = ((width + TILE - 1) // TILE) * ((height + TILE - 1) // TILE)
+    if not (0 < width <= 1 << 16 and 0 < height <= 1 << 16) or n >= 1 << 28:  # int32 arguments, 64-bit strides
+        raise ValueError(f"render size {width}x{height} or {n} Gaussians out of the kernel's range")
     m = lib.idol_raster_bin_count(n, width, height, _ptr(rects))
+    if m < 0:
+        raise ValueError(f"tile binning refused {width}x{height}")
     if m >= 2 ** 31:
         raise MemoryError(f"{m} tile entries exceed the int32 index range")
     offsets = torch.empty(ntiles + 1, dtype=torch.int32)
     ids = torch.empty(max(m, 1), dtype=torch.int32)
     dep = depths.detach().contiguous()
     got = getattr(lib, f"idol_raster_bin_{_suffix(dep.dtype)}")(
-        n, width, height, _ptr(dep), _ptr(rects), _ptr(offsets), _ptr(ids), m)
+        n, width, height, _ptr(dep), _ptr(rects), _ptr(offsets), _ptr(ids), max(m, 1))
     if got != m:
         raise RuntimeError(f"tile binning mismatch ({got} != {m})")
     return offsets, ids

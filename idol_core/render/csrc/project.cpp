@@ -40,7 +40,7 @@ inline void quat_mat(const double* q, double* m) {
 }
 
 template <typename T>
-void forward_one(int g, const T* means, const T* quats, const T* scales, const T* opac,
+void forward_one(int64_t g, const T* means, const T* quats, const T* scales, const T* opac,
                  const double* cam, bool aa, Fwd& f) {
   const double* R = cam;
   const double m[3] = {(double)means[3 * g], (double)means[3 * g + 1], (double)means[3 * g + 2]};
@@ -101,7 +101,7 @@ void project_fwd(int N, const T* means, const T* quats, const T* scales, const T
                  int32_t* rects, int nthreads) {
   const int W = (int)cam[22], H = (int)cam[23];
   parallel_chunks(N, nthreads, [&](int g0, int g1) {
-    for (int g = g0; g < g1; ++g) {
+    for (int64_t g = g0; g < g1; ++g) {  // 64-bit strides (4 g)
       Fwd f;
       forward_one(g, means, quats, scales, opac, cam, aa != 0, f);
       means2d[2 * g] = (T)f.u;
@@ -137,7 +137,7 @@ void project_bwd(int N, const T* means, const T* quats, const T* scales, const T
                  const T* g_op, const T* g_dep, T* g_means, T* g_quats, T* g_scales, T* g_opac,
                  int nthreads) {
   parallel_chunks(N, nthreads, [&](int g0, int g1) {
-    for (int g = g0; g < g1; ++g) {
+    for (int64_t g = g0; g < g1; ++g) {
       const int32_t* r = rects + 4 * g;
       T* gm = g_means + 3 * g; T* gq = g_quats + 4 * g; T* gs = g_scales + 3 * g;
       if (r[0] > r[2] || r[1] > r[3]) {  // culled: no pixel saw it
@@ -224,17 +224,28 @@ void project_bwd(int N, const T* means, const T* quats, const T* scales, const T
 
 extern "C" {
 
+// No C++ exception may cross the C ABI (see rasterize.cpp): 0 = done, 1 = failed.
 #define IDOL_PROJ_EXPORT(T, SUF)                                                                 \
-  void idol_project_fwd_##SUF(int N, const T* m, const T* q, const T* s, const T* o,             \
-                              const double* cam, int aa, T* m2d, T* con, T* op, T* dep,          \
-                              int32_t* rects, int nt) {                                          \
-    project_fwd<T>(N, m, q, s, o, cam, aa, m2d, con, op, dep, rects, nt);                       \
+  int idol_project_fwd_##SUF(int N, const T* m, const T* q, const T* s, const T* o,              \
+                             const double* cam, int aa, T* m2d, T* con, T* op, T* dep,           \
+                             int32_t* rects, int nt) {                                           \
+    try {                                                                                        \
+      project_fwd<T>(N, m, q, s, o, cam, aa, m2d, con, op, dep, rects, nt);                      \
+    } catch (...) {                                                                              \
+      return 1;                                                                                  \
+    }                                                                                            \
+    return 0;                                                                                    \
   }                                                                                              \
-  void idol_project_bwd_##SUF(int N, const T* m, const T* q, const T* s, const T* o,             \
-                              const double* cam, int aa, const int32_t* rects, const T* gm2d,    \
-                              const T* gcon, const T* gop, const T* gdep, T* gm, T* gq, T* gs,   \
-                              T* go, int nt) {                                                   \
-    project_bwd<T>(N, m, q, s, o, cam, aa, rects, gm2d, gcon, gop, gdep, gm, gq, gs, go, nt);    \
+  int idol_project_bwd_##SUF(int N, const T* m, const T* q, const T* s, const T* o,              \
+                             const double* cam, int aa, const int32_t* rects, const T* gm2d,     \
+                             const T* gcon, const T* gop, const T* gdep, T* gm, T* gq, T* gs,    \
+                             T* go, int nt) {                                                    \
+    try {                                                                                        \
+      project_bwd<T>(N, m, q, s, o, cam, aa, rects, gm2d, gcon, gop, gdep, gm, gq, gs, go, nt);  \
+    } catch (...) {                                                                              \
+      return 1;                                                                                  \
+    }                                                                                            \
+    return 0;                                                                                    \
   }
 
 IDOL_PROJ_EXPORT(float, f32)

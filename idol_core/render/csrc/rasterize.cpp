@@ -13,6 +13,7 @@
 // tile t, in depth order (a counting sort over the depth-sorted Gaussians).
 // Threads: std::thread over tiles (parallel.h; no OpenMP runtime to clash with torch's).
 #include <algorithm>
+#include <climits>
 #include <cmath>
 #include <cstdint>
 #include <cstring>
@@ -171,6 +172,7 @@ void forward(int W, int H, const int32_t* offs, const int32_t* list, const T* me
   using M = typename S::M;
   using I = typename S::I;
   constexpr int LW = S::W;
+  if (W <= 0 || H <= 0) return;
   const int ntx = (W + TILE - 1) / TILE, nty = (H + TILE - 1) / TILE;
   const LaneConst<T> lane;
   parallel_for(ntx * nty, nthreads, [&](int tile) {
@@ -189,7 +191,7 @@ void forward(int W, int H, const int32_t* offs, const int32_t* list, const T* me
     int n_alive = tw * th;
     const int begin = offs[tile], end = offs[tile + 1];
     for (int k = begin; k < end && n_alive > 0; ++k) {
-      const int g = list[k];
+      const int64_t g = list[k];  // 64-bit strides (3 g, 4 g)
       Box bx;
       if (!clip(rects + 4 * g, tx0, ty0, tw, th, bx)) continue;
       const T a = con[3 * g], b = con[3 * g + 1], c = con[3 * g + 2], o = opac[g];
@@ -229,7 +231,8 @@ void forward(int W, int H, const int32_t* offs, const int32_t* list, const T* me
     }
     for (int ly = 0; ly < th; ++ly)
       for (int lx = 0; lx < tw; ++lx) {
-        const int p = ly * TILE + lx, o = (ty0 + ly) * W + tx0 + lx;
+        const int p = ly * TILE + lx;
+        const int64_t o = (int64_t)(ty0 + ly) * W + tx0 + lx;  // 64-bit: W * H * 3 may exceed 2^31
         const T t = Tt[p], al = T(1) - t;
         out_T[o] = t;
         out_last[o] = (int32_t)last[p];
@@ -254,6 +257,7 @@ void backward(int W, int H, int N, const int32_t* offs, const int32_t* list, con
   using M = typename S::M;
   using I = typename S::I;
   constexpr int LW = S::W;
+  if (W <= 0 || H <= 0 || N < 0) return;
   const int ntx = (W + TILE - 1) / TILE, nty = (H + TILE - 1) / TILE, ntiles = ntx * nty;
   // Tiles go to `slots` (tile % slots), each with its own gradient buffer, summed in slot
   // order at the end: deterministic whichever thread runs a slot; threads take slots
@@ -281,7 +285,8 @@ void backward(int W, int H, int N, const int32_t* offs, const int32_t* list, con
       for (int ly = 0; ly < TILE; ++ly) row_last[ly] = 0;
       for (int ly = 0; ly < th; ++ly)
         for (int lx = 0; lx < tw; ++lx) {
-          const int p = ly * TILE + lx, o = (ty0 + ly) * W + tx0 + lx;
+          const int p = ly * TILE + lx;
+          const int64_t o = (int64_t)(ty0 + ly) * W + tx0 + lx;
           const T t = out_T[o], al = T(1) - t;
           Tt[p] = Tf[p] = t;
           last[p] = out_last[o];
@@ -302,7 +307,7 @@ void backward(int W, int H, int N, const int32_t* offs, const int32_t* list, con
         }
       const int begin = offs[tile];
       for (int k = maxlast - 1; k >= 0; --k) {
-        const int g = list[begin + k];
+        const int64_t g = list[begin + k];
         Box bx;
         if (!clip(rects + 4 * g, tx0, ty0, tw, th, bx)) continue;
         const T a = con[3 * g], b = con[3 * g + 1], c = con[3 * g + 2], o = opac[g];
@@ -361,8 +366,8 @@ void backward(int W, int H, int N, const int32_t* offs, const int32_t* list, con
   });
   const int nchunks = (N + 4095) / 4096;
   parallel_for(nchunks, nthreads, [&](int ci) {  // reduce the slot buffers
-    const int g0 = ci * 4096, g1 = std::min(N, g0 + 4096);
-    for (int g = g0; g < g1; ++g) {
+    const int64_t g0 = (int64_t)ci * 4096, g1 = std::min<int64_t>(N, g0 + 4096);
+    for (int64_t g = g0; g < g1; ++g) {
       T s[NG] = {0};
       for (int t = 0; t < slots; ++t)
         for (int j = 0; j < NG; ++j) s[j] += buf[((size_t)t * N + g) * NG + j];
@@ -376,22 +381,31 @@ void backward(int W, int H, int N, const int32_t* offs, const int32_t* list, con
   });
 }
 
+// Tiles [tx0, tx1] x [ty0, ty1] of a pixel box clamped to the W x H image; false if it is
+// empty or outside (a box from anywhere never indexes outside the tile grid).
+inline bool tile_span(const int32_t* r, int W, int H, int& tx0, int& ty0, int& tx1, int& ty1) {
+  const int x0 = std::max(r[0], 0), y0 = std::max(r[1], 0);
+  const int x1 = std::min(r[2], W - 1), y1 = std::min(r[3], H - 1);
+  if (x0 > x1 || y0 > y1) return false;
+  tx0 = x0 / TILE; ty0 = y0 / TILE; tx1 = x1 / TILE; ty1 = y1 / TILE;
+  return true;
+}
+
 }  // namespace
 
 extern "C" {
 
-int idol_raster_abi() { return 3; }
+int idol_raster_abi() { return 4; }
 
-// Number of tile entries the boxes produce (to size the id buffer).
+// Number of tile entries the boxes produce (to size the id buffer); -1 for a bad size.
 int64_t idol_raster_bin_count(int N, int W, int H, const int32_t* rects) {
-  (void)H;
+  if (N < 0 || W <= 0 || H <= 0) return -1;
   int64_t m = 0;
-  for (int g = 0; g < N; ++g) {
-    const int32_t* r = rects + 4 * g;
-    if (r[0] > r[2] || r[1] > r[3]) continue;
-    m += (int64_t)(r[2] / TILE - r[0] / TILE + 1) * (r[3] / TILE - r[1] / TILE + 1);
+  for (int64_t g = 0; g < N; ++g) {
+    int tx0, ty0, tx1, ty1;
+    if (!tile_span(rects + 4 * g, W, H, tx0, ty0, tx1, ty1)) continue;
+    m += (int64_t)(tx1 - tx0 + 1) * (ty1 - ty0 + 1);
   }
-  (void)W;
   return m;
 }
 
@@ -403,26 +417,29 @@ namespace {
 template <typename T>
 int64_t bin(int N, int W, int H, const T* depth, const int32_t* rects, int32_t* tile_offsets,
             int32_t* tile_gauss, int64_t capacity) {
-  const int ntx = (W + TILE - 1) / TILE, nty = (H + TILE - 1) / TILE, ntiles = ntx * nty;
+  if (N < 0 || W <= 0 || H <= 0) return INT64_MIN;
+  const int64_t ntx = (W + TILE - 1) / TILE, nty = (H + TILE - 1) / TILE, ntiles = ntx * nty;
   std::vector<int32_t> order;
   order.reserve(N);
   std::vector<int64_t> count(ntiles + 1, 0);
-  for (int g = 0; g < N; ++g) {
-    const int32_t* r = rects + 4 * g;
-    if (r[0] > r[2] || r[1] > r[3]) continue;
-    order.push_back(g);
-    for (int ty = r[1] / TILE; ty <= r[3] / TILE; ++ty)
-      for (int tx = r[0] / TILE; tx <= r[2] / TILE; ++tx) ++count[ty * ntx + tx + 1];
+  for (int64_t g = 0; g < N; ++g) {
+    int tx0, ty0, tx1, ty1;
+    if (!tile_span(rects + 4 * g, W, H, tx0, ty0, tx1, ty1)) continue;
+    order.push_back((int32_t)g);
+    for (int64_t ty = ty0; ty <= ty1; ++ty)
+      for (int64_t tx = tx0; tx <= tx1; ++tx) ++count[ty * ntx + tx + 1];
   }
-  for (int t = 0; t < ntiles; ++t) count[t + 1] += count[t];
-  if (count[ntiles] > capacity) return -count[ntiles];
+  for (int64_t t = 0; t < ntiles; ++t) count[t + 1] += count[t];
+  // The ids must fit the caller's buffer and the int32 offsets: refuse before writing.
+  if (count[ntiles] > capacity || count[ntiles] > INT32_MAX) return -count[ntiles];
   std::stable_sort(order.begin(), order.end(),
                    [depth](int32_t i, int32_t j) { return depth[i] < depth[j]; });
-  for (int t = 0; t <= ntiles; ++t) tile_offsets[t] = (int32_t)count[t];
-  for (const int g : order) {
-    const int32_t* r = rects + 4 * g;
-    for (int ty = r[1] / TILE; ty <= r[3] / TILE; ++ty)
-      for (int tx = r[0] / TILE; tx <= r[2] / TILE; ++tx) tile_gauss[count[ty * ntx + tx]++] = g;
+  for (int64_t t = 0; t <= ntiles; ++t) tile_offsets[t] = (int32_t)count[t];
+  for (const int32_t g : order) {
+    int tx0, ty0, tx1, ty1;
+    tile_span(rects + 4 * (int64_t)g, W, H, tx0, ty0, tx1, ty1);
+    for (int64_t ty = ty0; ty <= ty1; ++ty)
+      for (int64_t tx = tx0; tx <= tx1; ++tx) tile_gauss[count[ty * ntx + tx]++] = g;
   }
   return tile_offsets[ntiles];
 }
@@ -437,24 +454,40 @@ int64_t count_nonfinite(const T* x, int64_t n) {
 
 extern "C" {
 
+// C ABI: no C++ exception may cross it (a failed allocation would abort the process), so
+// each entry point catches them: bin returns INT64_MIN, fwd / bwd return 1 (0 = done).
 #define IDOL_EXPORT(T, SUF)                                                                       \
   int64_t idol_raster_bin_##SUF(int N, int W, int H, const T* d, const int32_t* r, int32_t* offs, \
                                 int32_t* ids, int64_t cap) {                                      \
-    return bin<T>(N, W, H, d, r, offs, ids, cap);                                                 \
+    try {                                                                                         \
+      return bin<T>(N, W, H, d, r, offs, ids, cap);                                               \
+    } catch (...) {                                                                               \
+      return INT64_MIN;                                                                           \
+    }                                                                                             \
   }                                                                                               \
   int64_t idol_count_nonfinite_##SUF(const T* x, int64_t n) { return count_nonfinite<T>(x, n); }  \
-  void idol_raster_fwd_##SUF(int W, int H, const int32_t* offs, const int32_t* list, const T* m,  \
-                             const T* c, const T* o, const T* col, const T* dep, const int32_t* r, \
-                             const T* bg, T* img, T* al, T* de, T* ot, int32_t* ol, int nt) {      \
-    forward<T>(W, H, offs, list, m, c, o, col, dep, r, bg, img, al, de, ot, ol, nt);              \
+  int idol_raster_fwd_##SUF(int W, int H, const int32_t* offs, const int32_t* list, const T* m,   \
+                            const T* c, const T* o, const T* col, const T* dep, const int32_t* r,  \
+                            const T* bg, T* img, T* al, T* de, T* ot, int32_t* ol, int nt) {       \
+    try {                                                                                         \
+      forward<T>(W, H, offs, list, m, c, o, col, dep, r, bg, img, al, de, ot, ol, nt);            \
+    } catch (...) {                                                                               \
+      return 1;                                                                                   \
+    }                                                                                             \
+    return 0;                                                                                     \
   }                                                                                               \
-  void idol_raster_bwd_##SUF(int W, int H, int N, const int32_t* offs, const int32_t* list,      \
-                             const T* m, const T* c, const T* o, const T* col, const T* dep,      \
-                             const int32_t* r, const T* bg, const T* de, const T* ot,             \
-                             const int32_t* ol, const T* gi, const T* ga, const T* gd, T* gm,     \
-                             T* gc, T* go, T* gcol, T* gdep, int nt) {                            \
-    backward<T>(W, H, N, offs, list, m, c, o, col, dep, r, bg, de, ot, ol, gi, ga, gd, gm, gc, go, \
-                gcol, gdep, nt);                                                                  \
+  int idol_raster_bwd_##SUF(int W, int H, int N, const int32_t* offs, const int32_t* list,       \
+                            const T* m, const T* c, const T* o, const T* col, const T* dep,       \
+                            const int32_t* r, const T* bg, const T* de, const T* ot,              \
+                            const int32_t* ol, const T* gi, const T* ga, const T* gd, T* gm,      \
+                            T* gc, T* go, T* gcol, T* gdep, int nt) {                             \
+    try {                                                                                         \
+      backward<T>(W, H, N, offs, list, m, c, o, col, dep, r, bg, de, ot, ol, gi, ga, gd, gm, gc,  \
+                  go, gcol, gdep, nt);                                                            \
+    } catch (...) {                                                                               \
+      return 1;                                                                                   \
+    }                                                                                             \
+    return 0;                                                                                     \
   }
 
 IDOL_EXPORT(float, f32)
