@@ -3,6 +3,7 @@ weights. Saved as ONE .npz (no pickle), versioned and validated on load."""
 from __future__ import annotations
 
 import json
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -94,25 +95,114 @@ def save_avatar(path: str | Path, avatar: Avatar) -> None:
             np.savez_compressed(f, header=np.array(json.dumps(header)), **arrays)
 
 
+_WIDTH = {"means": 3, "quats": 4, "scales": 3, "opacities": 0, "colors": 3, "face": 0, "bary": 3, "uv": 2,
+          "radius": 3, "weight_idx": -1, "weight_val": -1}
+BODY_NAMES = ("free", "smplx_neutral", "smplx_male", "smplx_female")
+MAX_SCALE_M = 10.0  # a Gaussian wider than this (metres) is not part of a person
+
+
+def _check_member(name: str, dtype: np.dtype, shape: tuple) -> None:
+    """Shapes an avatar.npz may declare, checked from the .npy headers before reading."""
+    from ..limits import MAX_GAUSSIANS
+
+    if name == "header":
+        if dtype.kind != "U" or shape != () or dtype.itemsize > 4 << 20:
+            raise AvatarFileError(f"header must be one JSON string of at most 1 M characters ({dtype}, {shape})")
+        return
+    if dtype.kind not in "fiu":
+        raise AvatarFileError(f"{name} has dtype {dtype}, expected numbers")
+    if name == "rest_joints":
+        ok = shape == (J.NUM_JOINTS, 3)
+    elif name == "betas":
+        ok = len(shape) == 1 and shape[0] <= 1000
+    else:
+        w = _WIDTH[name]
+        ok = len(shape) == (1 if w == 0 else 2) and (w <= 0 or shape[1] == w) and (w != -1 or shape[1] <= J.NUM_JOINTS)
+        if ok and shape[0] > MAX_GAUSSIANS:
+            raise AvatarFileError(f"{name} declares {shape[0]:,} Gaussians, over the cap of {MAX_GAUSSIANS:,}")
+    if not ok:
+        raise AvatarFileError(f"{name} has shape {list(shape)}")
+
+
 def load_avatar(path: str | Path) -> Avatar:
+    """Reads and validates an avatar.npz: sizes and shapes are checked from the archive's headers
+    before anything is inflated (io.safe_files), then the header, the body name and the values."""
+    from ..io.safe_files import SafeFileError, loads_json, read_npz
+
     path = Path(path)
+    if not path.exists():
+        raise AvatarFileError(f"{path}: no such avatar file")
     try:
-        with np.load(path, allow_pickle=False) as z:
-            data = {k: z[k] for k in z.files}
-    except FileNotFoundError:
-        raise AvatarFileError(f"{path}: no such avatar file") from None
-    except Exception as e:  # zip/npz errors of all kinds
-        raise AvatarFileError(f"{path.name}: not a readable avatar file ({type(e).__name__})") from None
+        data = read_npz(path, _check_member, what="avatar file", keys={"header", *_ARRAYS})
+    except AvatarFileError as e:
+        raise AvatarFileError(f"{path.name}: not a valid avatar: {e}") from None
+    except SafeFileError as e:
+        raise AvatarFileError(f"{e}") from None
+    if "header" not in data:
+        raise AvatarFileError(f"{path.name}: not an IDOL avatar (no header)")
     try:
-        header = json.loads(str(data.pop("header")))
-    except (KeyError, ValueError):
-        raise AvatarFileError(f"{path.name}: not an IDOL avatar (no header)") from None
-    if header.get("format") != AVATAR_FORMAT:
+        header = loads_json(str(data.pop("header")), path.name, max_depth=32)
+    except SafeFileError:
+        raise AvatarFileError(f"{path.name}: the avatar header is not valid JSON") from None
+    if not isinstance(header, dict) or header.get("format") != AVATAR_FORMAT:
         raise AvatarFileError(f"{path.name}: not an IDOL avatar")
-    if header.get("version", 0) > AVATAR_VERSION:
+    version = header.get("version", 0)
+    if not isinstance(version, int) or isinstance(version, bool) or version < 0:
+        raise AvatarFileError(f"{path.name}: avatar format version must be a whole number, got {version!r}")
+    if version > AVATAR_VERSION:
         raise AvatarFileError(f"{path.name}: avatar format v{header['version']} is newer than this idol_core (v{AVATAR_VERSION})")
+    body_name = header.get("body_name")
+    if not isinstance(body_name, str) or not re.fullmatch(r"[A-Za-z0-9_]{1,64}", body_name):
+        raise AvatarFileError(f"{path.name}: body_name must be a name such as {' or '.join(BODY_NAMES[:2])}, "
+                              f"got {str(body_name)[:40]!r}")
+    meta = header.get("meta", {})
+    if not isinstance(meta, dict):
+        raise AvatarFileError(f"{path.name}: avatar meta must be an object")
     missing = [k for k in _ARRAYS if k != "radius" and k not in data]
     if missing:
         raise AvatarFileError(f"{path.name}: avatar is missing {', '.join(missing)}")
     arrays = {k: data[k].astype(np.float64) if k not in _DTYPES else data[k].astype(np.int64) for k in _ARRAYS if k in data}
-    return Avatar(body_name=header["body_name"], meta=header.get("meta", {}), **arrays)
+    try:
+        avatar = Avatar(body_name=body_name, meta=meta, **arrays)
+    except AvatarFileError as e:
+        raise AvatarFileError(f"{path.name}: {e}") from None
+    check_values(avatar, path.name)
+    return avatar
+
+
+def check_values(avatar: Avatar, name: str = "avatar") -> None:
+    """Values a renderer / deformer can use: unit-able quaternions, scales in [0, MAX_SCALE_M],
+    opacities and colours in range, non-negative face indices and skinning weights."""
+    n = avatar.num_gaussians
+    if n == 0:
+        raise AvatarFileError(f"{name}: the avatar has no Gaussians")
+    bad = []
+    if (np.linalg.norm(avatar.quats, axis=1) < 1e-8).any():
+        bad.append("zero-length quaternions")
+    if (avatar.scales < 0).any() or (avatar.scales > MAX_SCALE_M).any():
+        bad.append(f"scales outside [0, {MAX_SCALE_M:g}] m (max {np.abs(avatar.scales).max():.3g})")
+    if (avatar.opacities < 0).any() or (avatar.opacities > 1).any():
+        bad.append("opacities outside [0, 1]")
+    if (avatar.colors < -1).any() or (avatar.colors > 2).any():
+        bad.append("colours far outside [0, 1]")
+    if (avatar.face < 0).any():
+        bad.append("negative face indices")
+    if (avatar.weight_val < 0).any():
+        bad.append("negative skinning weights")
+    if np.abs(avatar.means).max() > 1e3 or np.abs(avatar.rest_joints).max() > 1e3 or np.abs(avatar.betas).max() > 1e3:
+        bad.append("positions or shape values beyond 1000")
+    if bad:
+        raise AvatarFileError(f"{name}: malformed avatar: {'; '.join(bad)}")
+
+
+def body_to_load(avatar: Avatar, smplx_dir: str | None = None) -> tuple[str, str]:
+    """(kind, gender) for body.load_body of the body an avatar was made with; a one-line error
+    for a body idol cannot load or an SMPL-X avatar without --smplx-dir."""
+    name = avatar.body_name
+    if name == "free":
+        return "free", "neutral"
+    if name not in BODY_NAMES:
+        raise AvatarFileError(f"the avatar's body {name!r} is not one idol can load ({', '.join(BODY_NAMES)})")
+    if not smplx_dir:
+        raise AvatarFileError(f"the avatar was made with the SMPL-X body ({name}): pass --smplx-dir with the SMPL-X files")
+    return "smplx", name.split("_", 1)[1]

@@ -46,6 +46,11 @@ class AvatarDeformer(torch.nn.Module):
         self.register_buffer("opacities", t(avatar.opacities))
         self.register_buffer("colors", t(avatar.colors))
         self.register_buffer("weights", t(avatar.dense_weights()))
+        nf = len(body.data.faces)
+        if avatar.num_gaussians and (avatar.face.min() < 0 or avatar.face.max() >= nf):
+            from .avatar import AvatarFileError
+
+            raise AvatarFileError(f"avatar face indices reach {int(avatar.face.max())}, the {body.name} body has {nf} faces")
         self.register_buffer("host_vertices", t(body.data.faces[avatar.face], torch.long))  # [N, 3]
         self.register_buffer("betas", t(avatar.betas)[None])
 

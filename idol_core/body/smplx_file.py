@@ -36,14 +36,25 @@ def find_smplx_file(model_dir: str | Path, gender: str = "neutral") -> Path:
 
 
 def _read_arrays(path: Path) -> dict[str, np.ndarray]:
+    from ..io.safe_files import SafeFileError, limit_shapes, read_npz
+
     if path.suffix == ".npz":
-        try:
-            with np.load(path, allow_pickle=False) as z:
-                return {k: z[k] for k in z.files}
-        except ValueError as e:  # object arrays need pickle: refuse
-            raise SmplxFileError(f"{path.name}: contains pickled objects ({e}); re-save it with plain arrays") from None
+        try:  # sizes checked from the archive's headers before inflating (official files: < 20 M values each)
+            return read_npz(path, limit_shapes(50_000_000, "fiubUS"), what="SMPL-X file")
+        except SafeFileError as e:
+            msg = str(e) + ("; re-save it with plain arrays" if "Python objects" in str(e) else "")
+            raise SmplxFileError(msg) from None
     if path.suffix == ".pkl":
-        raw = safe_load(path)
+        if path.stat().st_size > 1 << 30:
+            raise SmplxFileError(f"{path.name}: over 1 GB, not an SMPL-X model file")
+        try:
+            raw = safe_load(path)
+        except IdolError:  # UnsafePickleError: a refused class
+            raise
+        except Exception as e:  # noqa: BLE001 - garbage: any unpickling error
+            raise SmplxFileError(f"{path.name}: not a readable SMPL-X .pkl ({type(e).__name__})") from None
+        if not isinstance(raw, dict):
+            raise SmplxFileError(f"{path.name}: not an SMPL-X model file (a pickled {type(raw).__name__}, not a dict)")
         out = {}
         for k, v in raw.items():
             if hasattr(v, "toarray"):
@@ -51,6 +62,30 @@ def _read_arrays(path: Path) -> dict[str, np.ndarray]:
             out[k] = np.asarray(v) if not isinstance(v, (str, bytes)) else v
         return out
     raise SmplxFileError(f"{path.name}: expected .npz or .pkl")
+
+
+def _check_layout(a: dict, name: str) -> None:
+    """Shapes and index ranges that LBS relies on; one line for a malformed file."""
+    def arr(k):
+        v = a[k]
+        if isinstance(v, (str, bytes)) or not isinstance(v, np.ndarray) or v.dtype.kind not in "fiub":
+            raise SmplxFileError(f"{name}: {k!r} is not a numeric array")
+        return v
+
+    v, f, w = arr("v_template"), arr("f"), arr("weights")
+    jr, sd, kt = arr("J_regressor"), arr("shapedirs"), arr("kintree_table")
+    nv = v.shape[0] if v.ndim == 2 and v.shape[1] == 3 else -1
+    ok = (nv > 0 and f.ndim == 2 and f.shape[1] == 3 and f.dtype.kind in "iu" and w.shape == (nv, J.NUM_JOINTS)
+          and jr.shape == (J.NUM_JOINTS, nv) and sd.ndim in (2, 3) and sd.shape[0] == nv and sd.shape[1] == 3
+          and kt.ndim == 2 and kt.shape[0] == 2 and kt.shape[1] == J.NUM_JOINTS)
+    if not ok:
+        raise SmplxFileError(f"{name}: array shapes do not form an SMPL-X model (v_template {list(v.shape)}, "
+                             f"f {list(f.shape)}, weights {list(w.shape)}, J_regressor {list(jr.shape)})")
+    if f.size and (f.min() < 0 or f.max() >= nv):
+        raise SmplxFileError(f"{name}: face indices outside the {nv} vertices")
+    for k in ("v_template", "weights", "J_regressor", "shapedirs"):
+        if not np.isfinite(np.asarray(a[k], np.float64)).all():
+            raise SmplxFileError(f"{name}: {k!r} has NaN or infinite values")
 
 
 def load_smplx(model_dir: str | Path, gender: str = "neutral", num_betas: int = 10, num_expression: int = 10) -> BodyModelData:
@@ -61,6 +96,7 @@ def load_smplx(model_dir: str | Path, gender: str = "neutral", num_betas: int = 
     missing = [k for k in _REQUIRED if k not in a]
     if missing:
         raise SmplxFileError(f"{path.name}: not an SMPL-X model file (missing {', '.join(missing)})")
+    _check_layout(a, path.name)
     parents = a["kintree_table"][0].astype(np.int64).copy()
     parents[0] = -1
     if a["J_regressor"].shape[0] != J.NUM_JOINTS or tuple(parents.tolist()) != J.PARENTS:

@@ -297,14 +297,19 @@ def validate_fit_json(d: dict, name: str = "fit") -> dict:
 
 def load_fit_json(path: str | Path) -> dict:
     """The validated JSON as a dict with numpy arrays for the parameters and the camera."""
+    from ..io.safe_files import SafeFileError, load_json
+
     p = Path(path)
     try:
-        d = json.loads(p.read_text())
-    except FileNotFoundError:
-        raise FitFileError(f"fit file not found: {p}") from None
-    except (json.JSONDecodeError, UnicodeDecodeError) as e:
-        raise FitFileError(f"{p.name} is not valid JSON ({e})") from None
-    validate_fit_json(d, p.name)
+        d = load_json(p, max_bytes=64 << 20, what="fit file")  # size, nesting depth, finite numbers
+    except SafeFileError as e:
+        raise FitFileError(str(e)) from None
+    try:
+        validate_fit_json(d, p.name)
+    except (TypeError, ValueError, OverflowError) as e:
+        if isinstance(e, FitFileError):
+            raise
+        raise FitFileError(f"{p.name}: malformed fit file ({e})") from None
     out = dict(d)
     for k in (*_POSE_SIZES, "trans", "betas", "expr"):
         out[k] = np.asarray(d[k], np.float64).reshape(-1)

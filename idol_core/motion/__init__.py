@@ -29,7 +29,7 @@ def read_motion(path: str | Path, **options) -> Animation:
     .json Motion-X or IDOL); options go to the reader."""
     path = Path(path)
     if not path.is_file():
-        raise MotionError(f"{path}: no such motion file")
+        raise MotionError(f"{path}: {'a folder, not a' if path.is_dir() else 'no such'} motion file")
     suffix = path.suffix.lower()
     readers = {".bvh": read_bvh, ".npz": read_smplx_npz, ".npy": read_motionx_npy, ".json": read_motion_json}
     if suffix not in readers:

@@ -20,7 +20,10 @@ import numpy as np
 
 from . import quat as Q
 from .errors import MotionError, warn
+from ..limits import MAX_FPS, MAX_JOINT_DEPTH, MAX_JOINTS, MAX_SOURCE_FRAMES, MIN_FPS
 from .skeleton import Z_UP_TO_Y_UP, Animation, Skeleton, change_basis, rest_height, scale
+
+MAX_BVH_BYTES = 512 << 20
 
 # Metres per file unit. "cmu": the CMU ASF length unit (1/0.45 inch), used by cgspeed BVH.
 UNITS: dict[str, float] = {"m": 1.0, "cm": 0.01, "mm": 0.001, "inch": 0.0254, "cmu": 0.0254 / 0.45}
@@ -86,7 +89,11 @@ def _parse_hierarchy(tok: _Tokens, notes: list[str]):
     names, parents, offsets, is_end, channels = [], [], [], [], []
     used: set[str] = set()
 
-    def parse_joint(parent: int, kind: str, line: int) -> None:
+    def parse_joint(parent: int, kind: str, line: int, depth: int = 0) -> None:
+        if depth > MAX_JOINT_DEPTH:
+            raise tok.error(f"hierarchy nested over the cap of {MAX_JOINT_DEPTH} joints deep", line)
+        if len(names) >= MAX_JOINTS:
+            raise tok.error(f"more than the cap of {MAX_JOINTS} joints", line)
         if kind == "end":
             base = f"{names[parent]}_End"
             name = base
@@ -128,12 +135,12 @@ def _parse_hierarchy(tok: _Tokens, notes: list[str]):
             elif up == "JOINT":
                 if kind == "end":
                     raise tok.error("End Site cannot have child joints", ln)
-                parse_joint(me, "joint", ln)
+                parse_joint(me, "joint", ln, depth + 1)
             elif up == "END":
                 site, ln2 = tok.next("Site")
                 if site.upper() != "SITE":
                     raise tok.error(f"expected 'End Site', got 'End {site}'", ln2)
-                parse_joint(me, "end", ln2)
+                parse_joint(me, "end", ln2, depth + 1)
             else:
                 raise tok.error(f"unexpected {t!r} in joint {unique}", ln)
 
@@ -171,8 +178,13 @@ def _parse_frames(lines: list[str], first_line: int, n_channels: int, source: st
         i += 1
     if declared is None or frame_time is None:
         raise MotionError(f"{source}: line {first_line + i}: expected 'Frames: N' and 'Frame Time: dt' after MOTION")
+    if not (math.isfinite(declared) and declared == int(declared) and 0 <= declared <= MAX_SOURCE_FRAMES):
+        raise MotionError(f"{source}: 'Frames: {declared:g}' must be a whole number in 0..{MAX_SOURCE_FRAMES} (the cap)")
     if not (math.isfinite(frame_time) and frame_time > 0):
         raise MotionError(f"{source}: line {first_line + i - 1}: frame time must be positive, got {frame_time}")
+    if not MIN_FPS <= 1.0 / frame_time <= MAX_FPS:
+        raise MotionError(f"{source}: 'Frame Time: {frame_time:g}' is {1.0 / frame_time:.3g} fps, outside "
+                          f"{MIN_FPS:g}..{MAX_FPS:g} fps (the cap)")
     rows = [(first_line + k, ln.split()) for k, ln in enumerate(lines[i:], i) if ln.strip()]
     if n_channels == 0:
         return np.zeros((max(int(declared), 1), 0)), frame_time
@@ -197,6 +209,8 @@ def _parse_frames(lines: list[str], first_line: int, n_channels: int, source: st
                     raise MotionError(f"{source}: line {ln}: non-numeric frame value {v!r}") from None
         raise
     data = data.reshape(-1, n_channels)
+    if data.shape[0] > MAX_SOURCE_FRAMES:
+        raise MotionError(f"{source}: {data.shape[0]:,} frames, over the cap of {MAX_SOURCE_FRAMES:,}")
     if not np.isfinite(data).all():
         f, c = np.argwhere(~np.isfinite(data))[0]
         raise MotionError(f"{source}: frame {f} channel {c}: non-finite value (nan/inf)")
@@ -260,6 +274,9 @@ def read_bvh(path: str | Path, units: str | float = "auto", up_axis: str = "auto
     unit; up_axis: "auto", "y" or "z" (z-up files are assumed to face -y, as Blender's)."""
     path = Path(path)
     try:
+        if path.stat().st_size > MAX_BVH_BYTES:
+            raise MotionError(f"{path.name}: {path.stat().st_size / 2**20:.0f} MB, over the cap of "
+                              f"{MAX_BVH_BYTES >> 20} MB for a BVH file")
         text = path.read_text(encoding="utf-8", errors="replace")
     except OSError as e:
         raise MotionError(f"{path}: cannot read ({e.strerror or e})") from None

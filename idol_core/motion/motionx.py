@@ -12,13 +12,13 @@ SMPL-X hand mean because its SMPL-X layer adds it back; our hand poses stay abso
 """
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
 
 from ..body import joints as J
 from . import quat as Q
+from ..limits import MAX_FPS, MAX_SOURCE_FRAMES, MIN_FPS
 from .errors import MotionError
 from .skeleton import Animation, fk
 from .smplx_rig import animation_from_smplx, full_pose_array
@@ -69,6 +69,8 @@ def _from_rows(rows: np.ndarray, fps: float, source: str, reset_root: str, rest_
         raise MotionError(f"{source}: Motion-X motion must be [T, {MOTIONX_WIDTH}], got {list(rows.shape)}")
     if rows.shape[0] == 0:
         raise MotionError(f"{source}: no frames")
+    if rows.shape[0] > MAX_SOURCE_FRAMES:
+        raise MotionError(f"{source}: {rows.shape[0]:,} frames, over the cap of {MAX_SOURCE_FRAMES:,}")
     cols = {k: rows[:, s] for k, s in MOTIONX_COLUMNS.items()}
     return _from_named(cols, fps, source, reset_root, rest_joints, fmt)
 
@@ -91,13 +93,22 @@ def _from_named(cols: dict, fps: float, source: str, reset_root: str, rest_joint
 
 
 def read_motionx_npy(path: str | Path, fps: float = MOTIONX_FPS, reset_root: str = "full", rest_joints=None) -> Animation:
+    from ..io.safe_files import SafeFileError, read_npy
+
     path = Path(path)
+
+    def check(name, dtype, shape):  # from the header, before reading: numbers, [T <= cap, 322]
+        if dtype.kind not in "fiu":
+            raise MotionError(f"{path.name}: expected a numeric array, got {dtype}")
+        if len(shape) != 2 or shape[1] != MOTIONX_WIDTH:
+            raise MotionError(f"{path.name}: Motion-X motion must be [T, {MOTIONX_WIDTH}], got {list(shape)}")
+        if shape[0] > MAX_SOURCE_FRAMES:
+            raise MotionError(f"{path.name}: {shape[0]:,} frames, over the cap of {MAX_SOURCE_FRAMES:,}")
+
     try:
-        rows = np.load(path, allow_pickle=False)
-    except (OSError, ValueError) as e:
+        rows = read_npy(path, check, what="motion file")
+    except SafeFileError as e:
         raise MotionError(f"{path.name}: not a readable numeric .npy ({e})") from None
-    if not isinstance(rows, np.ndarray) or rows.dtype.kind not in "fiu":
-        raise MotionError(f"{path.name}: expected a numeric array")
     rows = rows.astype(float)
     if not np.isfinite(rows).all():
         raise MotionError(f"{path.name}: NaN or infinite values")
@@ -121,6 +132,8 @@ def _idol_frames(frames: list[dict], source: str) -> dict[str, np.ndarray]:
     sizes = {k: J.POSE_GROUP[g].size for k, g in J.IDOL_JSON_POSE_KEYS.items()} | {"trans": 3}
     out: dict[str, np.ndarray] = {}
     t = len(frames)
+    if t > MAX_SOURCE_FRAMES:
+        raise MotionError(f"{source}: {t:,} frames, over the cap of {MAX_SOURCE_FRAMES:,}")
     for key, size in sizes.items():
         vals = []
         for i, f in enumerate(frames):
@@ -159,14 +172,18 @@ def read_motion_json(path: str | Path, fps: float | None = None, reset_root: str
     """Motion-X JSON (named Motion-X arrays, or rows of 322) or IDOL per-frame JSON (a list
     of per-image objects with root_pose, body_pose, ..., trans; or an object of lists; or a
     single per-image object = one frame)."""
+    from ..io.safe_files import SafeFileError, load_json
+
     path = Path(path)
     try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
-        raise MotionError(f"{path.name}: not valid JSON ({e})") from None
+        data = load_json(path, max_bytes=256 << 20, what="motion file")  # size, depth, finite numbers
+    except SafeFileError as e:
+        raise MotionError(str(e)) from None
     src = path.name
     if isinstance(data, dict):
         fps = fps or next((float(data[k]) for k in ("fps", "mocap_frame_rate", "frame_rate") if isinstance(data.get(k), (int, float))), None)
+        if fps is not None and not MIN_FPS <= fps <= MAX_FPS:
+            raise MotionError(f"{src}: frame rate {fps:g} is outside {MIN_FPS:g}..{MAX_FPS:g} fps (the cap)")
         for k in ("motion", "poses", "smplx", "frames", "data"):
             if k in data and isinstance(data[k], list):
                 data = data[k]

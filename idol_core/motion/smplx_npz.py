@@ -10,12 +10,13 @@ frame rate `mocap_frame_rate`, `mocap_framerate`, `fps` or `frame_rate`; `betas`
 """
 from __future__ import annotations
 
-import zipfile
+import math
 from pathlib import Path
 
 import numpy as np
 
 from ..body import joints as J
+from ..limits import MAX_FPS, MAX_SOURCE_FRAMES, MIN_FPS
 from .errors import MotionError, warn
 from .skeleton import Z_UP_TO_Y_UP, Animation, rotate_world
 from .smplx_rig import animation_from_smplx, full_pose_array
@@ -24,21 +25,32 @@ FPS_KEYS = ("mocap_frame_rate", "mocap_framerate", "fps", "frame_rate", "framera
 _AMASS_MARKERS = ("mocap_frame_rate", "mocap_framerate", "surface_model_type", "root_orient", "pose_body")
 
 
+def _check_member(name: str, dtype: np.dtype, shape: tuple) -> None:
+    """Declared shapes, from the .npy headers before anything is inflated: numbers (or a short
+    string such as gender) with at most MAX_SOURCE_FRAMES frames of at most 400 values."""
+    if dtype.kind in "US":
+        if math.prod(shape) * dtype.itemsize > 1 << 16:
+            raise MotionError(f"{name!r}: a {list(shape)} text array is not a motion key")
+        return
+    if dtype.kind not in "fiub":
+        raise MotionError(f"{name!r} has dtype {dtype}, expected numbers")
+    frames = shape[0] if shape else 1
+    if frames > MAX_SOURCE_FRAMES:
+        raise MotionError(f"{name!r} has {frames:,} frames, over the cap of {MAX_SOURCE_FRAMES:,}")
+    if math.prod(shape[1:]) > 400:
+        raise MotionError(f"{name!r} has shape {list(shape)}: too many values per frame")
+
+
 def _load_npz(path: Path) -> dict[str, np.ndarray]:
+    from ..io.safe_files import SafeFileError, read_npz
+
     try:
-        z = np.load(path, allow_pickle=False)
-    except (OSError, ValueError, zipfile.BadZipFile) as e:
-        raise MotionError(f"{path.name}: not a readable .npz ({e})") from None
-    out = {}
-    with z:
-        if not hasattr(z, "files"):
-            raise MotionError(f"{path.name}: expected an .npz archive of named arrays")
-        for k in z.files:
-            try:
-                out[k] = z[k]
-            except ValueError:  # object array: would need pickle
-                warn(f"{path.name}: key {k!r} holds pickled objects; skipped")
-    return out
+        return read_npz(path, _check_member, what="motion file",
+                        on_object=lambda k: warn(f"{path.name}: key {k!r} holds pickled objects; skipped"))
+    except MotionError as e:
+        raise MotionError(f"{path.name}: {e}") from None
+    except SafeFileError as e:
+        raise MotionError(str(e)) from None
 
 
 def _frames(a: dict, key: str, t: int | None, width: int, source: str) -> np.ndarray | None:
@@ -61,6 +73,8 @@ def _fps(a: dict, source: str, default: float = 30.0) -> float:
             except (ValueError, IndexError):
                 continue
             if np.isfinite(f) and f > 0:
+                if not MIN_FPS <= f <= MAX_FPS:
+                    raise MotionError(f"{source}: frame rate {f:g} is outside {MIN_FPS:g}..{MAX_FPS:g} fps (the cap)")
                 return f
     warn(f"{source}: no frame rate key ({', '.join(FPS_KEYS)}); assuming {default:g} fps")
     return default
@@ -69,6 +83,9 @@ def _fps(a: dict, source: str, default: float = 30.0) -> float:
 def smplx_arrays_to_groups(a: dict, source: str) -> tuple[dict[str, np.ndarray], np.ndarray | None, int]:
     """The pose groups [T, 3k], translation [T, 3] (or None) and T from named arrays."""
     groups: dict[str, np.ndarray] = {}
+    for k, v in a.items():
+        if k not in ("gender", "surface_model_type") and v.dtype.kind not in "fiub":
+            raise MotionError(f"{source}: {k!r} is not numeric ({v.dtype})")
     if "poses" in a:
         poses = np.asarray(a["poses"], dtype=float)
         poses = poses.reshape(poses.shape[0], -1) if poses.ndim > 1 else poses.reshape(1, -1)
@@ -106,6 +123,11 @@ def smplx_arrays_to_groups(a: dict, source: str) -> tuple[dict[str, np.ndarray],
         eye = _frames(a, "pose_eye", t, 6, source)
         if eye is not None:
             groups["leye_pose"], groups["reye_pose"] = eye[:, :3], eye[:, 3:]
+    if not t:
+        raise MotionError(f"{source}: no frames")
+    for g, v in groups.items():
+        if not np.isfinite(v).all():
+            raise MotionError(f"{source}: {g} has NaN or infinite values")
     trans = None
     for k in ("trans", "transl"):
         v = _frames(a, k, t, 3, source)
