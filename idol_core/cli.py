@@ -1,12 +1,16 @@
 """The `idol` command. Each subcommand lives beside its feature (add_parser/run); this module
-only wires them and turns user-facing errors into one line + a non-zero exit."""
+only wires them and turns every error into one line on stderr + a non-zero exit: 2 for a
+user-facing problem (IdolError, a bad argument), 1 for anything else (an OSError such as a full
+disk, a malformed input that slipped past the checks, out of memory), 130 when interrupted.
+`--debug` (or IDOL_DEBUG=1) prints the traceback too."""
 from __future__ import annotations
 
 import argparse
 import importlib
 import sys
 
-from .errors import IdolError
+from .argtypes import OneLineParser
+from .errors import debug_enabled, one_line_warnings, report_exception
 
 # subcommand -> module with add_parser(subparsers) and run(args)
 SUBCOMMANDS: dict[str, str] = {
@@ -22,8 +26,9 @@ SUBCOMMANDS: dict[str, str] = {
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="idol", description="One photo -> animatable 3D Gaussian avatar (IDOL).")
-    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    parser = OneLineParser(prog="idol", description="One photo -> animatable 3D Gaussian avatar (IDOL).")
+    parser.add_argument("--debug", action="store_true", help="on an error, print the traceback too (or set IDOL_DEBUG=1)")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND", parser_class=OneLineParser)
     for module in SUBCOMMANDS.values():
         mod = importlib.import_module(module)
         p = mod.add_parser(sub)
@@ -33,15 +38,14 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    try:
-        result = args._run(args)
-        return int(result or 0)
-    except IdolError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return e.exit_code
-    except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
-        return 130
+    with one_line_warnings():
+        try:
+            result = args._run(args)
+            return int(result or 0)
+        except BaseException as e:  # noqa: BLE001 - every error is one line (SystemExit passes)
+            if isinstance(e, SystemExit):
+                raise
+            return report_exception(e, debug_enabled(getattr(args, "debug", False)))
 
 
 if __name__ == "__main__":

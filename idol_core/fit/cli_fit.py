@@ -9,7 +9,8 @@ import argparse
 import sys
 from pathlib import Path
 
-from ..errors import IdolError
+from ..argtypes import OneLineParser, float_range
+from ..errors import IdolError, debug_enabled, one_line_warnings, report_exception
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -31,7 +32,8 @@ def _arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--crop", help="PNG: IDOL's matted 640x896 reference image for the network")
     p.add_argument("--no-clothing", action="store_true",
                    help="skip the clothing / hair layer (per-vertex offsets fitted to the mask after the body)")
-    p.add_argument("--focal-mm", type=float, help="fix the full-frame-equivalent focal length (mm); default: estimated")
+    p.add_argument("--focal-mm", type=float_range(8.0, 1200.0),
+                   help="fix the full-frame-equivalent focal length (8..1200 mm); default: estimated")
     p.add_argument("--quiet", action="store_true", help="print nothing but errors")
 
 
@@ -47,12 +49,15 @@ def _load_body(args):
 
 
 def run(args: argparse.Namespace) -> int:
-    """Run `idol fit`; returns the exit status (2 with `error: <msg>` on a user-facing problem)."""
+    """Run `idol fit`; returns the exit status (2 with `error: <msg>` on a user-facing problem,
+    1 with one line for any other error)."""
     try:
         return _run(args)
     except IdolError as e:
         print(f"error: {e}", file=sys.stderr)
         return e.exit_code
+    except Exception as e:  # noqa: BLE001 - one line (the traceback with IDOL_DEBUG=1)
+        return report_exception(e, debug_enabled(getattr(args, "debug", False)))
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -60,10 +65,12 @@ def _run(args: argparse.Namespace) -> int:
     from .api import fit_image, preview_image, save_fit_json
     from .smplify import FitConfig
 
-    for opt in ("output", "preview", "crop"):
+    from ..io.atomic import check_output_file
+
+    for opt in ("output", "preview", "crop"):  # before the fit: a folder, a path under a file, read-only
         val = getattr(args, opt)
-        if val and Path(val).exists() and Path(val).is_dir():
-            raise IdolError(f"--{opt} {val} is a folder; give a file name")
+        if val:
+            check_output_file(val, f"--{opt}" if opt != "output" else "-o")
     image = read_image(args.image)
     body = _load_body(args)
     cfg = FitConfig(focal_mm=args.focal_mm)
@@ -85,9 +92,15 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="idol fit", description=__doc__.splitlines()[0])
+    parser = OneLineParser(prog="idol fit", description=__doc__.splitlines()[0])
     _arguments(parser)
-    return run(parser.parse_args(argv))
+    parser.add_argument("--debug", action="store_true", help="on an error, print the traceback too (or IDOL_DEBUG=1)")
+    args = parser.parse_args(argv)
+    with one_line_warnings():
+        try:
+            return run(args)
+        except KeyboardInterrupt as e:
+            return report_exception(e)
 
 
 if __name__ == "__main__":

@@ -3,23 +3,30 @@ an mp4 when PyAV is available) and optionally one posed .ply per frame."""
 from __future__ import annotations
 
 import math
-import shutil
-import tempfile
+import re
 from dataclasses import dataclass
 from pathlib import Path
 import numpy as np
 import torch
 
-from ..avatar.avatar import Avatar, load_avatar
+from ..avatar.avatar import Avatar, body_to_load, load_avatar
 from ..avatar.deform import AvatarDeformer
 from ..avatar.preview import framing, orbit_camera
 from ..body import BodyModel, joints as J, load_body
 from ..errors import IdolError
+from ..io.atomic import atomic_dir, check_output_dir
 from ..io.images import write_image
 from ..io.ply import PlyGaussians, write_ply
 from ..progress import Progress
+from ..limits import MAX_FRAMES, check_fps, check_frames, check_image_size
 from ..render import GaussianSet, render
 
+# What an output folder may hold to be replaced by a new result (this command's files).
+_OUTPUT_NAME = re.compile(r"frame_\d+\.(png|ply)|animation\.mp4")
+
+
+def output_name(name: str) -> bool:
+    return _OUTPUT_NAME.fullmatch(name) is not None
 
 
 @dataclass
@@ -69,7 +76,7 @@ def _encode_mp4(frames_dir: Path, out: Path, fps: float) -> bool:
     first = read_image(files[0]).rgb
     h, w = first.shape[:2]
     with av.open(str(out), "w") as container:
-        stream = container.add_stream("libx264" if "libx264" in av.codecs_available else "mpeg4", rate=round(fps))
+        stream = container.add_stream("libx264" if "libx264" in av.codecs_available else "mpeg4", rate=max(1, round(fps)))
         stream.width, stream.height, stream.pix_fmt = w - w % 2, h - h % 2, "yuv420p"
         for f in files:
             img = (read_image(f).rgb[: h - h % 2, : w - w % 2] * 255 + 0.5).astype(np.uint8)
@@ -84,14 +91,26 @@ def animate(avatar_path: str | Path, out_dir: str | Path, motion: str | None = N
             camera: str = "orbit", write_plys: bool = False, size: tuple[int, int] = (320, 448),
             max_frames: int | None = None, progress: Progress | None = None, smplx_dir: str | None = None) -> dict:
     say = progress or (lambda s, f: None)
+    size = check_image_size(*size, what="--size")  # caps checked before anything is allocated
+    if min(size) < 16:
+        raise IdolError(f"--size must be at least 16x16 pixels, got {size[0]}x{size[1]}")
+    if fps is not None:
+        fps = check_fps(fps, "--fps")
+    if max_frames is not None:
+        max_frames = check_frames(max_frames, "--max-frames", cap=MAX_FRAMES)
+    if camera not in ("orbit", "front"):
+        raise IdolError(f"--camera must be orbit or front, got {camera!r}")
+    check_output_dir(out_dir, output_name)
     avatar: Avatar = load_avatar(avatar_path)
-    body = load_body("free" if avatar.body_name == "free" else "smplx", smplx_dir,
-                     avatar.body_name.split("_", 1)[1] if avatar.body_name.startswith("smplx_") else "neutral")
+    kind, gender = body_to_load(avatar, smplx_dir)
+    body = load_body(kind, smplx_dir, gender)
     clip = turntable(fps=fps or 24.0) if motion in (None, "turntable") else load_motion_clip(motion, fps, body, avatar.betas)
     if max_frames:
         clip = MotionClip(clip.full_pose[:max_frames], clip.transl[:max_frames], clip.fps, clip.name)
-    if camera not in ("orbit", "front"):
-        raise IdolError(f"--camera must be orbit or front, got {camera!r}")
+    check_frames(clip.full_pose.shape[0], clip.name)
+    # disk: a PNG is at most ~3 bytes per pixel, a posed .ply ~60 bytes per Gaussian
+    check_output_dir(out_dir, output_name, need_bytes=clip.full_pose.shape[0] * (
+        size[0] * size[1] * 3 + (60 * avatar.num_gaussians if write_plys else 0)))
     deformer = AvatarDeformer(avatar, BodyModel(body))
     n = clip.full_pose.shape[0]
     # Frame the whole clip: the bounding box of the posed joints over all frames.
@@ -99,9 +118,7 @@ def animate(avatar_path: str | Path, out_dir: str | Path, motion: str | None = N
         joints = torch.cat([deformer(clip.full_pose[i:i + 64], clip.transl[i:i + 64]).joints for i in range(0, n, 64)])
     center, height = framing(joints.numpy())
     out_dir = Path(out_dir)
-    out_dir.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", dir=out_dir.parent))
-    try:
+    with atomic_dir(out_dir, output_name) as tmp:  # the old result or the new one, never a mix
         for i in range(n):
             say(f"frame {i + 1}/{n}", i / n)
             with torch.no_grad():
@@ -115,10 +132,5 @@ def animate(avatar_path: str | Path, out_dir: str | Path, motion: str | None = N
                                                                   scales=avatar.scales, opacities=avatar.opacities,
                                                                   colors=avatar.colors))
         video = _encode_mp4(tmp, tmp / "animation.mp4", clip.fps)
-        out_dir.mkdir(exist_ok=True)
-        for f in sorted(tmp.iterdir()):
-            f.replace(out_dir / f.name)
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
     say("done", 1.0)
     return {"frames": n, "fps": clip.fps, "motion": clip.name, "mp4": str(out_dir / "animation.mp4") if video else None}

@@ -3,6 +3,8 @@ from __future__ import annotations
 
 import argparse
 
+from ..argtypes import SEED, int_range
+from ..limits import MAX_GAUSSIANS
 from ..progress import tqdm_progress
 
 from .reconstruct import ReconstructOptions, reconstruct
@@ -17,9 +19,11 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--body", default="free", choices=["free", "smplx"], help="body model (default: the embedded free body)")
     p.add_argument("--smplx-dir", help="folder with SMPLX_NEUTRAL.npz (for --body smplx)")
     p.add_argument("--device", default="cpu", choices=["cpu", "cuda"])
-    p.add_argument("--num-gaussians", type=int, default=ReconstructOptions.num_gaussians)
-    p.add_argument("--refine-steps", type=int, default=0, help="test-time optimisation steps against the photo")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--num-gaussians", type=int_range(1000, MAX_GAUSSIANS), default=ReconstructOptions.num_gaussians,
+                   help=f"1000..{MAX_GAUSSIANS}")
+    p.add_argument("--refine-steps", type=int_range(0, 100_000), default=0,
+                   help="test-time optimisation steps against the photo (0..100000)")
+    p.add_argument("--seed", type=SEED, default=0, help="0..2^32-1")
     p.add_argument("--no-clothing", action="store_true",
                    help="Gaussians on the fitted body only, without the fit's clothing / hair layer (docs/FIT.md)")
     return p

@@ -3,8 +3,6 @@ an output folder (avatar.npz, avatar.ply, smplx.json, crop.png, preview.png, rep
 from __future__ import annotations
 
 import json
-import shutil
-import tempfile
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -20,6 +18,7 @@ from ..body import BodyModel, load_body
 from ..body.model import BodyModelData
 from ..body.sampling import SurfaceSamples, sample_surface_by_uv
 from ..errors import IdolError
+from ..io.atomic import atomic_dir, check_output_dir
 from ..io.images import read_image, write_image
 from ..io.ply import PlyGaussians, write_ply
 from ..progress import Progress
@@ -30,6 +29,10 @@ MODELS = ("baseline", "tiny", "paper")
 # own overhang beyond the surface (a layer fitted to the mesh silhouette, unreduced, makes the
 # avatar ~1 px fatter in every view: -2 dB on the held-out eval; docs/FIT.md).
 CLOTHING_MARGIN = 0.02  # metres
+# What an output folder may hold to be replaced by a new result: this command's files and what
+# `idol demo` adds next to them.
+OUTPUT_NAMES = frozenset({"avatar.npz", "avatar.ply", "smplx.json", "crop.png", "preview.png", "report.json",
+                          "animation", "scene.blend"})
 
 
 @dataclass(frozen=True)
@@ -157,6 +160,13 @@ def reconstruct(image_path: str | Path, out_dir: str | Path, options: Reconstruc
         raise IdolError(f"--model must be one of {', '.join(MODELS)} or a checkpoint file; got {options.model!r}")
     if options.num_gaussians < 1000 or options.num_gaussians > 2_000_000:
         raise IdolError(f"number of Gaussians must be in [1000, 2000000], got {options.num_gaussians}")
+    if options.refine_steps < 0 or options.seed < 0:
+        raise IdolError(f"refine steps and seed must be >= 0, got {options.refine_steps} and {options.seed}")
+    from ..argtypes import check_device
+
+    check_device(options.device)
+    # The output folder is checked before the work (and again when the result is switched in).
+    check_output_dir(out_dir, OUTPUT_NAMES.__contains__, need_bytes=(4 << 20) + 160 * options.num_gaussians)
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
 
@@ -194,9 +204,7 @@ def reconstruct(image_path: str | Path, out_dir: str | Path, options: Reconstruc
                         "options": asdict(options)})
     stage("writing files", 0.85)
     out_dir = Path(out_dir)
-    out_dir.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", dir=out_dir.parent))
-    try:
+    with atomic_dir(out_dir, OUTPUT_NAMES.__contains__) as tmp:  # the old result or the new one, never a mix
         save_avatar(tmp / "avatar.npz", avatar)
         write_ply(tmp / "avatar.ply", timed("ply", canonical_shaped, avatar, body))
         save_fit_json(fit, tmp / "smplx.json")
@@ -210,12 +218,6 @@ def reconstruct(image_path: str | Path, out_dir: str | Path, options: Reconstruc
                   "seconds": timings, "fit": {"warnings": fit.warnings, "metrics": fit.metrics,
                                               "upper_body_only": fit.upper_body_only}}
         (tmp / "report.json").write_text(json.dumps(report, indent=2))
-        out_dir.mkdir(exist_ok=True)
-        files = {}
-        for f in sorted(tmp.iterdir()):
-            f.replace(out_dir / f.name)
-            files[f.name] = str(out_dir / f.name)
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
+        files = {f.name: str(out_dir / f.name) for f in sorted(tmp.iterdir())}
     stage("done", 1.0)
     return ReconstructResult(avatar=avatar, fit=fit, files=files, timings=timings)

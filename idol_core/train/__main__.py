@@ -8,15 +8,17 @@ from __future__ import annotations
 import argparse
 import sys
 
-from ..errors import IdolError
+from ..argtypes import OneLineParser
+from ..errors import debug_enabled, one_line_warnings, report_exception
 
 
 def build_parser() -> argparse.ArgumentParser:
     from . import cli_eval, cli_finetune, cli_train
 
-    p = argparse.ArgumentParser(prog="python -m idol_core.train", description="IDOL training / evaluation")
+    p = OneLineParser(prog="python -m idol_core.train", description="IDOL training / evaluation")
     p.add_argument("--threads", dest="threads_top", type=int, default=0, help="torch intra-op threads (0: torch's default)")
-    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    p.add_argument("--debug", action="store_true", help="on an error, print the traceback too (or IDOL_DEBUG=1)")
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND", parser_class=OneLineParser)
     for mod in (cli_train, cli_finetune, cli_eval):
         sp = mod.add_parser(sub)
         sp.add_argument("--threads", type=int, default=0, help="torch intra-op threads (0: torch's default)")
@@ -31,11 +33,13 @@ def main(argv: list[str] | None = None) -> int:
         import torch
 
         torch.set_num_threads(threads)
-    try:
-        return int(args._run(args) or 0)
-    except IdolError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return e.exit_code
+    with one_line_warnings():
+        try:
+            return int(args._run(args) or 0)
+        except BaseException as e:  # noqa: BLE001 - one line (SystemExit passes)
+            if isinstance(e, SystemExit):
+                raise
+            return report_exception(e, debug_enabled(args.debug))
 
 
 if __name__ == "__main__":

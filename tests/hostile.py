@@ -1,0 +1,82 @@
+"""Helpers of the hostile-input battery (tests/test_hostile_*.py): run the real CLI in a
+subprocess and judge the outcome the way issue 19 does. A case is clean when it exits non-zero
+with exactly one line on stderr that says what is wrong (no traceback), or succeeds with a
+complete result; and in both cases leaves no debris."""
+from __future__ import annotations
+
+import hashlib
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+PHOTO = ROOT / "examples" / "photos" / "pose2sim_cam01_frame000.jpg"
+BVH = ROOT / "examples" / "motion" / "cmu_01_01.bvh"
+
+
+def env(**extra: str) -> dict[str, str]:
+    e = dict(os.environ)
+    e["PYTHONPATH"] = str(ROOT) + (os.pathsep + e["PYTHONPATH"] if e.get("PYTHONPATH") else "")
+    e.pop("IDOL_DEBUG", None)
+    e.pop("IDOL_TEST_KILL_AT", None)
+    e.update(extra)
+    return e
+
+
+def idol(*args, timeout: float = 300, extra_env: dict | None = None, module: str = "idol_core.cli",
+         preexec_fn=None) -> subprocess.CompletedProcess:
+    """`python -m idol_core.cli ARGS` (stdin closed, stderr not a terminal)."""
+    return subprocess.run([sys.executable, "-m", module, *map(str, args)], capture_output=True, text=True,
+                          cwd=ROOT, timeout=timeout, env=env(**(extra_env or {})), stdin=subprocess.DEVNULL,
+                          preexec_fn=preexec_fn)
+
+
+def error_lines(r: subprocess.CompletedProcess) -> list[str]:
+    return [ln for ln in r.stderr.splitlines() if ln.strip()]
+
+
+def assert_one_line_error(r: subprocess.CompletedProcess, *words: str) -> str:
+    """Non-zero exit, exactly one stderr line, no traceback, and the line names `words`."""
+    lines = error_lines(r)
+    assert r.returncode not in (0, None) and r.returncode > 0, (r.returncode, r.stderr[-2000:])
+    assert "Traceback" not in r.stderr, r.stderr[-3000:]
+    assert len(lines) == 1, r.stderr[-3000:]
+    line = lines[0]
+    assert "error" in line, line
+    for w in words:
+        assert w.lower() in line.lower(), (w, line)
+    return line
+
+
+def snapshot(folder: Path) -> dict[str, str]:
+    """{relative path: sha256} of every file under folder ({} if it does not exist)."""
+    if not folder.exists():
+        return {}
+    return {str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest()
+            for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+def debris(parent: Path, keep: set[str] = frozenset()) -> list[str]:
+    """Hidden staging / set-aside / temp entries left in parent (and its subfolders' parents)."""
+    if not parent.exists():
+        return []
+    return sorted(p.name for p in parent.iterdir()
+                  if p.name not in keep and p.name.startswith(".") and (".idol-" in p.name or p.name.count(".") >= 2))
+
+
+def idol_here(*args) -> subprocess.CompletedProcess:
+    """The same CLI in this process (no interpreter start-up: for the many argument cases);
+    stdout / stderr captured, SystemExit (argparse) turned into the return code."""
+    import contextlib
+    import io
+
+    from idol_core.cli import main
+
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        try:
+            code = main([str(a) for a in args])
+        except SystemExit as e:
+            code = e.code if isinstance(e.code, int) else 1
+    return subprocess.CompletedProcess(["idol", *map(str, args)], code, out.getvalue(), err.getvalue())
