@@ -11,11 +11,13 @@ MAX_RENDER_SIDE = 16384
 MAX_RENDER_PIXELS = 64_000_000
 # Gaussians of one avatar (reconstruct's --num-gaussians and any avatar file read).
 MAX_GAUSSIANS = 2_000_000
-# Motion: frame rates (of files and of --fps), frames read from a file, frames produced
-# (retargeted / rendered / baked) after resampling.
+# Motion: frame rates (of files and of --fps), frames read from a file (5 min at 120 fps, 20 min
+# at 30; retargeting costs ~12 kB a frame: 36000 frames ~ 0.75 GB peak), joints x frames of a
+# skeleton file, frames produced (retargeted / rendered / baked) after resampling.
 MAX_FPS = 1000.0
 MIN_FPS = 0.1
-MAX_SOURCE_FRAMES = 100_000
+MAX_SOURCE_FRAMES = 36_000
+MAX_JOINT_FRAMES = 2_400_000
 MAX_FRAMES = 20_000
 # Skeleton files (BVH): joints and hierarchy depth.
 MAX_JOINTS = 1000

@@ -80,3 +80,51 @@ def idol_here(*args) -> subprocess.CompletedProcess:
         except SystemExit as e:
             code = e.code if isinstance(e.code, int) else 1
     return subprocess.CompletedProcess(["idol", *map(str, args)], code, out.getvalue(), err.getvalue())
+
+
+def npy_header(descr: str, shape: tuple) -> bytes:
+    import io
+
+    import numpy as np
+
+    b = io.BytesIO()
+    np.lib.format.write_array_header_1_0(b, {"descr": descr, "fortran_order": False, "shape": shape})
+    return b.getvalue()
+
+
+def zip_bomb(path: Path, members: dict[str, tuple[str, tuple]]) -> Path:
+    """A valid .npz whose members (name -> (dtype descr, shape)) are zero arrays of that declared
+    size, deflated ~1000:1 in well under a second (one 16 MB block of zeros compressed once and
+    repeated; the CRCs are right, so numpy's own loader would inflate it all)."""
+    import struct
+    import zlib
+
+    chunk = bytes(1 << 24)
+    fresh = zlib.compressobj(9, zlib.DEFLATED, -15)
+    block = fresh.compress(chunk) + fresh.flush(zlib.Z_FULL_FLUSH)
+    body, central = bytearray(), bytearray()
+    for name, (descr, shape) in members.items():
+        head = npy_header(descr, shape)
+        import numpy as np
+
+        n = int(np.prod(shape)) * np.dtype(descr).itemsize
+        c = zlib.compressobj(9, zlib.DEFLATED, -15)
+        data = bytearray(c.compress(head) + c.flush(zlib.Z_FULL_FLUSH))
+        crc = zlib.crc32(head)
+        full, rest = divmod(n, len(chunk))
+        for _ in range(full):
+            data += block
+            crc = zlib.crc32(chunk, crc)
+        data += c.compress(chunk[:rest]) + c.flush()
+        crc = zlib.crc32(chunk[:rest], crc) & 0xFFFFFFFF
+        fname = (name + ".npy").encode()
+        usize = len(head) + n
+        assert usize < 2 ** 32 and len(data) < 2 ** 32
+        offset = len(body)
+        body += struct.pack("<IHHHHHIIIHH", 0x04034B50, 20, 0, 8, 0, 0x21, crc, len(data), usize, len(fname), 0)
+        body += fname + data
+        central += struct.pack("<IHHHHHHIIIHHHHHII", 0x02014B50, 20, 20, 0, 8, 0, 0x21, crc, len(data), usize,
+                               len(fname), 0, 0, 0, 0, 0, offset) + fname
+    end = struct.pack("<IHHHHIIH", 0x06054B50, 0, 0, len(members), len(members), len(central), len(body), 0)
+    path.write_bytes(bytes(body + central + end))
+    return path

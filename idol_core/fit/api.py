@@ -142,6 +142,9 @@ def fit_image(image, body: BodyModelData, config: FitConfig | None = None, *, fo
     res = FitResult(params=params, camera=camera, body_model={"name": body.name, "num_betas": int(len(out.betas))},
                     image_size=(w, h), mask=det.mask, keypoints=det.keypoints, hands=det.hands, crop=None,
                     upper_body_only=det.upper_body_only, warnings=list(det.warnings), timings=timings)
+    if isinstance(image, LoadedImage) and image.meta.get("downscaled_from"):
+        res.warnings.insert(0, "photo downscaled from {}x{} to {}x{} for the fit (image_size)".format(
+            *image.meta["downscaled_from"], w, h))
     if clothing is not False:
         t = time.perf_counter()
         verts, _ = body_vertices(body, params)

@@ -61,7 +61,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from ..io.images import read_image, write_image
+    from ..io.images import WORK_MEGAPIXELS, read_image, write_image
     from .api import fit_image, preview_image, save_fit_json
     from .smplify import FitConfig
 
@@ -71,7 +71,7 @@ def _run(args: argparse.Namespace) -> int:
         val = getattr(args, opt)
         if val:
             check_output_file(val, f"--{opt}" if opt != "output" else "-o")
-    image = read_image(args.image)
+    image = read_image(args.image, work_mp=WORK_MEGAPIXELS)
     body = _load_body(args)
     cfg = FitConfig(focal_mm=args.focal_mm)
     res = fit_image(image, body, cfg, make_crop=True, evaluate=True, clothing=not args.no_clothing)

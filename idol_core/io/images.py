@@ -19,6 +19,7 @@ from .atomic import atomic_path
 
 DEFAULT_MAX_MEGAPIXELS: float = 50.0  # refuse larger inputs unless the caller raises the limit
 MAX_MEGAPIXELS_ENV = "IDOL_MAX_IMAGE_MEGAPIXELS"
+WORK_MEGAPIXELS: float = 4.0  # reconstruct / fit work on photos downscaled to this (more adds nothing, costs memory)
 _LINEAR_FORMATS = ("openexr", "hdr", "pfm")
 
 
@@ -83,9 +84,12 @@ def _is_linear(spec, fmt_name: str) -> bool:
     return fmt_name in _LINEAR_FORMATS
 
 
-def read_image(path: str | os.PathLike, max_mp: float | None = None) -> LoadedImage:
+def read_image(path: str | os.PathLike, max_mp: float | None = None, work_mp: float | None = None) -> LoadedImage:
     """Read an image file. Raises ImageError (one line) for missing, corrupt, non-image or
-    too large (> max_mp megapixels; default DEFAULT_MAX_MEGAPIXELS or $IDOL_MAX_IMAGE_MEGAPIXELS) files."""
+    too large (> max_mp megapixels; default DEFAULT_MAX_MEGAPIXELS or $IDOL_MAX_IMAGE_MEGAPIXELS) files.
+    work_mp: images over this many megapixels are returned downscaled to it (area filter,
+    meta["downscaled_from"] = the stored size); 8-bit files are decoded as 8-bit and converted
+    once, so a large (or hostile: a few kB of PNG for 50 MP) image costs little memory."""
     import OpenImageIO as oiio
 
     p = Path(path)
@@ -113,7 +117,8 @@ def read_image(path: str | os.PathLike, max_mp: float | None = None) -> LoadedIm
                 f"(downscale it or set {MAX_MEGAPIXELS_ENV})"
             )
         fmt_name = inp.format_name()
-        data = inp.read_image(0, 0, 0, nch, oiio.FLOAT)
+        eight_bit = spec.format == oiio.TypeDesc(oiio.UINT8)  # decoded as bytes (4x less memory than float)
+        data = inp.read_image(0, 0, 0, nch, oiio.UINT8 if eight_bit else oiio.FLOAT)
         if data is None or inp.has_error:
             msg = inp.geterror().strip().splitlines()
             raise ImageError(f"{p.name}: corrupt or truncated image ({msg[0] if msg else 'read failed'})")
@@ -125,27 +130,43 @@ def read_image(path: str | os.PathLike, max_mp: float | None = None) -> LoadedIm
     finally:
         inp.close()
 
-    data = np.asarray(data, dtype=np.float32).reshape(h, w, nch)
-    data = np.nan_to_num(data, nan=0.0, posinf=1.0, neginf=0.0)
+    data = np.asarray(data).reshape(h, w, nch)
+    meta_extra = {}
+    if work_mp is not None and w * h > work_mp * 1e6:
+        import cv2
+
+        k = (work_mp * 1e6 / (w * h)) ** 0.5
+        size = (max(1, int(w * k)), max(1, int(h * k)))
+        data = cv2.resize(np.ascontiguousarray(data), size, interpolation=cv2.INTER_AREA).reshape(size[1], size[0], nch)
+        meta_extra["downscaled_from"] = (w, h)
+    if eight_bit:
+        data = np.divide(data, np.float32(255.0), dtype=np.float32)
+    else:
+        data = np.nan_to_num(np.asarray(data, dtype=np.float32), nan=0.0, posinf=1.0, neginf=0.0, copy=False)
     if alpha_idx < 0 and nch in (2, 4):
         alpha_idx = nch - 1
     alpha = data[..., alpha_idx].copy() if 0 <= alpha_idx < nch else None
     colour = [i for i in range(nch) if i != alpha_idx]
     if all(c in names for c in "RGB"):
         colour = [names.index(c) for c in "RGB"]
-    rgb = data[..., colour[:3]] if len(colour) >= 3 else np.repeat(data[..., colour[:1]], 3, axis=-1)
+    if colour[:3] == [0, 1, 2] and nch == 3:
+        rgb = data  # already RGB: no copy
+    else:
+        rgb = data[..., colour[:3]] if len(colour) >= 3 else np.repeat(data[..., colour[:1]], 3, axis=-1)
+    del data
     if alpha is not None:
         alpha = np.clip(alpha, 0.0, 1.0)
         if not unassociated:  # premultiplied storage (EXR, most TIFFs): un-premultiply
             rgb = np.where(alpha[..., None] > 1e-6, rgb / np.maximum(alpha[..., None], 1e-6), 0.0)
     if linear:
         rgb = linear_to_srgb(rgb)
-    rgb = np.ascontiguousarray(apply_orientation(np.clip(rgb, 0.0, 1.0), orientation), dtype=np.float32)
+    rgb = np.ascontiguousarray(apply_orientation(np.clip(rgb, 0.0, 1.0, out=rgb if rgb.dtype == np.float32 else None),
+                                                 orientation), dtype=np.float32)
     if alpha is not None:
         alpha = np.ascontiguousarray(apply_orientation(alpha, orientation), dtype=np.float32)
         if alpha.min() >= 1.0 - 1e-6:
             alpha = None  # an all-opaque alpha carries no information
-    meta = {"format": fmt_name, "stored_size": (w, h), "linear_source": linear}
+    meta = {"format": fmt_name, "stored_size": (w, h), "linear_source": linear, **meta_extra}
     return LoadedImage(rgb=rgb, alpha=alpha, path=str(p), orientation=orientation, meta=meta)
 
 

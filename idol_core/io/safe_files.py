@@ -62,8 +62,10 @@ def _no_constant(name: str):
     raise ValueError(f"{name} is not a JSON number")
 
 
-def loads_json(raw: bytes | str, name: str = "JSON", max_depth: int = MAX_JSON_DEPTH):
-    """json.loads with a depth cap, no NaN / Infinity and no out-of-range numbers (1e999)."""
+def loads_json(raw: bytes | str, name: str = "JSON", max_depth: int = MAX_JSON_DEPTH, what: str = ""):
+    """json.loads with a depth cap, no NaN / Infinity and no out-of-range numbers (1e999).
+    Errors read '<what> <name>: ...'."""
+    name = f"{what} {name}" if what else name
     if isinstance(raw, str):
         raw = raw.encode("utf-8", "surrogatepass")
     depth = json_depth(raw)
@@ -90,7 +92,7 @@ def load_json(path: str | Path, max_bytes: int = 64 << 20, what: str = "JSON fil
         raw = p.read_bytes()
     except OSError as e:
         raise SafeFileError(f"{what} {p}: cannot read ({e.strerror or e})") from None
-    return loads_json(raw, p.name, max_depth)
+    return loads_json(raw, p.name, max_depth, what)
 
 
 # ---- .npy / .npz ---------------------------------------------------------------------------------
@@ -146,11 +148,11 @@ def read_npy(path: str | Path, check: Check | None = None, what: str = ".npy fil
         dtype, shape, fortran, nbytes = _npy_header(fp, p.name, p.name)
         if dtype.hasobject:
             raise _objects(p.name, p.name)
+        if check is not None:
+            check(p.name, dtype, shape)
         if fp.tell() + nbytes != size:
             raise SafeFileError(f"{p.name}: header declares {shape} {dtype} ({nbytes} bytes) but the file holds "
                                 f"{size - fp.tell()} bytes of data")
-        if check is not None:
-            check(p.name, dtype, shape)
         return _read_data(fp, dtype, shape, fortran, nbytes, p.name, p.name)
 
 
@@ -168,7 +170,7 @@ def read_npz(path: str | Path, check: Check | None = None, what: str = ".npz fil
     try:
         zf = zipfile.ZipFile(p)
     except (zipfile.BadZipFile, OSError, ValueError, EOFError) as e:
-        raise SafeFileError(f"{p.name}: not a readable .npz archive ({' '.join(str(e).split())[:120]})") from None
+        raise SafeFileError(f"{p.name}: not a readable .npz archive ({what}: {' '.join(str(e).split())[:120]})") from None
     with zf:
         infos = zf.infolist()
         if len(infos) > ZIP_MAX_MEMBERS:
@@ -192,14 +194,14 @@ def read_npz(path: str | Path, check: Check | None = None, what: str = ".npz fil
                             raise _objects(name, p.name)
                         on_object(name)
                         continue
+                    if check is not None:
+                        check(name, dtype, shape)
                     if fp.tell() + nbytes != info.file_size:
                         raise SafeFileError(f"{p.name}: {name!r} declares {shape} {dtype} ({nbytes} bytes) in a "
                                             f"{info.file_size}-byte member")
-                    if check is not None:
-                        check(name, dtype, shape)
                     out[name] = _read_data(fp, dtype, shape, fortran, nbytes, name, p.name)
         except (zipfile.BadZipFile, zlib.error, OSError, EOFError, NotImplementedError, RuntimeError) as e:
-            raise SafeFileError(f"{p.name}: corrupt .npz archive ({' '.join(str(e).split())[:120]})") from None
+            raise SafeFileError(f"{p.name}: corrupt {what} ({' '.join(str(e).split())[:120]})") from None
     return out
 
 

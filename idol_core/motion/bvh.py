@@ -20,7 +20,7 @@ import numpy as np
 
 from . import quat as Q
 from .errors import MotionError, warn
-from ..limits import MAX_FPS, MAX_JOINT_DEPTH, MAX_JOINTS, MAX_SOURCE_FRAMES, MIN_FPS
+from ..limits import MAX_FPS, MAX_JOINT_DEPTH, MAX_JOINT_FRAMES, MAX_JOINTS, MAX_SOURCE_FRAMES, MIN_FPS
 from .skeleton import Z_UP_TO_Y_UP, Animation, Skeleton, change_basis, rest_height, scale
 
 MAX_BVH_BYTES = 512 << 20
@@ -241,6 +241,8 @@ def parse_bvh(text: str, source: str = "<bvh>") -> Animation:
     n_ch = sum(len(c) for c in channels)
     data, frame_time = _parse_frames(body, motion_at + 2, n_ch, source, notes)
     t, n = data.shape[0], len(names)
+    if t * n > MAX_JOINT_FRAMES:
+        raise MotionError(f"{source}: {t:,} frames x {n} joints is over the cap of {MAX_JOINT_FRAMES:,} joint-frames")
     rotations = Q.identity(t, n)
     positions = np.broadcast_to(offsets, (t, n, 3)).copy()
     has_pos = np.zeros(n, dtype=bool)

@@ -41,16 +41,25 @@ def _check_member(name: str, dtype: np.dtype, shape: tuple) -> None:
         raise MotionError(f"{name!r} has shape {list(shape)}: too many values per frame")
 
 
+_MOTION_KEYS = {"poses", "root_orient", "global_orient", "pose_body", "body_pose", "pose_hand", "pose_jaw", "pose_eye",
+                "jaw_pose", "leye_pose", "reye_pose", "left_hand_pose", "right_hand_pose", "trans", "transl"}
+
+
 def _load_npz(path: Path) -> dict[str, np.ndarray]:
     from ..io.safe_files import SafeFileError, read_npz
 
+    skipped: list[str] = []
     try:
-        return read_npz(path, _check_member, what="motion file",
-                        on_object=lambda k: warn(f"{path.name}: key {k!r} holds pickled objects; skipped"))
+        out = read_npz(path, _check_member, what="motion file", on_object=skipped.append)
     except MotionError as e:
         raise MotionError(f"{path.name}: {e}") from None
     except SafeFileError as e:
         raise MotionError(str(e)) from None
+    for k in skipped:
+        if k in _MOTION_KEYS:
+            raise MotionError(f"{path.name}: {k!r} holds pickled Python objects; re-save it as a numeric array")
+        warn(f"{path.name}: key {k!r} holds pickled objects; skipped")
+    return out
 
 
 def _frames(a: dict, key: str, t: int | None, width: int, source: str) -> np.ndarray | None:
@@ -88,6 +97,8 @@ def smplx_arrays_to_groups(a: dict, source: str) -> tuple[dict[str, np.ndarray],
             raise MotionError(f"{source}: {k!r} is not numeric ({v.dtype})")
     if "poses" in a:
         poses = np.asarray(a["poses"], dtype=float)
+        if poses.size == 0:
+            raise MotionError(f"{source}: no frames ('poses' has shape {list(poses.shape)})")
         poses = poses.reshape(poses.shape[0], -1) if poses.ndim > 1 else poses.reshape(1, -1)
         t, w = poses.shape
         if w == J.FULL_POSE_SIZE:  # SMPL-X order
@@ -104,7 +115,9 @@ def smplx_arrays_to_groups(a: dict, source: str) -> tuple[dict[str, np.ndarray],
         t = None
         for k in ("root_orient", "global_orient", "pose_body", "body_pose"):
             if k in a:
-                t = np.asarray(a[k]).reshape(np.asarray(a[k]).shape[0], -1).shape[0] if np.asarray(a[k]).ndim > 1 else 1
+                if np.asarray(a[k]).size == 0:
+                    raise MotionError(f"{source}: no frames ({k!r} has shape {list(np.asarray(a[k]).shape)})")
+                t = np.asarray(a[k]).shape[0] if np.asarray(a[k]).ndim > 1 else 1
                 break
         if t is None:
             raise MotionError(f"{source}: no pose arrays (poses, root_orient/pose_body or global_orient/body_pose)")

@@ -19,7 +19,7 @@ from ..body.model import BodyModelData
 from ..body.sampling import SurfaceSamples, sample_surface_by_uv
 from ..errors import IdolError
 from ..io.atomic import atomic_dir, check_output_dir
-from ..io.images import read_image, write_image
+from ..io.images import WORK_MEGAPIXELS, read_image, write_image
 from ..io.ply import PlyGaussians, write_ply
 from ..progress import Progress
 from ..skinning import compute_skinning_weights, weight_volume_for
@@ -183,7 +183,7 @@ def reconstruct(image_path: str | Path, out_dir: str | Path, options: Reconstruc
         return r
 
     stage("reading photo", 0.0)
-    image = timed("read", read_image, image_path)
+    image = timed("read", read_image, image_path, work_mp=WORK_MEGAPIXELS)
     body = timed("body", load_body, options.body, options.smplx_dir)
     stage("fitting body to photo", 0.05)
     fit = timed("fit", fit_image, image, body, clothing=options.clothing)
