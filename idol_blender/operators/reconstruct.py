@@ -162,6 +162,10 @@ class IDOL_OT_reconstruct(ModalProgress, IDOLOperator, bpy.types.Operator):
         n = st.result.avatar.num_gaussians
         self.report({'INFO'}, f"{rig.name} + {splats.name}: {n} Gaussians in {st.result.timings['total']:.1f} s "
                               f"(files in {Path(settings.output_dir).name})")
+        from idol_core.fit.api import attention_warnings
+
+        for w in attention_warnings(st.result.fit):  # e.g. an implausible fit: say so, not a silent success
+            self.report({'WARNING'}, w)
         return {'FINISHED'}
 
 

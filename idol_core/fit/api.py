@@ -27,11 +27,15 @@ from ..io.atomic import write_text_atomic
 from ..io.images import LoadedImage, as_rgb, read_image
 from . import render
 from .clothing import ClothingConfig, clothed_vertices, fit_clothing
-from .detect import Detection, detect_person
+from .detect import Detection, detect_upright
 from .framing import Framing, crop_intrinsics, frame_person
 from .landmarks import MP_POSE_NAMES, POSE_TARGETS, vertex_landmarks
 from .smplify import CAM_R, FitBody, FitConfig, Observation, fit_smplify
 
+# A fit whose body (with its clothing layer) overlaps the person mask less than this (IoU) is
+# reported as implausible (on stderr, in report.json and as a warning in Blender). Good fits of the
+# bundled photos score 0.8-0.9; an upside-down or cut-off person 0.24-0.33 (issue 19).
+MIN_PLAUSIBLE_IOU = 0.5
 FORMAT = "idol-fit"
 VERSION = 1
 NUM_EXPR = 10
@@ -121,7 +125,16 @@ def fit_image(image, body: BodyModelData, config: FitConfig | None = None, *, fo
     h, w = rgb.shape[:2]
     timings["read"] = time.perf_counter() - t0
     t = time.perf_counter()
-    det = detection or detect_person(rgb, alpha, name=name)
+    if detection is None:  # an upside-down / sideways photo is turned (detect_upright); the caller's
+        det, turns = detect_upright(rgb, alpha, name=name)  # LoadedImage is turned too, to match the fit
+        if turns:
+            rgb = np.ascontiguousarray(np.rot90(rgb, turns))
+            alpha = None if alpha is None else np.ascontiguousarray(np.rot90(alpha, turns))
+            h, w = rgb.shape[:2]
+            if isinstance(image, LoadedImage):
+                image.rgb, image.alpha = rgb, alpha
+    else:
+        det = detection
     timings["detect"] = time.perf_counter() - t
     cfg = config or FitConfig()
     obs = Observation(keypoints=det.keypoints, mask=det.mask, image_size=(w, h), hands=det.hands,
@@ -159,6 +172,10 @@ def fit_image(image, body: BodyModelData, config: FitConfig | None = None, *, fo
         t = time.perf_counter()
         res.metrics = evaluate_fit(res, body)
         timings["evaluate"] = time.perf_counter() - t
+        iou = res.metrics.get("mask_iou_clothed", res.metrics.get("mask_iou"))
+        if iou is not None and not iou >= MIN_PLAUSIBLE_IOU:
+            res.warnings.insert(0, f"implausible fit: the fitted body covers the person mask poorly (IoU {iou:.2f} < "
+                                   f"{MIN_PLAUSIBLE_IOU}); use a photo of one whole person, upright")
     timings["total"] = time.perf_counter() - t0
     return res
 
@@ -325,3 +342,8 @@ def load_fit_json(path: str | Path) -> dict:
     if "clothing" in d:
         out["clothing"] = {**d["clothing"], "vertex_offsets": np.asarray(d["clothing"]["vertex_offsets"], np.float64)}
     return out
+
+
+def attention_warnings(res: FitResult) -> list[str]:
+    """The fit's warnings a user should see (implausible result, turned or downscaled photo)."""
+    return [w for w in res.warnings if w.startswith(("implausible", "the photo was turned", "photo downscaled"))]

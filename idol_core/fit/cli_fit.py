@@ -86,8 +86,10 @@ def _run(args: argparse.Namespace) -> int:
               f"reprojection {m.get('reproj_px', float('nan')):.1f} px, mask IoU {m.get('mask_iou', float('nan')):.2f}"
               + (f" (with clothing {m['mask_iou_clothed']:.2f})" if "mask_iou_clothed" in m else "") + ", "
               f"{res.timings.get('total', 0.0):.1f} s -> {args.output}")
-        for w in res.warnings:
-            print(f"warning: {w}")
+    from .api import attention_warnings
+
+    for w in (res.warnings if not args.quiet else attention_warnings(res)):
+        print(f"warning: {w}", file=sys.stderr)
     return 0
 
 

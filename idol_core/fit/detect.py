@@ -22,6 +22,9 @@ from .landmarks import MP_HAND_NAMES, MP_POSE_INDEX
 WORK_MAX_SIDE = 1024  # mediapipe sees at most this long side
 WORK_MIN_SIDE = 384  # ... and at least this one (tiny images are upscaled)
 MIN_OTHER_AREA = 0.15  # another person counts when their mask is >= this fraction of the largest
+MAX_TILES = 16  # the small-people search looks at most this many tiles (an 8000x1 image asked for 1365)
+MIN_SIDE = 16  # an image thinner than this (pixels) cannot show a person
+UPRIGHT_MAX_DEG = 60.0  # a torso (hips -> shoulders) further than this from image-up is not upright
 
 
 @dataclass
@@ -134,6 +137,9 @@ def _detect_hand(photo_u8: np.ndarray, kp: np.ndarray, side: str) -> np.ndarray 
 def _tiles(w: int, h: int) -> list[tuple[int, int, int, int]]:
     """Overlapping square tiles (x0, y0, x1, y1) for the small-people search."""
     side = min(w, h) if max(w, h) > 1.3 * min(w, h) else int(0.65 * min(w, h))
+    # bounded: on an extreme aspect ratio the tiles grow until at most MAX_TILES cover the image
+    while (1 + int(np.ceil(max(w - side, 0) / (0.75 * side)))) * (1 + int(np.ceil(max(h - side, 0) / (0.75 * side)))) > MAX_TILES:
+        side = int(np.ceil(side * 1.25)) + 1
     out = []
     nx = 1 + int(np.ceil(max(w - side, 0) / (0.75 * side)))
     ny = 1 + int(np.ceil(max(h - side, 0) / (0.75 * side)))
@@ -188,6 +194,8 @@ def detect_person(rgb: np.ndarray, alpha: np.ndarray | None = None, max_people: 
 
     assert rgb.ndim == 3 and rgb.shape[2] == 3, "rgb must be [H, W, 3]"
     h, w = rgb.shape[:2]
+    if min(h, w) < MIN_SIDE:
+        raise DetectionError(f"no person found in {name}: a {w}x{h} image is too thin to show one")
     matted = alpha is not None and (alpha > 0.5).mean() > 1e-3
     if matted:  # a cut-out: mediapipe sees it on grey, whatever the hidden pixels hold
         rgb = rgb * alpha[..., None] + 0.5 * (1.0 - alpha[..., None])
@@ -246,3 +254,51 @@ def detect_person(rgb: np.ndarray, alpha: np.ndarray | None = None, max_people: 
                 hand_kp[side] = _detect_hand(photo_u8, kp, side)
     return Detection(keypoints=kp, world=p["world"], hands=hand_kp, mask=mask, image_size=(w, h), bbox=bbox,
                      upper_body_only=upper_only, truncated=truncated, num_people=n_people, warnings=warnings)
+
+
+def torso_angle(det: Detection) -> float | None:
+    """Degrees between the torso (mid-hips -> mid-shoulders) and image-up; None if not seen."""
+    kp = det.keypoints
+    idx = [MP_POSE_INDEX[n] for n in ("left_shoulder", "right_shoulder", "left_hip", "right_hip")]
+    if (kp[idx, 2] < 0.5).any():
+        return None
+    v = kp[idx[:2], :2].mean(0) - kp[idx[2:], :2].mean(0)
+    n = float(np.linalg.norm(v))
+    return None if n < 1e-6 else float(np.degrees(np.arccos(np.clip(-v[1] / n, -1.0, 1.0))))
+
+
+def detect_upright(rgb: np.ndarray, alpha: np.ndarray | None = None, name: str = "image") -> tuple[Detection, int]:
+    """detect_person, and when its person is not upright (torso > UPRIGHT_MAX_DEG off image-up:
+    an upside-down or sideways photo) or nobody is found, the photo turned by 90 / 180 / 270
+    degrees. Returns (detection in the turned photo, k) for np.rot90(rgb, k); k = 0: as it is."""
+    def turned(k):
+        a = None if alpha is None else np.ascontiguousarray(np.rot90(alpha, k))
+        return detect_person(np.ascontiguousarray(np.rot90(rgb, k)), a, name=name, search_tiles=k == 0)
+
+    try:
+        first = turned(0)
+    except DetectionError as e:
+        first, error = None, e
+    angle = None if first is None else torso_angle(first)
+    if first is not None and (angle is None or angle <= UPRIGHT_MAX_DEG):
+        return first, 0
+    order = [1, 2, 3]
+    if first is not None:  # the torso says which turn makes it upright: try that one first
+        kp = first.keypoints
+        v = kp[[MP_POSE_INDEX["left_shoulder"], MP_POSE_INDEX["right_shoulder"]], :2].mean(0) - \
+            kp[[MP_POSE_INDEX["left_hip"], MP_POSE_INDEX["right_hip"]], :2].mean(0)
+        best = 2 if abs(v[1]) >= abs(v[0]) else (3 if v[0] < 0 else 1)  # rot90 k turns counter-clockwise
+        order = [best] + [k for k in order if k != best]
+    for k in order:
+        try:
+            det = turned(k)
+        except DetectionError:
+            continue
+        a = torso_angle(det)
+        if a is not None and a <= UPRIGHT_MAX_DEG:
+            det.warnings.insert(0, f"the photo was turned by {90 * k} degrees counter-clockwise to stand the person "
+                                   "upright (the fit and the crop refer to the turned photo)")
+            return det, k
+    if first is None:
+        raise error
+    return first, 0

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 
 from ..argtypes import SEED, int_range
 from ..limits import MAX_GAUSSIANS
@@ -38,4 +39,8 @@ def run(args: argparse.Namespace) -> int:
     for name, path in result.files.items():
         print(f"{name:>8}: {path}")
     print(f"{result.avatar.num_gaussians} Gaussians, {result.timings['total']:.1f} s")
+    from ..fit.api import attention_warnings
+
+    for w in attention_warnings(result.fit):  # an implausible result is not a silent success
+        print(f"warning: {w}", file=sys.stderr)
     return 0
