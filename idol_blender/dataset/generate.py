@@ -10,6 +10,7 @@
 from __future__ import annotations
 
 import json
+import math
 import os
 import shutil
 import socket
@@ -56,13 +57,26 @@ class DatasetSettings:
     limit: int | None = None  # stop after rendering this many subjects (tests, benchmarks)
 
     def __post_init__(self) -> None:
-        if self.num_subjects < 1:
-            raise IdolError("--num-subjects must be >= 1")
+        check_render_settings(self.resolution, self.renderer, self.num_views, self.samples, self.supersample, self.out)
+        if not 1 <= self.num_subjects <= 10_000_000:
+            raise IdolError(f"--num-subjects must be in 1..10000000, got {self.num_subjects}")
+        if not 0 <= self.seed < 2 ** 32:
+            raise IdolError(f"--seed must be in 0..2^32-1, got {self.seed}")
+        if not 16 <= self.texture_size <= 8192:
+            raise IdolError(f"--texture-size must be in 16..8192 texels, got {self.texture_size}")
+        if not (math.isfinite(self.shape_range) and 0.0 <= self.shape_range <= 10.0):
+            raise IdolError(f"--shape-range must be in [0, 10], got {self.shape_range}")
+        if self.limit is not None and self.limit < 1:
+            raise IdolError(f"--limit must be >= 1, got {self.limit}")
+        if self.views_format not in ("png", "mp4", "both"):
+            raise IdolError(f"--views-format must be png, mp4 or both, got {self.views_format!r}")
+        if self.motion is not None and not Path(self.motion).is_file():
+            raise IdolError(f"--motion {self.motion}: no such motion file")
         if self.num_shards < 1 or not 0 <= self.shard < self.num_shards:
             raise IdolError(f"--shard must be in 0..{self.num_shards - 1} (got {self.shard} of {self.num_shards})")
         if self.renderer not in ("workbench", "cycles"):
             raise IdolError(f"--renderer must be workbench or cycles, got {self.renderer!r}")
-        if not 0.0 <= self.apose_fraction <= 1.0:
+        if not 0.0 <= self.apose_fraction <= 1.0:  # (also false for NaN)
             raise IdolError("--apose-fraction must be in [0, 1]")
 
     @property
@@ -75,6 +89,29 @@ class DatasetSettings:
                 "renderer": self.renderer, "texture_size": self.texture_size, "apose_fraction": self.apose_fraction,
                 "shape_range": self.shape_range, "motion": self.motion, "offsets": self.offsets,
                 "recipe_version": RECIPE_VERSION, "body": "free", "views_format": self.views_format, "supersample": self.ss}
+
+
+def check_render_settings(resolution, renderer: str, num_views: int, samples: int, supersample: int, out: str) -> None:
+    """The render options `dataset` and `render-scans` share, checked before anything is written
+    (a failing run must not leave a dataset.json that then refuses the corrected rerun)."""
+    w, h = resolution
+    if not (8 <= w <= 8192 and 8 <= h <= 8192):
+        raise IdolError(f"--resolution {w}x{h} out of range (8..8192)")
+    if renderer not in ("workbench", "cycles"):
+        raise IdolError(f"--renderer must be workbench or cycles, got {renderer!r}")
+    if not 1 <= num_views <= 360:
+        raise IdolError(f"--num-views must be in 1..360, got {num_views}")
+    if not 1 <= samples <= 4096:
+        raise IdolError(f"--samples must be in 1..4096, got {samples}")
+    if not 0 <= supersample <= 8:
+        raise IdolError(f"--supersample must be in 0..8, got {supersample}")
+    if (w * max(supersample, 1)) * (h * max(supersample, 1)) > 64_000_000:
+        raise IdolError(f"--resolution {w}x{h} x supersample {supersample} is over 64 MP per view")
+    p = Path(out)
+    while not p.exists() and p.parent != p:
+        p = p.parent
+    if not p.is_dir():
+        raise IdolError(f"--out {out}: {'exists and is not a folder' if p == Path(out) else f'lies under {p}, a file'}")
 
 
 def _pid_alive(pid: int) -> bool:
@@ -122,6 +159,8 @@ def _check_dataset_json(root: Path, s: DatasetSettings) -> int:
             old = None
         if isinstance(old, dict) and old.get("format") == H.DATASET_FORMAT:
             diff = [k for k in _SETTINGS_THAT_MUST_MATCH if old.get("settings", {}).get(k) != fixed.get(k)]
+            if diff and not _any_complete(root):  # nothing rendered with the old settings: nothing to protect
+                diff, old = [], {}
             if diff:
                 got = {k: old.get("settings", {}).get(k) for k in diff}
                 raise IdolError(f"{root} was made with other settings ({got}); use another --out or the same settings")
@@ -131,6 +170,10 @@ def _check_dataset_json(root: Path, s: DatasetSettings) -> int:
            "layout": "see docs/DATASET.md"}
     write_text_atomic(path, json.dumps(doc, indent=1) + "\n")
     return n
+
+
+def _any_complete(root: Path) -> bool:
+    return any(d.is_dir() and not d.name.startswith(".") and H.read_meta(d) is not None for d in root.iterdir())
 
 
 def run_dataset(s: DatasetSettings, log: Callable[[str], None] | None = None) -> dict:

@@ -52,6 +52,17 @@ class ScanSettings:
     samples: int = 8
     supersample: int = 0
 
+    def __post_init__(self) -> None:
+        import math
+
+        from .generate import check_render_settings
+
+        check_render_settings(self.resolution, self.renderer, self.num_views, self.samples, self.supersample, self.out)
+        if self.up not in ("auto", "y", "z"):
+            raise IdolError(f"--up must be auto, y or z, got {self.up!r}")
+        if not (math.isfinite(self.yaw_deg) and math.isfinite(self.height) and 0.0 <= self.height <= 3.0):
+            raise IdolError(f"--yaw must be finite and --height in [0, 3] m, got {self.yaw_deg} and {self.height}")
+
     @property
     def ss(self) -> int:
         return self.supersample or (2 if self.renderer == "workbench" else 1)
