@@ -8,6 +8,15 @@ Compiler: $IDOL_CXX, else $CXX, else c++ / g++ / clang++ on PATH.
 Cache: $IDOL_CACHE_DIR, else $TORCH_EXTENSIONS_DIR/idol_core, else ~/.cache/idol_core;
 the file name carries a hash of the source, compiler and flags. Set IDOL_RENDER_NO_CPP=1
 to force the pure-torch fallback. Any failure -> one warning, then None (fallback).
+
+What is loaded is verified (a writable cache would otherwise mean code execution in every
+idol and Blender process): the build records the library's SHA-256 beside it (<name>.so.sha256);
+before loading, the cache folder and every folder above it must belong to this user (or root)
+and be writable by nobody else (sticky /tmp-style folders excepted), the library must be a
+regular file of this user (or root) that nobody else may write, and its bytes must hash to the
+recorded value. They are read once through one file descriptor, hashed, and that descriptor is
+what gets loaded (/proc/self/fd on Linux), so the checked bytes are the loaded ones. A library
+that fails the hash is rebuilt; a cache folder that fails the checks is not used (fallback).
 """
 from __future__ import annotations
 
@@ -51,7 +60,7 @@ def find_compiler() -> Optional[str]:
 
 
 def _compile(cxx: str, out: Path) -> None:
-    out.parent.mkdir(parents=True, exist_ok=True)
+    out.parent.mkdir(parents=True, exist_ok=True, mode=0o700)
     fd, tmp = tempfile.mkstemp(suffix=".so", dir=out.parent)
     os.close(fd)
     try:
@@ -59,10 +68,82 @@ def _compile(cxx: str, out: Path) -> None:
         res = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
         if res.returncode != 0:
             raise RuntimeError(f"{' '.join(cmd)} failed:\n{res.stderr[-2000:]}")
-        os.replace(tmp, out)  # atomic: concurrent builders are harmless
+        os.chmod(tmp, 0o755)
+        digest = hashlib.sha256(Path(tmp).read_bytes()).hexdigest()
+        fd, tmp_hash = tempfile.mkstemp(suffix=".sha256", dir=out.parent)
+        with os.fdopen(fd, "w") as f:
+            f.write(digest + "\n")
+        os.chmod(tmp_hash, 0o644)
+        os.replace(tmp_hash, _hash_file(out))  # the hash first: a library is never without its record
+        os.replace(tmp, out)  # atomic: concurrent builders are harmless (same source, same bytes)
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)
+
+
+def _hash_file(so: Path) -> Path:
+    return so.with_name(so.name + ".sha256")
+
+
+class UnsafeCacheError(RuntimeError):
+    """The cache folder or library could be written by someone else: not loaded."""
+
+
+def _check_owner_mode(st: os.stat_result, what: str, folder: bool) -> None:
+    import stat
+
+    uid = os.getuid() if hasattr(os, "getuid") else None
+    if uid is None:  # Windows: no POSIX owners / modes to check
+        return
+    if st.st_uid not in (uid, 0):
+        raise UnsafeCacheError(f"{what} belongs to uid {st.st_uid}, not to this user")
+    writable_by_others = st.st_mode & (stat.S_IWGRP | stat.S_IWOTH)
+    if writable_by_others and not (folder and st.st_mode & stat.S_ISVTX):
+        raise UnsafeCacheError(f"{what} is writable by group or others (mode {stat.filemode(st.st_mode)})")
+
+
+def check_cache_folder(folder: Path) -> None:
+    """The cache folder and every folder above it: ours (or root's), written by nobody else.
+    Our own cache folder, merely too open (an old umask), is tightened instead."""
+    import stat
+
+    folder = Path(os.path.abspath(folder))
+    st = os.stat(folder)
+    if hasattr(os, "getuid") and st.st_uid == os.getuid() and st.st_mode & (stat.S_IWGRP | stat.S_IWOTH):
+        os.chmod(folder, stat.S_IMODE(st.st_mode) & ~(stat.S_IWGRP | stat.S_IWOTH))
+    for p in [folder, *folder.parents]:
+        _check_owner_mode(os.stat(p), f"cache folder {p}", folder=True)
+
+
+def _load_verified(so: Path) -> ctypes.CDLL:
+    """Open, check and hash the library through one descriptor and load that descriptor."""
+    import stat
+
+    try:
+        recorded = _hash_file(so).read_text().strip()
+    except OSError:
+        recorded = None
+    fd = os.open(so, os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_CLOEXEC", 0))
+    try:
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode):
+            raise UnsafeCacheError(f"{so} is not a regular file")
+        _check_owner_mode(st, f"{so}", folder=False)
+        h = hashlib.sha256()
+        with os.fdopen(os.dup(fd), "rb") as f:
+            for chunk in iter(lambda: f.read(1 << 20), b""):
+                h.update(chunk)
+        if recorded != h.hexdigest():
+            raise _HashMismatch(f"{so.name}: SHA-256 {h.hexdigest()[:12]} does not match the build record "
+                                f"({(recorded or 'missing')[:12]})")
+        proc = f"/proc/self/fd/{fd}"
+        return ctypes.CDLL(proc if sys.platform.startswith("linux") and os.path.exists(proc) else str(so))
+    finally:
+        os.close(fd)
+
+
+class _HashMismatch(RuntimeError):
+    pass
 
 
 def _declare(lib: ctypes.CDLL) -> None:
@@ -85,6 +166,16 @@ def _declare(lib: ctypes.CDLL) -> None:
         nf.argtypes = [p, i64]
 
 
+def library_path(cxx: str) -> Path:
+    """Where the library built from these sources with this compiler lives in the cache."""
+    ver = subprocess.run([cxx, "--version"], capture_output=True, text=True, timeout=60).stdout
+    parts = [s.read_bytes() for s in SOURCES + HEADERS]
+    key = hashlib.sha256(b"\0".join([*parts, cxx.encode(), ver.encode(),
+                                     " ".join(FLAGS).encode(), platform.machine().encode(),
+                                     sys.platform.encode()])).hexdigest()[:16]
+    return cache_dir() / f"idol_rasterize_{key}.so"
+
+
 def _load() -> ctypes.CDLL:
     missing = [str(s) for s in SOURCES + HEADERS if not s.exists()]
     if missing:
@@ -92,18 +183,23 @@ def _load() -> ctypes.CDLL:
     cxx = find_compiler()
     if cxx is None:
         raise RuntimeError("no C++ compiler found (set IDOL_CXX or CXX)")
-    ver = subprocess.run([cxx, "--version"], capture_output=True, text=True, timeout=60).stdout
-    parts = [s.read_bytes() for s in SOURCES + HEADERS]
-    key = hashlib.sha256(b"\0".join([*parts, cxx.encode(), ver.encode(),
-                                     " ".join(FLAGS).encode(), platform.machine().encode(),
-                                     sys.platform.encode()])).hexdigest()[:16]
-    so = cache_dir() / f"idol_rasterize_{key}.so"
+    so = library_path(cxx)
+    if so.parent.exists():
+        check_cache_folder(so.parent)  # before anything from it is trusted
     if not so.exists():
         _compile(cxx, so)
+        check_cache_folder(so.parent)
         for old in so.parent.glob("idol_rasterize_*.so"):  # stale builds of older sources
             if old != so and time.time() - old.stat().st_mtime > 3600:
                 old.unlink(missing_ok=True)
-    lib = ctypes.CDLL(str(so))
+                _hash_file(old).unlink(missing_ok=True)
+    try:
+        lib = _load_verified(so)
+    except _HashMismatch as e:  # corrupt, replaced, or built before hashes were recorded: build anew
+        warnings.warn(f"idol_core.render: {e}; rebuilding it", RuntimeWarning, stacklevel=3)
+        so.unlink(missing_ok=True)
+        _compile(cxx, so)
+        lib = _load_verified(so)
     _declare(lib)
     if lib.idol_raster_abi() != ABI:
         raise RuntimeError("kernel ABI mismatch")
