@@ -200,9 +200,18 @@ def cmd_retarget(args: argparse.Namespace) -> int:
 
     from .anim.retarget import RetargetRequest, run_request
 
+    _check_blend_output(args.output)
     bpy.ops.wm.open_mainfile(filepath=str(Path(args.blend).resolve()), load_ui=False)
     scene = bpy.context.scene
-    bone_map = json.loads(Path(args.bone_map).read_text())["mapping"] if args.bone_map else None
+    bone_map = None
+    if args.bone_map:
+        from idol_core.errors import IdolError
+        from idol_core.io.safe_files import load_json
+
+        doc = load_json(args.bone_map, max_bytes=1 << 20, what="bone map")
+        if not isinstance(doc, dict) or not isinstance(doc.get("mapping"), dict):
+            raise IdolError(f"{args.bone_map}: a bone map is {{\"mapping\": {{smplx_joint: source_bone}}}}")
+        bone_map = doc["mapping"]
     req = RetargetRequest(
         rig_name=args.rig, motion_path=str(Path(args.motion).resolve()) if args.motion else None,
         armature_name=args.armature, fps=args.fps, foot_cleanup=args.foot_cleanup, root_scale=args.root_scale,
@@ -218,6 +227,16 @@ def cmd_retarget(args: argparse.Namespace) -> int:
     print(json.dumps(summary) if args.json else
           f"{action.name}: {result.num_frames} frames at {result.fps:g} fps on {args.rig} -> {out}")
     return 0
+
+
+def _check_blend_output(path: str) -> None:
+    """-o: a .blend file name whose folder can be written, checked before any work."""
+    from idol_core.errors import IdolError
+    from idol_core.io.atomic import check_output_file
+
+    if not str(path).lower().endswith(".blend"):
+        raise IdolError(f"-o {path}: give a .blend file name")
+    check_output_file(path, "-o")
 
 
 def cmd_build_scene(args: argparse.Namespace) -> int:
@@ -244,9 +263,16 @@ def cmd_build_scene(args: argparse.Namespace) -> int:
     from .scene import build_avatar_objects
     from .scene import layout as L
 
+    from idol_core.avatar.avatar import body_to_load
+
+    _check_blend_output(args.output)
     avatar = load_avatar(args.avatar)
-    kind = "free" if avatar.body_name == "free" else "smplx"
-    body = load_body(kind, args.smplx_dir, avatar.body_name.split("_", 1)[-1] if kind == "smplx" else "neutral")
+    kind, gender = body_to_load(avatar, args.smplx_dir)
+    body = load_body(kind, args.smplx_dir, gender)
+    if args.motion:  # read and checked before the scene is touched
+        from idol_core.motion import read_motion
+
+        read_motion(args.motion)
     bpy.ops.wm.read_factory_settings(use_empty=True)
     scene = bpy.context.scene
     rig, splats = build_avatar_objects(avatar, args.name, scene.collection, body=body)
