@@ -201,9 +201,18 @@ def cmd_retarget(args: argparse.Namespace) -> int:
 
     from .anim.retarget import RetargetRequest, run_request
 
+    _check_blend_output(args.output)
     bpy.ops.wm.open_mainfile(filepath=str(Path(args.blend).resolve()), load_ui=False)
     scene = bpy.context.scene
-    bone_map = json.loads(Path(args.bone_map).read_text())["mapping"] if args.bone_map else None
+    bone_map = None
+    if args.bone_map:
+        from idol_core.errors import IdolError
+        from idol_core.io.safe_files import load_json
+
+        doc = load_json(args.bone_map, max_bytes=1 << 20, what="bone map")
+        if not isinstance(doc, dict) or not isinstance(doc.get("mapping"), dict):
+            raise IdolError(f"{args.bone_map}: a bone map is {{\"mapping\": {{smplx_joint: source_bone}}}}")
+        bone_map = doc["mapping"]
     req = RetargetRequest(
         rig_name=args.rig, motion_path=str(Path(args.motion).resolve()) if args.motion else None,
         armature_name=args.armature, fps=args.fps, foot_cleanup=args.foot_cleanup, root_scale=args.root_scale,
@@ -219,6 +228,16 @@ def cmd_retarget(args: argparse.Namespace) -> int:
     print(json.dumps(summary) if args.json else
           f"{action.name}: {result.num_frames} frames at {result.fps:g} fps on {args.rig} -> {out}")
     return 0
+
+
+def _check_blend_output(path: str) -> None:
+    """-o: a .blend file name whose folder can be written, checked before any work."""
+    from idol_core.errors import IdolError
+    from idol_core.io.atomic import check_output_file
+
+    if not str(path).lower().endswith(".blend"):
+        raise IdolError(f"-o {path}: give a .blend file name")
+    check_output_file(path, "-o")
 
 
 def cmd_build_scene(args: argparse.Namespace) -> int:
@@ -245,8 +264,13 @@ def cmd_build_scene(args: argparse.Namespace) -> int:
     from .scene import build_avatar_objects
     from .scene import layout as L
 
+    _check_blend_output(args.output)
     avatar = load_avatar(args.avatar)
     body = load_body_named(avatar.body_name, args.smplx_dir)
+    if args.motion:  # read and checked before the scene is touched
+        from idol_core.motion import read_motion
+
+        read_motion(args.motion)
     bpy.ops.wm.read_factory_settings(use_empty=True)
     scene = bpy.context.scene
     rig, splats = build_avatar_objects(avatar, args.name, scene.collection, body=body)
@@ -305,9 +329,16 @@ def cmd_train_family(args: argparse.Namespace) -> int:
 
 # --------------------------------------------------------------------------- main
 
+class _Parser(argparse.ArgumentParser):
+    """Usage errors as one line on stderr (exit status 2), like the `idol` command."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {' '.join(str(message).split())}\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog=PROG, description="IDOL headless runner")
-    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    parser = _Parser(prog=PROG, description="IDOL headless runner")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND", parser_class=_Parser)
     p = sub.add_parser("info", help="Blender version, importable dependencies, idol_core version")
     p.add_argument("--json", action="store_true", help="machine-readable output")
     p.set_defaults(func=cmd_info)

@@ -35,8 +35,16 @@ def body_kind_of(body_name: str) -> tuple[str, str]:
 
 
 def load_body_named(body_name: str, smplx_dir: str | Path | None = None) -> BodyModelData:
-    """The body an avatar was made for, from its body_name (SMPL-X bodies need smplx_dir)."""
-    kind, gender = body_kind_of(body_name)
+    """The body an avatar was made for, from its body_name (SMPL-X bodies need smplx_dir).
+    One-line IdolError for a body idol cannot load or an SMPL-X body without smplx_dir."""
+    from ..errors import IdolError
+
+    try:
+        kind, gender = body_kind_of(body_name)
+    except ValueError:
+        raise IdolError(f"the avatar's body {body_name!r} is not one idol can load (free, smplx_<gender>)") from None
+    if kind == "smplx" and not smplx_dir:
+        raise IdolError(f"the avatar was made with the SMPL-X body ({body_name}): pass --smplx-dir with the SMPL-X files")
     return load_body(kind, smplx_dir, gender)
 
 

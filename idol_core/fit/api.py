@@ -29,12 +29,16 @@ from ..io.images import LoadedImage, as_rgb, read_image
 from . import render
 from .camera import choose_focal, mm_from_focal, vertical_fov_deg
 from .clothing import ClothingConfig, clothed_vertices, fit_clothing
-from .detect import Detection, detect_person
+from .detect import Detection, detect_upright
 from .gravity import body_up, gravity_rotation, rotate_world, tilt_angles_deg
 from .framing import Framing, crop_intrinsics, frame_person
 from .landmarks import MP_POSE_NAMES, POSE_TARGETS, vertex_landmarks
 from .smplify import CAM_R, FitBody, FitConfig, Observation, fit_smplify
 
+# A fit whose body (with its clothing layer) overlaps the person mask less than this (IoU) is
+# reported as implausible (on stderr, in report.json and as a warning in Blender). Good fits of the
+# bundled photos score 0.8-0.9; an upside-down or cut-off person 0.24-0.33 (issue 19).
+MIN_PLAUSIBLE_IOU = 0.5
 FORMAT = "idol-fit"
 VERSION = 1
 NUM_EXPR = 10
@@ -93,7 +97,10 @@ def _to_image(image) -> tuple[np.ndarray, np.ndarray | None, str, dict[str, floa
     if isinstance(image, (str, Path)):
         image = read_image(image)
     if isinstance(image, LoadedImage):
-        return image.rgb, image.alpha, Path(image.path).name or "image", image.meta.get("exif_camera", {})
+        exif = dict(image.meta.get("exif_camera", {}))
+        if "PixelXDimension" not in exif and "stored_size" in image.meta:  # the focal-plane resolution refers
+            exif["PixelXDimension"], exif["PixelYDimension"] = image.meta["stored_size"]  # to the file's pixels
+        return image.rgb, image.alpha, Path(image.path).name or "image", exif
     a = np.asarray(image)
     if a.ndim == 3 and a.shape[2] == 4:
         return as_rgb(a[..., :3]), as_rgb(a[..., 3:])[..., 0], "image", {}
@@ -119,7 +126,16 @@ def fit_image(image, body: BodyModelData, config: FitConfig | None = None, *, fo
     h, w = rgb.shape[:2]
     timings["read"] = time.perf_counter() - t0
     t = time.perf_counter()
-    det = detection or detect_person(rgb, alpha, name=name)
+    if detection is None:  # an upside-down / sideways photo is turned (detect_upright); the caller's
+        det, turns = detect_upright(rgb, alpha, name=name)  # LoadedImage is turned too, to match the fit
+        if turns:
+            rgb = np.ascontiguousarray(np.rot90(rgb, turns))
+            alpha = None if alpha is None else np.ascontiguousarray(np.rot90(alpha, turns))
+            h, w = rgb.shape[:2]
+            if isinstance(image, LoadedImage):
+                image.rgb, image.alpha = rgb, alpha
+    else:
+        det = detection
     timings["detect"] = time.perf_counter() - t
     cfg = config or FitConfig()
     obs = Observation(keypoints=det.keypoints, mask=det.mask, image_size=(w, h), hands=det.hands,
@@ -140,6 +156,9 @@ def fit_image(image, body: BodyModelData, config: FitConfig | None = None, *, fo
                     image_size=(w, h), mask=det.mask, keypoints=det.keypoints, hands=det.hands, crop=None,
                     upper_body_only=det.upper_body_only, warnings=list(det.warnings), timings=timings,
                     focal_source=focal.source)
+    if isinstance(image, LoadedImage) and image.meta.get("downscaled_from"):
+        res.warnings.insert(0, "photo downscaled from {}x{} to {}x{} for the fit (image_size)".format(
+            *image.meta["downscaled_from"], w, h))
     if clothing is not False:
         t = time.perf_counter()
         verts, _ = body_vertices(body, params)
@@ -155,6 +174,10 @@ def fit_image(image, body: BodyModelData, config: FitConfig | None = None, *, fo
         t = time.perf_counter()
         res.metrics = evaluate_fit(res, body)
         timings["evaluate"] = time.perf_counter() - t
+        iou = res.metrics.get("mask_iou_clothed", res.metrics.get("mask_iou"))
+        if iou is not None and not iou >= MIN_PLAUSIBLE_IOU:
+            res.warnings.insert(0, f"implausible fit: the fitted body covers the person mask poorly (IoU {iou:.2f} < "
+                                   f"{MIN_PLAUSIBLE_IOU}); use a photo of one whole person, upright")
     timings["total"] = time.perf_counter() - t0
     return res
 
@@ -349,14 +372,19 @@ def validate_fit_json(d: dict, name: str = "fit") -> dict:
 def load_fit_json(path: str | Path) -> dict:
     """The validated JSON as a dict with numpy arrays for the parameters and the camera
     (BodyParams.from_idol_json(d): its body parameters)."""
+    from ..io.safe_files import SafeFileError, load_json
+
     p = Path(path)
     try:
-        d = json.loads(p.read_text())
-    except FileNotFoundError:
-        raise FitFileError(f"fit file not found: {p}") from None
-    except (json.JSONDecodeError, UnicodeDecodeError) as e:
-        raise FitFileError(f"{p.name} is not valid JSON ({e})") from None
-    validate_fit_json(d, p.name)
+        d = load_json(p, max_bytes=64 << 20, what="fit file")  # size, nesting depth, finite numbers
+    except SafeFileError as e:
+        raise FitFileError(str(e)) from None
+    try:
+        validate_fit_json(d, p.name)
+    except (TypeError, ValueError, OverflowError) as e:
+        if isinstance(e, FitFileError):
+            raise
+        raise FitFileError(f"{p.name}: malformed fit file ({e})") from None
     out = dict(d)
     for k in (*_POSE_SIZES, "trans", "betas", "expr"):
         out[k] = np.asarray(d[k], np.float64).reshape(-1)
@@ -369,3 +397,8 @@ def load_fit_json(path: str | Path) -> dict:
     if "clothing" in d:
         out["clothing"] = {**d["clothing"], "vertex_offsets": np.asarray(d["clothing"]["vertex_offsets"], np.float64)}
     return out
+
+
+def attention_warnings(res: FitResult) -> list[str]:
+    """The fit's warnings a user should see (implausible result, turned or downscaled photo)."""
+    return [w for w in res.warnings if w.startswith(("implausible", "the photo was turned", "photo downscaled"))]

@@ -4,8 +4,6 @@ The job only: the avatar-building rules it runs are avatar/photo.py's (and avata
 from __future__ import annotations
 
 import json
-import shutil
-import tempfile
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -19,7 +17,8 @@ from ..body import BodyModel, load_body
 from ..body.model import BodyModelData
 from ..body.sampling import sample_surface_by_uv
 from ..errors import IdolError
-from ..io.images import read_image, write_image
+from ..io.atomic import atomic_dir, check_output_dir
+from ..io.images import WORK_MEGAPIXELS, read_image, write_image
 from ..io.ply import write_ply
 from ..progress import Progress
 from ..skinning import weight_volume_for
@@ -28,6 +27,10 @@ if TYPE_CHECKING:
     from ..fit.api import FitResult
 
 MODELS = ("baseline", "tiny", "paper")
+# What an output folder may hold to be replaced by a new result: this command's files and what
+# `idol demo` adds next to them.
+OUTPUT_NAMES = frozenset({"avatar.npz", "avatar.ply", "smplx.json", "crop.png", "preview.png", "report.json",
+                          "animation", "scene.blend"})
 
 
 @dataclass(frozen=True)
@@ -61,6 +64,13 @@ def reconstruct(image_path: str | Path, out_dir: str | Path, options: Reconstruc
         raise IdolError(f"--model must be one of {', '.join(MODELS)} or a checkpoint file; got {options.model!r}")
     if options.num_gaussians < 1000 or options.num_gaussians > 2_000_000:
         raise IdolError(f"number of Gaussians must be in [1000, 2000000], got {options.num_gaussians}")
+    if options.refine_steps < 0 or options.seed < 0:
+        raise IdolError(f"refine steps and seed must be >= 0, got {options.refine_steps} and {options.seed}")
+    from ..argtypes import check_device
+
+    check_device(options.device)
+    # The output folder is checked before the work (and again when the result is switched in).
+    check_output_dir(out_dir, OUTPUT_NAMES.__contains__, need_bytes=(4 << 20) + 160 * options.num_gaussians)
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
 
@@ -77,7 +87,7 @@ def reconstruct(image_path: str | Path, out_dir: str | Path, options: Reconstruc
         return r
 
     stage("reading photo", 0.0)
-    image = timed("read", read_image, image_path)
+    image = timed("read", read_image, image_path, work_mp=WORK_MEGAPIXELS)
     body = timed("body", load_body, options.body, options.smplx_dir)
     stage("fitting body to photo", 0.05)
     fit = timed("fit", fit_image, image, body, clothing=options.clothing)
@@ -98,9 +108,7 @@ def reconstruct(image_path: str | Path, out_dir: str | Path, options: Reconstruc
                         "options": asdict(options)})
     stage("writing files", 0.85)
     out_dir = Path(out_dir)
-    out_dir.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", dir=out_dir.parent))
-    try:
+    with atomic_dir(out_dir, OUTPUT_NAMES.__contains__) as tmp:  # the old result or the new one, never a mix
         save_avatar(tmp / "avatar.npz", avatar)
         deformer = AvatarDeformer(avatar, BodyModel(body))  # one for the .ply and the preview
         write_ply(tmp / "avatar.ply", timed("ply", canonical_shaped, avatar, deformer))
@@ -115,12 +123,6 @@ def reconstruct(image_path: str | Path, out_dir: str | Path, options: Reconstruc
                   "seconds": timings, "fit": {"warnings": fit.warnings, "metrics": fit.metrics,
                                               "upper_body_only": fit.upper_body_only}}
         (tmp / "report.json").write_text(json.dumps(report, indent=2))
-        out_dir.mkdir(exist_ok=True)
-        files = {}
-        for f in sorted(tmp.iterdir()):
-            f.replace(out_dir / f.name)
-            files[f.name] = str(out_dir / f.name)
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
+        files = {f.name: str(out_dir / f.name) for f in sorted(tmp.iterdir())}
     stage("done", 1.0)
     return ReconstructResult(avatar=avatar, fit=fit, body=body, files=files, timings=timings)
