@@ -4,7 +4,9 @@ dataset's known fit, train/records.KnownFit; both are a body.params.BodyFit):
 - `clothing_offsets`: the fit's clothing / hair layer as canonical offsets of the samples;
 - `posed_surface`: the samples on the body posed as in the photo;
 - `photo_color_prior`: the baseline's colour rule (avatar.baseline), also the network's prior;
-- `baseline_avatar` / `network_avatar`: the two ways to an Avatar;
+- `baseline_avatar` / `network_avatar`: the two ways to an Avatar (the network's, by default,
+  with the part-aware completion of what the photo does not see: `complete_unseen`,
+  avatar/complete.py; the baseline keeps its mirrored fill);
 - `posed_to_photo` / `canonical_shaped`: the avatar in the photo's pose / its own shape, T-pose.
 
 pipeline/reconstruct.py runs them as a job; train/ uses them for the known fits of a dataset."""
@@ -90,13 +92,38 @@ def baseline_avatar(body: BodyModelData, samples: SurfaceSamples, fit, photo: np
                         meta={"model": "baseline", "visible_fraction": float(c.prior[:, 3].mean())})
 
 
+def complete_unseen(body: BodyModelData, samples: SurfaceSamples, fit, colors: np.ndarray, photo: np.ndarray, volume,
+                    prior: ColorPrior | None = None) -> tuple[np.ndarray, dict]:
+    """avatar/complete.py's completion of the colours [N, 3] of the Gaussians the photo does not
+    see (or only at grazing angles / next to an occluder) -> (colours [N, 3], info). The fill is
+    made of the photo's colours where it sees well (the colour prior; computed when not given)."""
+    from ..body.sampling import vertex_normals
+    from .complete import complete_colors
+
+    if prior is None:
+        prior = photo_color_prior(body, samples, fit, photo, volume)
+    canonical = samples.points(body.v_template, body.faces)
+    if prior.offsets is not None:
+        canonical = canonical + prior.offsets
+    n = samples.interpolate(vertex_normals(body.v_template, body.faces), body.faces)
+    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
+    posed, normals = posed_surface(body, samples, fit)
+    rest_joints = np.asarray(body.j_regressor @ body.v_template)
+    return complete_colors(colors, canonical, n, prior.weights, posed, normals, rest_joints, fit.intrinsics,
+                           fit.world_to_camera, fit.mask, source_colors=prior.prior[:, :3])
+
+
 def network_avatar(model, body: BodyModelData, samples: SurfaceSamples, fit, photo: np.ndarray, volume,
-                   device: str = "cpu") -> Avatar:
+                   device: str = "cpu", complete: bool = True) -> Avatar:
     """The network path: model spec or IdolNet + the fit's crop (+ the colour prior from the
-    photo when the network reads one) -> Avatar."""
+    photo when the network reads one) -> Avatar. complete: the network's colours of what the
+    photo does not see are replaced by the part-aware completion (complete_unseen)."""
+    import time
+
     from ..model.inference import load_model, predict_attributes  # the trained network path
 
     net = model if not isinstance(model, (str, Path)) else load_model(model, device)
+    c = None
     if net.config.color_prior:
         c = photo_color_prior(body, samples, fit, photo, volume)
         prior, off = c.prior, c.offsets
@@ -104,10 +131,15 @@ def network_avatar(model, body: BodyModelData, samples: SurfaceSamples, fit, pho
         prior, off = None, clothing_offsets(body, samples, fit)
     attrs = predict_attributes(net, fit.crop.image, samples.uv, device=device, color_prior=prior,
                                name=None if net is model else model)
-    return build_avatar(body, samples, colors=attrs.colors, betas=np.asarray(fit.params.betas),
+    colors, meta = attrs.colors, {"model": attrs.model_name}
+    if complete:
+        t = time.perf_counter()
+        colors, info = complete_unseen(body, samples, fit, colors, photo, volume, prior=c)
+        meta["completion"] = {**info, "seconds": round(time.perf_counter() - t, 3)}
+    return build_avatar(body, samples, colors=colors, betas=np.asarray(fit.params.betas),
                         offsets=attrs.offsets if off is None else attrs.offsets + off, radius=attrs.radius,
                         rotation_aa=attrs.rotation_aa, volume=volume,
-                        meta={"model": attrs.model_name})
+                        meta=meta)
 
 
 def _ply(avatar: Avatar, out) -> PlyGaussians:

@@ -22,13 +22,16 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--no-clothing", action="store_true",
                    help="Gaussians on the fitted body only, without the fit's clothing / hair layer (docs/FIT.md)")
+    p.add_argument("--no-completion", action="store_true",
+                   help="keep the network's own colours where the photo does not see the person (no part-aware "
+                        "completion of the unseen side, docs/MODEL.md); --model baseline never has it")
     return p
 
 
 def run(args: argparse.Namespace) -> int:
     opts = ReconstructOptions(model=args.model, body=args.body, smplx_dir=args.smplx_dir, device=args.device,
                               num_gaussians=args.num_gaussians, refine_steps=args.refine_steps, seed=args.seed,
-                              clothing=not args.no_clothing)
+                              clothing=not args.no_clothing, completion=not args.no_completion)
     with tqdm_progress("reconstruct") as progress:
         result = reconstruct(args.image, args.output, opts, progress)
     for name, path in result.files.items():

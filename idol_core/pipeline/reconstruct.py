@@ -40,6 +40,7 @@ class ReconstructOptions:
     refine_steps: int = 0
     seed: int = 0
     clothing: bool = True  # Gaussians on the fit's clothing / hair layer (fit/clothing.py) when it has one
+    completion: bool = True  # network models: part-aware colours where the photo does not see (avatar/complete.py)
 
 
 @dataclass
@@ -88,7 +89,10 @@ def reconstruct(image_path: str | Path, out_dir: str | Path, options: Reconstruc
     if options.model == "baseline":
         avatar = timed("model", baseline_avatar, body, samples, fit, image.rgb, volume)
     else:
-        avatar = timed("model", network_avatar, options.model, body, samples, fit, image.rgb, volume, options.device)
+        avatar = timed("model", network_avatar, options.model, body, samples, fit, image.rgb, volume, options.device,
+                       complete=options.completion)
+        if "completion" in avatar.meta:
+            timings["completion"] = avatar.meta["completion"]["seconds"]  # part of "model"
     if options.refine_steps > 0:
         from ..avatar.refine import refine_avatar
 
@@ -110,7 +114,7 @@ def reconstruct(image_path: str | Path, out_dir: str | Path, options: Reconstruc
         g = gaussians_from_arrays(posed.means, posed.quats, posed.scales, posed.opacities, posed.colors)
         views = timed("preview", render_views, g, ("front", "left", "back"))
         write_image(tmp / "preview.png", sheet([fit.crop.image, *views]))
-        timings["total"] = round(sum(v for k, v in timings.items()), 3)
+        timings["total"] = round(sum(v for k, v in timings.items() if k != "completion"), 3)  # completion: inside model
         report = {"model": avatar.meta.get("model"), "body": body.name, "num_gaussians": avatar.num_gaussians,
                   "seconds": timings, "fit": {"warnings": fit.warnings, "metrics": fit.metrics,
                                               "upper_body_only": fit.upper_body_only}}
