@@ -8,8 +8,8 @@ part-aware completion of the unseen side (avatar/complete.py, the default now).
 One fit per photo; the three avatars share it, the samples and the network forward. Picture per
 photo: IMAGES/backs_<photo>.png, rows baseline / tiny before / tiny + completion, columns the
 matted crop, then front, left, back, right renders of the avatar posed as in the photo. Prints
-the completion's seconds per photo (here with its own colour prior; in the default path it
-reuses the network's, so it adds less).
+the seconds of the default network path (prior + network + completion) and of the completion
+alone (avatar.meta) per photo.
 """
 from __future__ import annotations
 
@@ -46,9 +46,8 @@ def main(argv=None) -> int:
     import torch
 
     torch.set_num_threads(a.threads)
-    from idol_core.avatar.avatar import Avatar
     from idol_core.avatar.deform import AvatarDeformer
-    from idol_core.avatar.photo import baseline_avatar, complete_unseen, network_avatar, posed_to_photo
+    from idol_core.avatar.photo import baseline_avatar, network_avatar, posed_to_photo
     from idol_core.avatar.preview import fit_height, gaussians_from_arrays, render_views
     from idol_core.body import BodyModel, load_body
     from idol_core.body.sampling import sample_surface_by_uv
@@ -69,11 +68,11 @@ def main(argv=None) -> int:
         base = baseline_avatar(body, samples, fit, img.rgb, volume)
         raw = network_avatar("tiny", body, samples, fit, img.rgb, volume, complete=False)
         t = time.perf_counter()
-        colors, info = complete_unseen(body, samples, fit, raw.colors, img.rgb, volume)
+        done = network_avatar("tiny", body, samples, fit, img.rgb, volume)  # the default path
         secs = time.perf_counter() - t
-        done = Avatar(**{**vars(raw), "colors": colors, "meta": {**raw.meta, "completion": info}})
-        results[photo.stem] = {"completion_s": round(secs, 3), **info}
-        print(f"{photo.name}: completion {secs:.2f} s, {info}")
+        info = done.meta["completion"]
+        results[photo.stem] = {"network_path_s": round(secs, 3), **info}
+        print(f"{photo.name}: network path {secs:.2f} s, completion {info}")
         rows = []
         for name, av in (("baseline", base), ("tiny before", raw), ("tiny + completion", done)):
             p = posed_to_photo(av, AvatarDeformer(av, BodyModel(body)), fit)

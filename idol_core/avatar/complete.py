@@ -17,15 +17,20 @@ sees only at grazing angles or next to an occluding body part, by a rule:
 - the fill of each part (`part_profiles`): a low-frequency colour profile along the part's axis
   (bone direction of the canonical T-pose; the vertical for head, neck and torso): at each 1 cm
   step the weighted per-channel median of the part's own well-seen Gaussians within a Gaussian
-  window of PROFILE_SIGMA along the axis, weighted towards the sides (1.15 - facing cosine), so
+  window of PROFILE_SIGMA along the axis, weighted towards the sides ((1.15 - facing cosine)^3), so
   that front-only details (prints, text, buttons: seen face-on) lose to the garment's base colour
   that wraps round the sides. The head's front-facing Gaussians (the face: canonical normal
   towards +z, below the hairline) are never a source: the back of the head takes the colour of
-  the visible sides / top (hair, or scalp);
+  the visible sides / top (hair, or scalp), below the hairline the colour seen at the sides just
+  above the eyes (not the ears' or cheeks' skin);
 - colour = c * network colour + (1 - c) * fill, c = the confidence smoothed over the Gaussian's
   canonical neighbours (no seam at the visibility boundary; well-seen Gaussians, c = 1, keep the
   network's colour exactly). A part with no well-seen Gaussian takes its mirror part's profile,
-  else keeps the network's colours.
+  then the profile of the part it hangs from at their joint, else keeps the network's colours;
+- geometry (`complete_geometry`): where c < 1/2 the network's scales are raised to at least
+  MIN_RADIUS and its rotations reset to the surface frame. tiny's Gaussians are thin tilted discs
+  (radius ~ -0.8 along the normal) with gaps between them, and through the gaps of the back one
+  sees the inside of the front: the front's motif, speckled, on the back.
 """
 from __future__ import annotations
 
@@ -73,9 +78,11 @@ PROFILE_STEP = 0.01  # metres along the part axis
 PROFILE_SIGMA = 0.04  # metres: the window of each step's median
 PROFILE_BLUR = 0.03  # metres: the profile is then blurred by this (no bands where the median flips)
 MIN_SOURCES = 30  # a part with fewer well-seen Gaussians (or under 2 % of its own) takes its fill elsewhere
+SIDE_POWER = 3  # source weight (1.15 - facing cosine) ** SIDE_POWER: 0.34 at the sides, 0.003 face-on
 SMOOTH_NEIGHBOURS = 24  # canonical neighbours averaged into the blend weight
 FACE_NORMAL_Z = 0.3  # head Gaussians whose canonical normal has z above this, below the hairline, are the face
 HAIRLINE_ABOVE_EYES = 0.05  # metres
+HAIR_BELOW_HAIRLINE = 0.02  # metres: the head's fill below the hairline is its profile this far below it
 
 
 def part_of_joint() -> np.ndarray:
@@ -95,6 +102,23 @@ def part_labels(weights: np.ndarray) -> np.ndarray:
     m = np.zeros((J.NUM_JOINTS, len(PARTS)))
     m[np.arange(J.NUM_JOINTS), part_of_joint()] = 1.0
     return (np.asarray(weights) @ m).argmax(1)
+
+
+# parts that overlap at their joint in every pose and are no occluders of each other there (the
+# chin over the neck; the neck into the shoulders)
+_NOT_OCCLUDERS = {PARTS.index("neck"): [PARTS.index("head"), PARTS.index("torso")],
+                  PARTS.index("head"): [PARTS.index("neck")], PARTS.index("torso"): [PARTS.index("neck")]}
+MIN_RADIUS = -0.3  # (radius + 1) x the knn distance: the thinnest a completed Gaussian gets
+
+
+def complete_geometry(radius: np.ndarray, rotation_aa: np.ndarray, c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The network's radius [N, 3] and rotation_aa [N, 3] with the completed Gaussians (c < 1/2)
+    made no thinner than MIN_RADIUS and lying in the surface frame (rotation 0)."""
+    done = c < 0.5
+    radius, rotation_aa = np.array(radius, np.float64), np.array(rotation_aa, np.float64)
+    radius[done] = np.maximum(radius[done], MIN_RADIUS)
+    rotation_aa[done] = 0.0
+    return radius, rotation_aa
 
 
 def _smoothstep(x: np.ndarray, lo: float, hi: float) -> np.ndarray:
@@ -133,7 +157,7 @@ def seen_confidence(posed: np.ndarray, normals: np.ndarray, part: np.ndarray, k:
     radius = max(1, int(round(OCCLUDER_MARGIN * rows / cell)))
     near_occluder = np.zeros(len(posed), dtype=bool)
     for p in np.unique(part[vis]):
-        other = px[part[px] != p]
+        other = px[(part[px] != p) & ~np.isin(part[px], _NOT_OCCLUDERS.get(int(p), []))]
         if not len(other):
             continue
         zo = np.full(gx * gy, np.inf)
@@ -234,8 +258,9 @@ def _fill_source(p: int, prof: dict, attach: dict[str, float]) -> tuple[int, flo
 def complete_colors(colors: np.ndarray, canonical: np.ndarray, canonical_normals: np.ndarray, weights: np.ndarray,
                     posed: np.ndarray, posed_normals: np.ndarray, rest_joints: np.ndarray, k: np.ndarray,
                     world_to_camera: np.ndarray, mask: np.ndarray, face_top_y: float | None = None,
-                    source_colors: np.ndarray | None = None) -> tuple[np.ndarray, dict]:
-    """The completed colours [N, 3] and a few numbers about them (module doc).
+                    source_colors: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, dict]:
+    """(completed colours [N, 3], the blend weight c [N]: 1 = the network's colour kept, 0 = all
+    fill, a few numbers about it) (module doc).
     colors: the network's [N, 3]; canonical / canonical_normals: T-pose points (on the clothing
     layer) and their template normals; weights [N, J]; posed / posed_normals: the body as in the
     photo (world); rest_joints [J, 3]; k, world_to_camera, mask: the photo's camera and person
@@ -256,10 +281,13 @@ def complete_colors(colors: np.ndarray, canonical: np.ndarray, canonical_normals
     source = conf >= SOURCE_CONFIDENCE
     t = _axis_coords(canonical, part, rest_joints)
     src = colors if source_colors is None else np.asarray(source_colors, np.float64)
-    prof = part_profiles(t, src, part, source, np.clip(1.15 - cos, 0.05, 1.0))
+    prof = part_profiles(t, src, part, source, np.clip(1.15 - cos, 0.0, 1.0) ** SIDE_POWER)
     fill = colors.copy()
     has_fill = np.zeros(len(colors), bool)
     attach = _attach_coords(rest_joints)
+    # the head below the hairline (the back of the head, the nape) takes the colour of the sides
+    # just above the eyes: hair, or the scalp where there is none
+    t_fill = np.where(part == head, np.maximum(t, face_top_y - HAIR_BELOW_HAIRLINE), t)
     for p in np.unique(part):
         sel = part == p
         q = _fill_source(int(p), prof, attach)
@@ -267,7 +295,7 @@ def complete_colors(colors: np.ndarray, canonical: np.ndarray, canonical_normals
             continue
         if q[1] is None:
             grid, pc = prof[q[0]]
-            fill[sel] = np.stack([np.interp(t[sel], grid, pc[:, c]) for c in range(3)], 1)
+            fill[sel] = np.stack([np.interp(t_fill[sel], grid, pc[:, c]) for c in range(3)], 1)
         else:  # an ancestor's colour at the joint it shares with the part's chain
             grid, pc = prof[q[0]]
             fill[sel] = [np.interp(q[1], grid, pc[:, c]) for c in range(3)]
@@ -280,6 +308,6 @@ def complete_colors(colors: np.ndarray, canonical: np.ndarray, canonical_normals
     c = np.where(source | ~has_fill, 1.0, c)
     out = c[:, None] * colors + (1 - c[:, None]) * fill
     names = PARTS + ("face",)
-    info = {"completed_fraction": float((c < 0.999).mean()), "seen_fraction": float(source.mean()),
+    info = {"completed_fraction": float((c < 1.0).mean()), "seen_fraction": float(source.mean()),
             "parts_without_source": [names[int(p)] for p in np.unique(part) if int(p) not in prof]}
-    return np.clip(out, 0, 1), info
+    return np.clip(out, 0, 1), c, info

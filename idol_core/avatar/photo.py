@@ -93,10 +93,11 @@ def baseline_avatar(body: BodyModelData, samples: SurfaceSamples, fit, photo: np
 
 
 def complete_unseen(body: BodyModelData, samples: SurfaceSamples, fit, colors: np.ndarray, photo: np.ndarray, volume,
-                    prior: ColorPrior | None = None) -> tuple[np.ndarray, dict]:
+                    prior: ColorPrior | None = None) -> tuple[np.ndarray, np.ndarray, dict]:
     """avatar/complete.py's completion of the colours [N, 3] of the Gaussians the photo does not
-    see (or only at grazing angles / next to an occluder) -> (colours [N, 3], info). The fill is
-    made of the photo's colours where it sees well (the colour prior; computed when not given)."""
+    see (or only at grazing angles / next to an occluder) -> (colours [N, 3], blend weight [N]
+    (1: the given colour kept), info). The fill is made of the photo's colours where it sees well
+    (the colour prior; computed when not given)."""
     from ..body.sampling import vertex_normals
     from .complete import complete_colors
 
@@ -131,14 +132,17 @@ def network_avatar(model, body: BodyModelData, samples: SurfaceSamples, fit, pho
         prior, off = None, clothing_offsets(body, samples, fit)
     attrs = predict_attributes(net, fit.crop.image, samples.uv, device=device, color_prior=prior,
                                name=None if net is model else model)
-    colors, meta = attrs.colors, {"model": attrs.model_name}
+    colors, radius, rot, meta = attrs.colors, attrs.radius, attrs.rotation_aa, {"model": attrs.model_name}
     if complete:
+        from .complete import complete_geometry
+
         t = time.perf_counter()
-        colors, info = complete_unseen(body, samples, fit, colors, photo, volume, prior=c)
+        colors, blend, info = complete_unseen(body, samples, fit, colors, photo, volume, prior=c)
+        radius, rot = complete_geometry(radius, rot, blend)
         meta["completion"] = {**info, "seconds": round(time.perf_counter() - t, 3)}
     return build_avatar(body, samples, colors=colors, betas=np.asarray(fit.params.betas),
-                        offsets=attrs.offsets if off is None else attrs.offsets + off, radius=attrs.radius,
-                        rotation_aa=attrs.rotation_aa, volume=volume,
+                        offsets=attrs.offsets if off is None else attrs.offsets + off, radius=radius,
+                        rotation_aa=rot, volume=volume,
                         meta=meta)
 
 

@@ -4,8 +4,10 @@ SSIM, LPIPS-VGG) on the test split; all models of one call see the same subjects
 Models (`--model`, repeatable): "baseline" (template + projected photo colours, the reconstruct
 pipeline's rule, avatar.photo.baseline_avatar, with the dataset's KNOWN SMPL-X parameters and front camera instead
 of a fit, so the comparison is about appearance), "untrained" (the tiny network at its seeded
-initialisation), "tiny" / "paper" / a checkpoint path (idol_core.model.inference). Every model
-goes the product route: attributes -> build_avatar -> AvatarDeformer -> render (white).
+initialisation), "tiny" / "paper" / a checkpoint path (idol_core.model.inference), with the
+reconstruct default's part-aware completion of the unseen side (avatar/complete.py); "<model>:raw"
+is that network without it (`idol reconstruct --no-completion`). Every model goes the product
+route: attributes -> build_avatar -> AvatarDeformer -> render (white).
 `refine_steps` > 0 adds "<model>+refine" rows (avatar/refine.py on the input view).
 
 Writes OUT/metrics.json and OUT/grid.png (per subject: ground truth row = input + views; one row
@@ -44,7 +46,8 @@ def untrained_network(seed: int = 0, preset: str = "tiny"):
     return IdolNet(get_preset(preset)).eval()
 
 
-def make_avatar(spec, body: BodyModelData, samples, volume, fit: KnownFit, device: str = "cpu") -> Avatar:
+def make_avatar(spec, body: BodyModelData, samples, volume, fit: KnownFit, device: str = "cpu",
+                complete: bool = True) -> Avatar:
     """One model's avatar for one subject (spec: "baseline" | "baseline:radius=R" | an IdolNet |
     a model spec). "baseline:radius=R" is a diagnostic: the baseline's colours on Gaussians of
     scale (R + 1) * knn instead of 1 * knn (how much of a gap is only sharpness)."""
@@ -55,7 +58,7 @@ def make_avatar(spec, body: BodyModelData, samples, volume, fit: KnownFit, devic
             av = build_avatar(body, samples, colors=av.colors, betas=av.betas, radius=np.full((len(samples), 3), r),
                               volume=volume, meta={**av.meta, "model": spec})
         return av
-    return network_avatar(spec, body, samples, fit, fit.crop.image, volume, device)
+    return network_avatar(spec, body, samples, fit, fit.crop.image, volume, device, complete=complete)
 
 
 def render_avatar(avatar: Avatar, body: BodyModelData, fit: KnownFit, cameras: Sequence[Camera]) -> torch.Tensor:
@@ -93,8 +96,11 @@ def evaluate(records: Sequence[SubjectRecord], models: Sequence[str], out_dir, b
         from .lpips import load_lpips
 
         lp = load_lpips(device=device)
-    nets = {m: (m if m.startswith("baseline") else untrained_network(seed) if m == "untrained" else load_model(m, device))
-            for m in models}
+    def net_of(m: str):
+        m = m[:-4] if m.endswith(":raw") else m
+        return m if m.startswith("baseline") else untrained_network(seed) if m == "untrained" else load_model(m, device)
+
+    nets = {m: net_of(m) for m in models}
     refine_models = list(refine_models) if refine_models is not None else \
         [m for m in models if m != "untrained" and not m.startswith("baseline")]
     rows = list(models) + ([f"{m}+refine" for m in refine_models] if refine_steps > 0 else [])
@@ -114,7 +120,7 @@ def evaluate(records: Sequence[SubjectRecord], models: Sequence[str], out_dir, b
 
                 avatars[r] = refine_avatar(avatars[r[:-7]], body, fit, fit.crop.image, refine_steps)
             else:
-                avatars[r] = make_avatar(nets[r], body, samples, volume, fit, device)
+                avatars[r] = make_avatar(nets[r], body, samples, volume, fit, device, complete=not r.endswith(":raw"))
             pred = render_avatar(avatars[r], body, fit, cams + [rec.cameras[rec.front_view]])
             m = image_metrics(pred[:-1], gt, lp)
             for i, v in enumerate(vs):
@@ -165,3 +171,31 @@ def summary_table(metrics: dict) -> str:
         back = m["by_azimuth"]["back"].get("psnr", float("nan"))
         lines.append(f"| {name} | {f('mse')} | {f('psnr', 2)} | {f('ssim')} | {f('lpips')} | {back:.2f} |")
     return "\n".join(lines)
+
+
+def mirrored_correlation(pattern: np.ndarray, back: np.ndarray, box: tuple[slice, slice], shift: tuple[int, int] = (10, 5)) -> float:
+    """How much of a front-view pattern reappears, mirrored, on the back: the normalised
+    correlation of pattern[box] (rows, cols of the front view; e.g. the front view with a motif
+    less the same subject without it) with the back view (180 deg, same ring) flipped left-right
+    at the same box, the best over integer shifts of up to `shift` = (rows, cols) px (front and
+    back surfaces lie at different depths and heights, so a mirrored copy lands a few pixels
+    off). RGB, each channel centred. Normalised by the larger of the two energies,
+    <f, b> / (|f| max(|f|, |b|)), so that a faint trace of the pattern on an otherwise flat back
+    counts as faint (plain NCC, <f, b> / (|f| |b|), calls 10 % of the motif's contrast a full
+    copy). ~1: the back mirrors the front (the baseline's fill); ~0: unrelated; a flat back: 0."""
+    f = np.asarray(pattern, np.float64)[box]
+    f = f - f.mean((0, 1))
+    b_all = np.asarray(back, np.float64)[:, ::-1]
+    h, w = f.shape[:2]
+    best = -1.0
+    for dy in range(-shift[0], shift[0] + 1):
+        for dx in range(-shift[1], shift[1] + 1):
+            y0, x0 = box[0].start + dy, box[1].start + dx
+            if y0 < 0 or x0 < 0 or y0 + h > b_all.shape[0] or x0 + w > b_all.shape[1]:
+                continue
+            b = b_all[y0:y0 + h, x0:x0 + w]
+            b = b - b.mean((0, 1))
+            ff = (f * f).sum()
+            den = np.sqrt(ff * max(ff, (b * b).sum()))
+            best = max(best, float((f * b).sum() / den) if den > 1e-9 else 0.0)
+    return best

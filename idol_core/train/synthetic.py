@@ -82,13 +82,15 @@ def _paint(body: BodyModelData, face: np.ndarray, bary: np.ndarray, rng: np.rand
 
 
 def make_subject(body: BodyModelData, index: int, width: int = 160, height: int = 224, seed: int = 0,
-                 num_points: int = 30_000, num_views: int = NUM_VIEWS) -> SubjectRecord:
-    """One synthetic subject: 24 ring views [V, H, W, 3] uint8 + cameras + SMPL-X parameters."""
+                 num_points: int = 30_000, num_views: int = NUM_VIEWS, paint=None) -> SubjectRecord:
+    """One synthetic subject: 24 ring views [V, H, W, 3] uint8 + cameras + SMPL-X parameters.
+    paint(body, face, bary, rng) -> colours [N, 3] of the surface points (default: the outfit
+    rules above)."""
     rng = np.random.default_rng([seed, index])
     s = sample_surface_by_uv(body, num_points, seed=int(rng.integers(1 << 30)))
     betas = rng.normal(0, 0.7, body.num_betas) * (np.arange(body.num_betas) < 10)
     pose = a_pose(rng)
-    colors = _paint(body, s.face, s.bary, rng)
+    colors = (paint or _paint)(body, s.face, s.bary, rng)
     tmpl = GaussianTemplate(body, num_points, samples=s)
     frames = torch.as_tensor(surface_frames(body, s), dtype=torch.float32)
     # a small outward puff for clothes (normal direction = the frame's z axis)
