@@ -27,10 +27,11 @@ sees only at grazing angles or next to an occluding body part, by a rule:
   canonical neighbours (no seam at the visibility boundary; well-seen Gaussians, c = 1, keep the
   network's colour exactly). A part with no well-seen Gaussian takes its mirror part's profile,
   then the profile of the part it hangs from at their joint, else keeps the network's colours;
-- geometry (`complete_geometry`): where c < 1/2 the network's scales are raised to at least
-  MIN_RADIUS and its rotations reset to the surface frame. tiny's Gaussians are thin tilted discs
-  (radius ~ -0.8 along the normal) with gaps between them, and through the gaps of the back one
-  sees the inside of the front: the front's motif, speckled, on the back.
+- geometry (`complete_geometry`): where c < 1/2 the network's in-surface scales are raised to at
+  least MIN_RADIUS. tiny's Gaussians are small discs (radius ~ -0.35 in the surface, -0.8 along
+  the normal) with gaps between them, and through the gaps of the back one sees the inside of the
+  front: the front's motif, speckled, on the back (motif correlation 0.10 -> 0.04 with the floor,
+  -0.34 dB on the back views of two held-out subjects).
 """
 from __future__ import annotations
 
@@ -113,12 +114,12 @@ MIN_RADIUS = -0.3  # (radius + 1) x the knn distance: the thinnest a completed G
 
 def complete_geometry(radius: np.ndarray, rotation_aa: np.ndarray, c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The network's radius [N, 3] and rotation_aa [N, 3] with the completed Gaussians (c < 1/2)
-    made no thinner than MIN_RADIUS and lying in the surface frame (rotation 0)."""
-    done = c < 0.5
-    radius, rotation_aa = np.array(radius, np.float64), np.array(rotation_aa, np.float64)
-    radius[done] = np.maximum(radius[done], MIN_RADIUS)
-    rotation_aa[done] = 0.0
-    return radius, rotation_aa
+    no smaller than MIN_RADIUS along their two in-surface axes (the frame's first two; the normal
+    axis and the rotation are the network's: a thicker normal axis fattens every silhouette,
+    -2.4 dB on held-out back views, the rotation made no difference)."""
+    done = (np.asarray(c) < 0.5)[:, None] & (np.arange(3) < 2)
+    radius = np.where(done, np.maximum(radius, MIN_RADIUS), radius)
+    return radius, np.array(rotation_aa, np.float64)
 
 
 def _smoothstep(x: np.ndarray, lo: float, hi: float) -> np.ndarray:
