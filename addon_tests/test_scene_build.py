@@ -500,3 +500,136 @@ def test_bones_point_at_their_children_and_build_into_unlinked_collection(factor
         assert y @ d / np.linalg.norm(d) > 0.999
         z = np.array(bones[bone].matrix_local.col[2][:3])
         assert z @ np.array([0.0, -1.0, 0.0]) > 0.9  # faces the character's front
+
+
+# ---------------------------------------------------------------------------- Gaussian mode
+
+def _camera(scene, location=(0.3, -2.5, 1.4), rotation=(np.radians(85), 0.0, np.radians(6))):
+    cam = bpy.data.objects.new("cam", bpy.data.cameras.new("cam"))
+    scene.collection.objects.link(cam)
+    cam.location, cam.rotation_euler = location, rotation
+    scene.camera = cam
+    return cam
+
+
+def evaluated_transforms(obj) -> np.ndarray:
+    """[N, 4, 4] instance transforms of the evaluated display (object space)."""
+    dg = bpy.context.evaluated_depsgraph_get()
+    dg.update()
+    geom = obj.evaluated_get(dg).evaluated_geometry()  # keep: the point cloud lives as long as it
+    inst = geom.instances_pointcloud()
+    m = np.empty(len(inst.points) * 16, dtype=np.float32)
+    inst.attributes["instance_transform"].data.foreach_get("value", m)
+    return m.reshape(-1, 4, 4).transpose(0, 2, 1).astype(np.float64)
+
+
+def test_display_mode_switch_builds_the_node_setup(built):
+    """One call per mode; the Gaussian mode instances one quad (4 corners with idol_quad, the
+    IDOL Gaussian material, alpha blended) per Gaussian; points and splats modes unchanged."""
+    _, sp = built
+    mod = sp.modifiers["IDOL Splats"]
+    tree = mod.node_group
+    assert tree.get("idol_version") == nodes.VERSION == 3
+    kinds = {n.bl_idname for n in tree.nodes}
+    assert {'GeometryNodeInputActiveCamera', 'GeometryNodeMeshGrid', 'FunctionNodeInvertRotation'} <= kinds
+    n = S.num_gaussians(sp)
+    assert nodes.get_display_mode(sp) == 'SPLATS'
+    dg = bpy.context.evaluated_depsgraph_get()
+    for mode in ('GAUSSIAN', 'POINTS', 'SPLATS', 'GAUSSIAN'):
+        nodes.set_display_mode(sp, mode)
+        assert nodes.get_display_mode(sp) == mode
+        dg.update()
+        geom = sp.evaluated_get(dg).evaluated_geometry()
+        inst = geom.instances_pointcloud()
+        if mode == 'POINTS':
+            assert inst is None or len(inst.points) == 0
+            assert len(geom.pointcloud.points) == n
+            continue
+        assert len(inst.points) == n
+        ref = geom.instance_references()
+        assert len(ref) == 1
+        mesh = ref[0].mesh
+        if mode == 'GAUSSIAN':
+            assert (len(mesh.vertices), len(mesh.polygons)) == (4, 1)
+            quad = np.empty(12, dtype=np.float32)
+            mesh.attributes[nodes.ATTR_QUAD].data.foreach_get("vector", quad)
+            np.testing.assert_allclose(np.abs(quad.reshape(4, 3)[:, :2]), 1.0)
+        else:
+            assert len(mesh.polygons) == 20  # ico sphere, Sphere Detail 1
+    # the quads get the Gaussian material (evaluated instance meshes do not expose their material
+    # slots to Python: follow the links from the Set Material node to the grid)
+    setmat = [n for n in tree.nodes if n.bl_idname == 'GeometryNodeSetMaterial'
+              and n.inputs["Geometry"].links and n.inputs["Geometry"].links[0].from_node.bl_idname != 'GeometryNodeMeshIcoSphere'
+              and n.inputs["Material"].default_value is not None and n.inputs["Material"].default_value.name == nodes.GAUSSIAN_MATERIAL_NAME]
+    assert len(setmat) == 1
+    assert setmat[0].inputs["Geometry"].links[0].from_node.inputs["Geometry"].links[0].from_node.bl_idname == 'GeometryNodeMeshGrid'
+    assert setmat[0].outputs[0].links[0].to_node.bl_idname == 'GeometryNodeInstanceOnPoints'
+    with pytest.raises(ValueError):
+        nodes.set_display_mode(sp, 'BOGUS')
+
+
+def test_gaussian_material_reads_existing_attributes(built):
+    """Every attribute the Gaussian material reads exists on the evaluated display where the
+    material looks for it (instancer: colour + opacity per Gaussian; geometry: the quad corners),
+    and the blend settings are the ones this Blender has."""
+    _, sp = built
+    nodes.set_display_mode(sp, 'GAUSSIAN')
+    mat = bpy.data.materials[nodes.GAUSSIAN_MATERIAL_NAME]
+    reads = {(n.attribute_type, n.attribute_name) for n in mat.node_tree.nodes if n.bl_idname == 'ShaderNodeAttribute'}
+    assert reads == {('INSTANCER', L.DISPLAY_COLOR), ('INSTANCER', L.DISPLAY_OPACITY), ('GEOMETRY', nodes.ATTR_QUAD)}
+    dg = bpy.context.evaluated_depsgraph_get()
+    dg.update()
+    geom = sp.evaluated_get(dg).evaluated_geometry()
+    inst = geom.instances_pointcloud()
+    n = S.num_gaussians(sp)
+    col = np.empty(n * 4, dtype=np.float32)
+    inst.attributes[L.DISPLAY_COLOR].data.foreach_get("color", col)
+    op = np.empty(n, dtype=np.float32)
+    inst.attributes[L.DISPLAY_OPACITY].data.foreach_get("value", op)
+    np.testing.assert_allclose(col.reshape(n, 4), S.read_attribute(sp.data, L.ATTR_COLOR, 4, n), atol=1e-6)
+    np.testing.assert_allclose(op, S.read_attribute(sp.data, L.ATTR_OPACITY, 1, n), atol=1e-6)
+    assert nodes.ATTR_QUAD in geom.instance_references()[0].mesh.attributes
+    if hasattr(mat, "surface_render_method"):
+        assert mat.surface_render_method == nodes.GAUSSIAN_RENDER_METHOD
+    else:
+        assert mat.blend_method in ('HASHED', 'BLEND')
+
+
+def test_gaussian_quads_match_the_projected_covariance(built, avatar):
+    """Posed: each quad lies perpendicular to the ray from the scene camera to its Gaussian,
+    and its in-plane axes (instance matrix columns 0, 1, / QUAD_SIGMA) give exactly the
+    Gaussian's covariance projected along that ray, P Sigma P (P = I - v v^T), with Sigma from the
+    splats mode's posed rotation and the Gaussian's scales."""
+    rig, sp = built
+    cam = _camera(bpy.context.scene)
+    smplx_pose_to_pose_bones(rig, test_pose(), TEST_TRANSL)
+    ref = evaluated_instances(sp)  # splats mode: posed rotation, scale
+    nodes.set_display_mode(sp, 'GAUSSIAN')
+    m = evaluated_transforms(sp)
+    np.testing.assert_allclose(m[:, :3, 3], ref["positions"], atol=1e-6)
+    c = np.array(sp.matrix_world.inverted() @ cam.matrix_world.translation)
+    v = ref["positions"] - c
+    v /= np.linalg.norm(v, axis=1, keepdims=True)
+    from idol_core.rotations import quat_to_matrix
+    R = quat_to_matrix(torch.as_tensor(ref["rotations"])).numpy()
+    sigma = R @ (avatar.scales[:, :, None] ** 2 * np.swapaxes(R, 1, 2))
+    P = np.eye(3)[None] - v[:, :, None] * v[:, None, :]
+    want = P @ sigma @ P
+    A = m[:, :3, :2] / nodes.QUAD_SIGMA
+    got = A @ np.swapaxes(A, 1, 2)
+    rel = np.abs(got - want).max((1, 2)) / (avatar.scales.max(1) ** 2)
+    print(f"\nGaussian quads vs projected covariance: max rel error {rel.max():.2e}, median {np.median(rel):.2e}")
+    assert rel.max() < 1e-3
+    np.testing.assert_allclose(np.abs(np.einsum("ni,ni->n", m[:, :3, 2], v)), 1.0, atol=1e-5)  # facing the camera
+    # one known Gaussian, by hand: its largest scale seen side-on is the quad's long half-axis / 3
+    i = int(np.argmax(avatar.scales.max(1) / avatar.scales.min(1)))
+    assert np.linalg.norm(m[i, :3, 0]) / nodes.QUAD_SIGMA <= avatar.scales[i].max() * (1 + 1e-5)
+    assert np.linalg.norm(m[i, :3, 1]) / nodes.QUAD_SIGMA >= avatar.scales[i].min() * (1 - 1e-5)
+    # the camera moves: the quads turn with it
+    cam.location = (-2.5, 0.0, 1.0)
+    cam.rotation_euler = (np.radians(90), 0.0, np.radians(-90))
+    m2 = evaluated_transforms(sp)
+    c2 = np.array(sp.matrix_world.inverted() @ cam.matrix_world.translation)
+    v2 = ref["positions"] - c2
+    v2 /= np.linalg.norm(v2, axis=1, keepdims=True)
+    np.testing.assert_allclose(np.abs(np.einsum("ni,ni->n", m2[:, :3, 2], v2)), 1.0, atol=1e-5)

@@ -22,8 +22,18 @@ from . import layout as L
 
 GROUP_NAME = "IDOL Splats"
 MATERIAL_NAME = "IDOL Splat"
-VERSION = 2  # of the node group (2: rotation records); bump on changes, older files keep their own copy
-MATERIAL_VERSION = 1  # of the material, likewise
+GAUSSIAN_MATERIAL_NAME = "IDOL Gaussian"
+VERSION = 3  # of the node group (2: rotation records, 3: Gaussian mode); bump on changes, older files keep their own copy
+MATERIAL_VERSION = 1  # of the materials, likewise
+
+# Display modes (set_display_mode): the modifier's Points Mode / Gaussian Mode inputs.
+MODES = ('POINTS', 'SPLATS', 'GAUSSIAN')
+QUAD_SIGMA = 3.0  # the Gaussian mode's quads reach this many standard deviations from the centre
+ATTR_QUAD = "idol_quad"  # quad-local corner coordinates (+-1): the material's falloff reads it
+# Gaussian mode's EEVEE render method: 'DITHERED' (stochastic, order independent: with depth
+# test it converges to the sorted over-composite) or 'BLENDED' (sorted per object only, so the
+# quads of one avatar blend in arbitrary order). Measured in docs/BLENDER_SCENE.md.
+GAUSSIAN_RENDER_METHOD = 'DITHERED'
 
 
 class _Builder:
@@ -99,6 +109,9 @@ def build_group(rotation_weights: int = L.ROTATION_WEIGHTS) -> bpy.types.NodeTre
             description="Ico sphere subdivisions of each splat")
     _socket(tree, "Realize", 'INPUT', 'NodeSocketBool', False,
             description="Splats as one real mesh (for exporting or applying the display; slow at big counts)")
+    _socket(tree, "Gaussian Mode", 'INPUT', 'NodeSocketBool', False,
+            description="Draw each Gaussian as its projected ellipse towards the scene camera: a quad with a Gaussian "
+                        "alpha falloff (EEVEE / Cycles; ignored in Points Mode)")
     _socket(tree, "Geometry", 'OUTPUT', 'NodeSocketGeometry')
     b = _Builder(tree)
     gi = b.node('NodeGroupInput')
@@ -180,11 +193,59 @@ def build_group(rotation_weights: int = L.ROTATION_WEIGHTS) -> bpy.types.NodeTre
     real = b.node('GeometryNodeRealizeInstances', {"Geometry": splats}).outputs[0]
     splats = b.node('GeometryNodeSwitch', {"Switch": gi.outputs["Realize"], "False": splats, "True": real},
                     input_type='GEOMETRY').outputs[0]
+    quads = _gaussian_quads(b, pts, gather(posed, 'QUATERNION'), gather(scale, 'FLOAT_VECTOR'))
+    splats = b.node('GeometryNodeSwitch', {"Switch": gi.outputs["Gaussian Mode"], "False": splats, "True": quads},
+                    input_type='GEOMETRY').outputs[0]
     points = b.node('GeometryNodeSetMaterial', {"Geometry": pts, "Material": material}).outputs[0]
     out = b.node('GeometryNodeSwitch', {"Switch": gi.outputs["Points Mode"], "False": splats, "True": points},
                  input_type='GEOMETRY').outputs[0]
     tree.links.new(out, go.inputs["Geometry"])
     return tree
+
+
+def _gaussian_quads(b: _Builder, pts, rotation, scale):
+    """Gaussian mode: one quad per point of `pts`, in the plane through the Gaussian's centre
+    perpendicular to the ray from the scene camera (Active Camera), spanning the Gaussian's
+    marginal along that ray at QUAD_SIGMA: for Sigma = R diag(scale)^2 R^T and the ray
+    direction v, the 2D covariance of the Gaussian seen along v is P Sigma P (P = I - v v^T),
+    i.e. in an orthonormal basis e1, e2 of the plane [[a, b], [b, c]] with a = |S R^T e1|^2,
+    b = (S R^T e1).(S R^T e2), c = |S R^T e2|^2. Its eigen axes (closed form) give the quad's
+    rotation (local X = major axis, Z = v) and scale (QUAD_SIGMA * sqrt(eigenvalues)). This is
+    the local-affine projection 3DGS rasterisers use (without their 0.3 px^2 dilation). Fields
+    are evaluated on `pts` (its positions are the posed centres)."""
+    cam = b.node('GeometryNodeObjectInfo', {"Object": b.node('GeometryNodeInputActiveCamera').outputs[0]},
+                 transform_space='RELATIVE').outputs["Location"]
+    v = _math(b, 'NORMALIZE', _math(b, 'SUBTRACT', b.node('GeometryNodeInputPosition').outputs[0], cam, vector=True), vector=True)
+    frame = b.node('FunctionNodeAxesToRotation', {"Primary Axis": v, "Secondary Axis": (1.0, 0.0, 0.0)},
+                   primary_axis='Z', secondary_axis='X').outputs[0]
+
+    def rotate(vec, rot):
+        return b.node('FunctionNodeRotateVector', {"Vector": vec, "Rotation": rot}).outputs[0]
+
+    e1, e2 = rotate((1.0, 0.0, 0.0), frame), rotate((0.0, 1.0, 0.0), frame)
+    inv = b.node('FunctionNodeInvertRotation', {"Rotation": rotation}).outputs[0]
+    u1 = _math(b, 'MULTIPLY', scale, rotate(e1, inv), vector=True)
+    u2 = _math(b, 'MULTIPLY', scale, rotate(e2, inv), vector=True)
+    a, bb, c = (_math(b, 'DOT_PRODUCT', x, y, vector=True) for x, y in ((u1, u1), (u1, u2), (u2, u2)))
+    half = _math(b, 'MULTIPLY', _math(b, 'SUBTRACT', a, c), 0.5)
+    mid = _math(b, 'MULTIPLY', _math(b, 'ADD', a, c), 0.5)
+    dev = _math(b, 'SQRT', _math(b, 'ADD', _math(b, 'MULTIPLY', half, half), _math(b, 'MULTIPLY', bb, bb)))
+    sd1 = _math(b, 'SQRT', _math(b, 'ADD', mid, dev))
+    sd2 = _math(b, 'SQRT', _math(b, 'MAXIMUM', _math(b, 'SUBTRACT', mid, dev), 0.0))
+    theta = _math(b, 'MULTIPLY', _math(b, 'ARCTAN2', bb, half), 0.5)
+    major = b.node('ShaderNodeVectorMath', {0: e1, 1: _math(b, 'COSINE', theta), 2: _math(
+        b, 'SCALE', e2, _math(b, 'SINE', theta), vector=True)}, operation='MULTIPLY_ADD').outputs[0]
+    quad_rot = b.node('FunctionNodeAxesToRotation', {"Primary Axis": v, "Secondary Axis": major},
+                      primary_axis='Z', secondary_axis='X').outputs[0]
+    quad_scale = b.node('ShaderNodeCombineXYZ', {"X": _math(b, 'MULTIPLY', sd1, QUAD_SIGMA),
+                                                 "Y": _math(b, 'MULTIPLY', sd2, QUAD_SIGMA), "Z": 1.0}).outputs[0]
+    grid = b.node('GeometryNodeMeshGrid', {"Size X": 2.0, "Size Y": 2.0, "Vertices X": 2, "Vertices Y": 2}).outputs["Mesh"]
+    grid = b.node('GeometryNodeStoreNamedAttribute', {"Geometry": grid, "Name": ATTR_QUAD,
+                                                      "Value": b.node('GeometryNodeInputPosition').outputs[0]},
+                  data_type='FLOAT_VECTOR', domain='POINT').outputs[0]
+    grid = b.node('GeometryNodeSetMaterial', {"Geometry": grid, "Material": ensure_gaussian_material()}).outputs[0]
+    return b.node('GeometryNodeInstanceOnPoints', {"Points": pts, "Instance": grid, "Rotation": quad_rot,
+                                                   "Scale": quad_scale}).outputs[0]
 
 
 def _current(collection, name: str, version: int):
@@ -232,6 +293,57 @@ def ensure_material() -> bpy.types.Material:
     return mat
 
 
+def set_transparent_render_method(mat, method: str = GAUSSIAN_RENDER_METHOD) -> str:
+    """Alpha blending on whichever material settings this Blender has: 4.2+ (EEVEE Next)
+    `surface_render_method` ('DITHERED' | 'BLENDED'); the older EEVEE's `blend_method`
+    ('HASHED' | 'BLEND') where that is all there is. Returns the setting made."""
+    if hasattr(mat, "surface_render_method"):
+        mat.surface_render_method = method
+        if hasattr(mat, "use_transparency_overlap"):
+            mat.use_transparency_overlap = True  # BLENDED: the quads of one object overlap
+        return method
+    legacy = {'DITHERED': 'HASHED', 'BLENDED': 'BLEND'}[method]
+    mat.blend_method = legacy
+    if hasattr(mat, "shadow_method"):
+        mat.shadow_method = 'HASHED'
+    return legacy
+
+
+def ensure_gaussian_material() -> bpy.types.Material:
+    """Material "IDOL Gaussian" (Gaussian mode's quads): emission of the instancer's display
+    colour, alpha = opacity * exp(-0.5 r^2), r = QUAD_SIGMA * |quad-local xy| (the quad corners
+    carry ATTR_QUAD = +-1), mixed with Transparent, blended (set_transparent_render_method)."""
+    mat = _current(bpy.data.materials, GAUSSIAN_MATERIAL_NAME, MATERIAL_VERSION)
+    if mat is not None:
+        return mat
+    mat = bpy.data.materials.new(GAUSSIAN_MATERIAL_NAME)
+    mat["idol_version"] = MATERIAL_VERSION
+    if mat.node_tree is None:  # Blender < 5
+        mat.use_nodes = True
+    nt = mat.node_tree
+    nt.nodes.clear()
+    b = _Builder(nt)
+
+    def attr(name: str, kind: str):
+        return b.node('ShaderNodeAttribute', attribute_type=kind, attribute_name=name)
+
+    color = attr(L.DISPLAY_COLOR, 'INSTANCER').outputs["Color"]
+    opacity = attr(L.DISPLAY_OPACITY, 'INSTANCER').outputs["Fac"]
+    xy = b.node('ShaderNodeVectorMath', {0: attr(ATTR_QUAD, 'GEOMETRY').outputs["Vector"], 1: (1.0, 1.0, 0.0)},
+                operation='MULTIPLY').outputs[0]
+    r2 = _math(b, 'DOT_PRODUCT', xy, xy, vector=True)
+    falloff = _math(b, 'EXPONENT', _math(b, 'MULTIPLY', r2, -0.5 * QUAD_SIGMA * QUAD_SIGMA))
+    alpha = b.node('ShaderNodeMath', {0: falloff, 1: opacity}, operation='MULTIPLY', use_clamp=True).outputs[0]
+    emission = b.node('ShaderNodeEmission', {"Color": color, "Strength": 1.0}).outputs[0]
+    clear = b.node('ShaderNodeBsdfTransparent').outputs[0]
+    shader = b.node('ShaderNodeMixShader', {0: alpha, 1: clear, 2: emission}).outputs[0]
+    out = b.node('ShaderNodeOutputMaterial')
+    nt.links.new(shader, out.inputs["Surface"])
+    set_transparent_render_method(mat)
+    mat.diffuse_color = (0.8, 0.7, 0.6, 1.0)
+    return mat
+
+
 def add_display_modifier(obj, points_mode: bool = False) -> bpy.types.Modifier:
     mod = obj.modifiers.new("IDOL Splats", 'NODES')
     mod.node_group = ensure_group()
@@ -275,6 +387,39 @@ def get_modifier_input(mod, name: str):
 def set_points_mode(obj, on: bool, mod=None) -> None:
     mod = mod or obj.modifiers["IDOL Splats"]
     set_modifier_input(mod, "Points Mode", bool(on))
+    obj.update_tag()
+
+
+def get_display_mode(obj) -> str:
+    """'POINTS', 'SPLATS' or 'GAUSSIAN' (a display without the Gaussian Mode input: its older group)."""
+    mod = obj.modifiers["IDOL Splats"]
+    if get_modifier_input(mod, "Points Mode"):
+        return 'POINTS'
+    try:
+        return 'GAUSSIAN' if get_modifier_input(mod, "Gaussian Mode") else 'SPLATS'
+    except KeyError:
+        return 'SPLATS'
+
+
+def set_display_mode(obj, mode: str) -> None:
+    """Switch the splat display: 'POINTS' (fast point cloud), 'SPLATS' (opaque-ish ellipsoids),
+    'GAUSSIAN' (projected ellipses with a Gaussian alpha falloff, for EEVEE / Cycles). A display
+    still on an older node group (no Gaussian Mode) gets the current one (layout-2 meshes)."""
+    if mode not in MODES:
+        raise ValueError(f"display mode {mode!r} not in {MODES}")
+    mod = obj.modifiers["IDOL Splats"]
+    if mode == 'GAUSSIAN' and mod.node_group.get("idol_version") != VERSION:
+        if obj.data.get(L.PROP_LAYOUT_VERSION) != L.LAYOUT_VERSION:
+            raise ValueError(f"{obj.name}: layout {obj.data.get(L.PROP_LAYOUT_VERSION)} display has no Gaussian mode "
+                             "(splats.sync_rotation_weights updates it)")
+        points = get_modifier_input(mod, "Points Mode")
+        size = get_modifier_input(mod, "Splat Size")
+        mod.node_group = ensure_group()
+        set_modifier_input(mod, "Splat Size", size)
+        set_modifier_input(mod, "Points Mode", points)
+    if "Gaussian Mode" in {i.name for i in mod.node_group.interface.items_tree}:
+        set_modifier_input(mod, "Gaussian Mode", mode == 'GAUSSIAN')
+    set_modifier_input(mod, "Points Mode", mode == 'POINTS')
     obj.update_tag()
 
 
