@@ -58,3 +58,24 @@ def test_no_pinned_set_is_one_line_that_fits_the_sidebar(addon, monkeypatch):
     warning = [t for t in layout.texts() if "3.12" in t]
     assert warning == ["No dependency set for Python 3.12"] and len(warning[0]) <= 36
     assert "Missing Python modules: idol_no_such_module (nope)" in layout.texts()
+
+
+def test_display_buttons_switch_the_avatar_display_in_one_click(addon):
+    """With an avatar in the scene the panel shows Points / Splats / Gaussian, the current one
+    pressed; pressing one (the operator) switches the display modifier."""
+    from test_scene_build import synthetic_avatar, synthetic_body
+    from idol_blender.scene import build_avatar_objects, nodes
+
+    layout = FakeLayout()
+    panels.draw_main(layout, bpy.context)
+    assert "idol.display_mode" not in [a[0] for a, _ in layout.calls("operator")]  # no avatar: no buttons
+    body = synthetic_body()
+    _, sp = build_avatar_objects(synthetic_avatar(body, 500), "panel", body=body, points_mode=False)
+    for mode in ('GAUSSIAN', 'POINTS', 'SPLATS'):
+        layout = FakeLayout()
+        panels.draw_main(layout, bpy.context)
+        buttons = [(k["text"], k["depress"]) for a, k in layout.calls("operator") if a[0] == "idol.display_mode"]
+        current = nodes.get_display_mode(sp)
+        assert buttons == [(t, key == current) for key, t in (('POINTS', "Points"), ('SPLATS', "Splats"), ('GAUSSIAN', "Gaussian"))]
+        assert bpy.ops.idol.display_mode(mode=mode) == {'FINISHED'}
+        assert nodes.get_display_mode(sp) == mode

@@ -14,7 +14,7 @@ from .operators.dependencies import (
 )
 from .anim import settings as retarget_settings
 from .operators import retarget as retarget_ops
-from .operators import export as export_ops, render as render_ops, shape as shape_ops, texture as texture_ops
+from .operators import display as display_ops, export as export_ops, render as render_ops, shape as shape_ops, texture as texture_ops
 from .operators.reconstruct import IDOL_OT_cancel_reconstruct, IDOL_OT_reconstruct
 from .preferences import IDOL_AddonPreferences, addon_preferences
 from .props import IDOL_SceneSettings
@@ -33,7 +33,7 @@ classes = (
     IDOL_OT_reconstruct,
     IDOL_OT_cancel_reconstruct,
     IDOL_PT_main,
-    *render_ops.classes, *export_ops.classes, *shape_ops.classes, *texture_ops.classes,
+    *display_ops.classes, *render_ops.classes, *export_ops.classes, *shape_ops.classes, *texture_ops.classes,
     *render_panel.classes, *shape_panel.classes,  # sub-panels of IDOL_PT_main: after it
     *retarget_ops.classes,
     *retarget_panel.classes,  # sub-panel of IDOL_PT_main: after it

@@ -37,6 +37,28 @@ def draw_main(layout, context) -> None:
     draw_photo(layout, settings)
     draw_options(layout, settings)
     draw_reconstruct_section(layout, context)
+    draw_display(layout, context)
+
+
+def draw_display(layout, context) -> None:
+    """The active avatar's splat display: three buttons, the current mode pressed."""
+    from ..errors import IDOLError
+    from ..operators.display import MODE_ITEMS
+    from ..operators.splat_data import active_avatar
+    from ..scene import nodes
+
+    try:
+        _, splats = active_avatar(context)
+    except IDOLError:
+        return
+    if "IDOL Splats" not in splats.modifiers or splats.modifiers["IDOL Splats"].node_group is None:
+        return
+    current = nodes.get_display_mode(splats)
+    col = layout.column(align=True)
+    col.label(text=f"Display: {splats.name}", icon='SHADING_RENDERED')
+    row = col.row(align=True)
+    for key, label, _ in MODE_ITEMS:
+        row.operator("idol.display_mode", text=label, depress=key == current).mode = key
 
 
 def draw_photo(layout, settings) -> None:
