@@ -442,8 +442,9 @@ def test_painted_weights_move_and_turn_after_sync(built, avatar, body):
 
 
 def test_cycles_render_shows_the_avatar_colour(factory_scene, body, tmp_path):
-    """The material reads the colour attribute (instancer / point cloud): an avatar of one sRGB
-    colour renders that colour, scene-linear in the EXR, in both display modes."""
+    """The materials read the colour attribute (instancer / point cloud): an avatar of one sRGB
+    colour renders that colour, scene-linear in the EXR, in all three display modes (Gaussian:
+    where the overlapping quads' falloffs add up to opaque)."""
     av = synthetic_avatar(body, 1500, colors=(0.8, 0.4, 0.2))
     av.opacities[:] = 1.0
     rig, sp = build_avatar_objects(av, "render", body=body)
@@ -461,15 +462,16 @@ def test_cycles_render_shows_the_avatar_colour(factory_scene, body, tmp_path):
     scene.render.image_settings.file_format = 'OPEN_EXR'  # linear: no display encoding in the way
     from idol_core.io.images import srgb_to_linear
     want = srgb_to_linear(np.array([0.8, 0.4, 0.2]))
-    for mode in (False, True):
-        nodes.set_points_mode(sp, mode)
+    scene.cycles.transparent_max_bounces = 128  # Gaussian mode: many overlapping quads (docs/BLENDER_SCENE.md)
+    for mode in ('SPLATS', 'POINTS', 'GAUSSIAN'):
+        nodes.set_display_mode(sp, mode)
         scene.render.filepath = str(tmp_path / f"render_{mode}.exr")
         bpy.ops.render.render(write_still=True)
         img = bpy.data.images.load(scene.render.filepath)
         px = np.array(img.pixels[:]).reshape(40, 40, 4)
         bpy.data.images.remove(img)
         solid = px[..., 3] > 0.999
-        assert solid.sum() > 20, f"points mode {mode}: nothing rendered"
+        assert solid.sum() > 20, f"{mode}: nothing rendered"
         np.testing.assert_allclose(np.median(px[solid][:, :3], axis=0), want, rtol=0.05, atol=0.005)
 
 
@@ -599,7 +601,8 @@ def test_gaussian_quads_match_the_projected_covariance(built, avatar):
     """Posed: each quad lies perpendicular to the ray from the scene camera to its Gaussian,
     and its in-plane axes (instance matrix columns 0, 1, / QUAD_SIGMA) give exactly the
     Gaussian's covariance projected along that ray, P Sigma P (P = I - v v^T), with Sigma from the
-    splats mode's posed rotation and the Gaussian's scales."""
+    splats mode's posed rotation and the Gaussian's scales (+ 3DGS's 0.3 px^2 low-pass at the
+    camera's pixel size, isotropic in the quad's plane)."""
     rig, sp = built
     cam = _camera(bpy.context.scene)
     smplx_pose_to_pose_bones(rig, test_pose(), TEST_TRANSL)
@@ -614,17 +617,26 @@ def test_gaussian_quads_match_the_projected_covariance(built, avatar):
     R = quat_to_matrix(torch.as_tensor(ref["rotations"])).numpy()
     sigma = R @ (avatar.scales[:, :, None] ** 2 * np.swapaxes(R, 1, 2))
     P = np.eye(3)[None] - v[:, :, None] * v[:, None, :]
-    want = P @ sigma @ P
+    pixel = nodes.camera_pixel_angle(bpy.context.scene)
+    assert nodes.get_modifier_input(sp.modifiers["IDOL Splats"], "Pixel Angle") == pytest.approx(pixel, rel=1e-6)
+    r = bpy.context.scene.render
+    f_px = bpy.context.scene.camera.data.lens / 36.0 * max(r.resolution_x, r.resolution_y) * r.resolution_percentage / 100
+    assert pixel == pytest.approx(1 / f_px, rel=1e-6)  # sensor fit AUTO, 36 mm across the longer side
+    dist = np.linalg.norm(ref["positions"] - c, axis=1)
+    want = P @ sigma @ P + (nodes.DILATION_PX2 * (dist * pixel) ** 2)[:, None, None] * P  # + 3DGS's 0.3 px^2
     A = m[:, :3, :2] / nodes.QUAD_SIGMA
     got = A @ np.swapaxes(A, 1, 2)
     rel = np.abs(got - want).max((1, 2)) / (avatar.scales.max(1) ** 2)
     print(f"\nGaussian quads vs projected covariance: max rel error {rel.max():.2e}, median {np.median(rel):.2e}")
     assert rel.max() < 1e-3
     np.testing.assert_allclose(np.abs(np.einsum("ni,ni->n", m[:, :3, 2], v)), 1.0, atol=1e-5)  # facing the camera
-    # one known Gaussian, by hand: its largest scale seen side-on is the quad's long half-axis / 3
-    i = int(np.argmax(avatar.scales.max(1) / avatar.scales.min(1)))
-    assert np.linalg.norm(m[i, :3, 0]) / nodes.QUAD_SIGMA <= avatar.scales[i].max() * (1 + 1e-5)
-    assert np.linalg.norm(m[i, :3, 1]) / nodes.QUAD_SIGMA >= avatar.scales[i].min() * (1 - 1e-5)
+    # without the low-pass: the quad's half-axes / 3 lie between the smallest and largest scale
+    nodes.set_display_input(sp, "Pixel Angle", 0.0)
+    m0 = evaluated_transforms(sp)
+    axes = np.linalg.norm(m0[:, :3, :2], axis=1) / nodes.QUAD_SIGMA
+    assert np.all(axes.max(1) <= avatar.scales.max(1) * (1 + 1e-5)) and np.all(axes.min(1) >= avatar.scales.min(1) * (1 - 1e-5))
+    A0 = m0[:, :3, :2] / nodes.QUAD_SIGMA
+    assert np.abs(A0 @ np.swapaxes(A0, 1, 2) - P @ sigma @ P).max() / (avatar.scales.max() ** 2) < 1e-3
     # the camera moves: the quads turn with it
     cam.location = (-2.5, 0.0, 1.0)
     cam.rotation_euler = (np.radians(90), 0.0, np.radians(-90))

@@ -6,7 +6,7 @@ around it), then renders the same camera and frame twice at --size px square:
   * Render Splats (idol_core's exact Gaussian rasteriser, white background), and
   * EEVEE (F12, `render.render`) with the display in Gaussian mode, white world, Standard view
     transform, --samples render samples, material render method --method (DITHERED | BLENDED),
-and prints the PSNR (sRGB 8-bit, whole image and inside the avatar's alpha > 0.05 box), the
+and prints the PSNR (sRGB 8-bit, whole image and inside the avatar's bounding box: pixels not white in Render Splats), the
 EEVEE seconds per frame (first frame = shader compilation + render; then a re-render with the
 same samples, and one with 1 sample: the cost of drawing the quads once) and writes both images
 and a side-by-side PNG to --out.
@@ -53,6 +53,7 @@ def main() -> None:
     ap.add_argument("--photo", type=Path, default=ROOT / "examples/photos/pose2sim_cam01_frame000.jpg")
     ap.add_argument("--out", type=Path, default=ROOT / "out/eevee")
     ap.add_argument("--json", type=Path)
+    ap.add_argument("--no-dilation", action="store_true", help="Gaussian mode without the 0.3 px^2 low-pass")
     ap.add_argument("--skip-eevee-timing", action="store_true", help="only the first EEVEE frame")
     args = ap.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
@@ -70,7 +71,6 @@ def main() -> None:
         res = reconstruct(args.photo, Path(tmp) / "run", ReconstructOptions(model="tiny", num_gaussians=args.gaussians))
     rig, sp = build_avatar_objects(res.avatar, "avatar", bpy.context.collection, body=res.body, points_mode=False)
     smplx_pose_to_pose_bones(rig, res.fit.params.pose_tensor()[0].numpy(), None)
-    nodes.set_display_mode(sp, 'GAUSSIAN')
     mat = nodes.ensure_gaussian_material()
     nodes.set_transparent_render_method(mat, args.method)
     scene = bpy.context.scene
@@ -93,6 +93,9 @@ def main() -> None:
     r = scene.render
     r.resolution_x = r.resolution_y = args.size
     r.resolution_percentage = 100
+    nodes.set_display_mode(sp, 'GAUSSIAN')  # after the camera: its pixel size sets the low-pass
+    if args.no_dilation:
+        nodes.set_display_input(sp, "Pixel Angle", 0.0)
     dg.update()
 
     # Render Splats of this camera and frame (the operator's own two steps, foreground).
@@ -137,10 +140,10 @@ def main() -> None:
         times["one_sample_s"] = eevee(args.out / "eevee_1.png", 1)
     got = _read_png(args.out / "eevee.png")
 
-    alpha = ref.alpha > 0.05
+    alpha = ref_rgb.min(-1) < 0.98  # the avatar (white background: the rasteriser's alpha is all ones)
     ys, xs = np.nonzero(alpha)
     box = (slice(ys.min(), ys.max() + 1), slice(xs.min(), xs.max() + 1))
-    out = {"gaussians": args.gaussians, "size": args.size, "samples": args.samples, "method": args.method,
+    out = {"gaussians": args.gaussians, "size": args.size, "samples": args.samples, "method": args.method, "dilation": not args.no_dilation,
            "engine": r.engine, "yaw_deg": args.yaw, "blender": bpy.app.version_string,
            "psnr_db": psnr(got, ref_rgb), "psnr_avatar_box_db": psnr(got[box], ref_rgb[box]),
            "render_splats_s": t_splats, "eevee": times, "load_average": os.getloadavg()[0]}

@@ -3,8 +3,9 @@
 (a) seconds to build `<name>_rig` + `<name>_splats` from an Avatar (build_avatar_objects: shape
     baking, armature, mesh, vertex groups, attributes, display). Target: a few seconds.
 (b) seconds per frame for the depsgraph to evaluate a NEW pose of the splat object (a random
-    SMPL-X pose set on the rig, then depsgraph.update()), for both display modes (splats =
-    oriented instanced ellipsoids, points = point cloud), plus the Armature-modifier-only
+    SMPL-X pose set on the rig, then depsgraph.update()), for the three display modes (splats =
+    oriented instanced ellipsoids, points = point cloud, gaussian = camera-facing quads of the
+    projected covariance; a scene camera is added for it), plus the Armature-modifier-only
     baseline. Target <= 40 ms at 200K Gaussians (rotation records: docs/BLENDER_SCENE.md). Wall time (median, min) and process CPU time
     (all threads) are both printed: on a shared machine the wall time mostly measures the
     neighbours; the load average is printed too. Viewport drawing is NOT included.
@@ -96,12 +97,16 @@ def main() -> None:
     dg.update()
     first_eval = time.perf_counter() - t
 
+    cam = bpy.data.objects.new("camera", bpy.data.cameras.new("camera"))
+    bpy.context.scene.collection.objects.link(cam)
+    cam.location, cam.rotation_euler = (0.0, -4.0, 1.0), (np.radians(90), 0.0, 0.0)
+    bpy.context.scene.camera = cam
     rng = np.random.default_rng(1)
     mod = sp.modifiers["IDOL Splats"]
     results = {}
-    for label in ("armature only", "splats", "points", "splats (again)"):
+    for label in ("armature only", "splats", "points", "gaussian", "splats (again)"):
         mod.show_viewport = label != "armature only"
-        nodes.set_points_mode(sp, label == "points")
+        nodes.set_display_mode(sp, {"points": 'POINTS', "gaussian": 'GAUSSIAN'}.get(label, 'SPLATS'))
         results[label] = _frames(dg, rig, args.frames, rng)
 
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")

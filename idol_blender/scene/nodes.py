@@ -1,7 +1,7 @@
-"""The splat display: a Geometry Nodes group and a material, shared by all avatars of a file.
+"""The splat display: a Geometry Nodes group and two materials, shared by all avatars of a file.
 
-Group "IDOL Splats" (modifier inputs: Points Mode, Splat Size, Sphere Detail, Realize), after the
-Armature modifier:
+Group "IDOL Splats" (modifier inputs: Points Mode, Splat Size, Sphere Detail, Realize, Gaussian
+Mode; the three display modes through set_display_mode), after the Armature modifier:
   R = idol_rot_record of the last vertex, N = point count - R - probe vertices; Gaussians are
     the points with index < N, then R rotation records, then the probes (layout.py).
   Joint rotation axes: the deformed probe edges (x and y) of each joint.
@@ -10,6 +10,9 @@ Armature modifier:
     Gaussian rotation = its record's (idol_rot_record), applied to the canonical `rotation`.
   Splats: an ico sphere instanced per Gaussian, scaled by `scale` * Splat Size, rotated.
   Points Mode: Mesh to Points, radius = mean(scale) * Splat Size (no rotation work at all).
+  Gaussian Mode: a quad per Gaussian facing the scene camera, spanning the Gaussian's covariance
+    projected along the camera ray at QUAD_SIGMA (_gaussian_quads), material "IDOL Gaussian"
+    (alpha = opacity * exp(-0.5 r^2), alpha blended; ensure_gaussian_material).
 Material "IDOL Splat": emission of the display colour (the `color` attribute, carried to the
 instances / points as idol_display_color), alpha = opacity; viewport (Workbench) colour from the object colour / the active colour attribute.
 Only built-in nodes, no drivers, no Python: it evaluates in any Blender 4.2+ without the add-on.
@@ -28,6 +31,7 @@ MATERIAL_VERSION = 1  # of the materials, likewise
 
 # Display modes (set_display_mode): the modifier's Points Mode / Gaussian Mode inputs.
 MODES = ('POINTS', 'SPLATS', 'GAUSSIAN')
+DILATION_PX2 = 0.3  # 3DGS's low-pass, px^2 (idol_core.render.projection.DILATION)
 QUAD_SIGMA = 3.0  # the Gaussian mode's quads reach this many standard deviations from the centre
 ATTR_QUAD = "idol_quad"  # quad-local corner coordinates (+-1): the material's falloff reads it
 # Gaussian mode's EEVEE render method: 'DITHERED' (stochastic, order independent: with depth
@@ -112,6 +116,9 @@ def build_group(rotation_weights: int = L.ROTATION_WEIGHTS) -> bpy.types.NodeTre
     _socket(tree, "Gaussian Mode", 'INPUT', 'NodeSocketBool', False,
             description="Draw each Gaussian as its projected ellipse towards the scene camera: a quad with a Gaussian "
                         "alpha falloff (EEVEE / Cycles; ignored in Points Mode)")
+    _socket(tree, "Pixel Angle", 'INPUT', 'NodeSocketFloat', 0.0, 0.0, 1.0,
+            description="Gaussian Mode: radians per pixel of the scene camera's render; the quads get 3DGS's "
+                        "0.3 px^2 low-pass at that size (set_display_mode sets it; 0 = none)")
     _socket(tree, "Geometry", 'OUTPUT', 'NodeSocketGeometry')
     b = _Builder(tree)
     gi = b.node('NodeGroupInput')
@@ -193,7 +200,7 @@ def build_group(rotation_weights: int = L.ROTATION_WEIGHTS) -> bpy.types.NodeTre
     real = b.node('GeometryNodeRealizeInstances', {"Geometry": splats}).outputs[0]
     splats = b.node('GeometryNodeSwitch', {"Switch": gi.outputs["Realize"], "False": splats, "True": real},
                     input_type='GEOMETRY').outputs[0]
-    quads = _gaussian_quads(b, pts, gather(posed, 'QUATERNION'), gather(scale, 'FLOAT_VECTOR'))
+    quads = _gaussian_quads(b, pts, gather(posed, 'QUATERNION'), gather(scale, 'FLOAT_VECTOR'), gi.outputs["Pixel Angle"])
     splats = b.node('GeometryNodeSwitch', {"Switch": gi.outputs["Gaussian Mode"], "False": splats, "True": quads},
                     input_type='GEOMETRY').outputs[0]
     points = b.node('GeometryNodeSetMaterial', {"Geometry": pts, "Material": material}).outputs[0]
@@ -203,7 +210,7 @@ def build_group(rotation_weights: int = L.ROTATION_WEIGHTS) -> bpy.types.NodeTre
     return tree
 
 
-def _gaussian_quads(b: _Builder, pts, rotation, scale):
+def _gaussian_quads(b: _Builder, pts, rotation, scale, pixel_angle):
     """Gaussian mode: one quad per point of `pts`, in the plane through the Gaussian's centre
     perpendicular to the ray from the scene camera (Active Camera), spanning the Gaussian's
     marginal along that ray at QUAD_SIGMA: for Sigma = R diag(scale)^2 R^T and the ray
@@ -211,11 +218,16 @@ def _gaussian_quads(b: _Builder, pts, rotation, scale):
     i.e. in an orthonormal basis e1, e2 of the plane [[a, b], [b, c]] with a = |S R^T e1|^2,
     b = (S R^T e1).(S R^T e2), c = |S R^T e2|^2. Its eigen axes (closed form) give the quad's
     rotation (local X = major axis, Z = v) and scale (QUAD_SIGMA * sqrt(eigenvalues)). This is
-    the local-affine projection 3DGS rasterisers use (without their 0.3 px^2 dilation). Fields
-    are evaluated on `pts` (its positions are the posed centres)."""
+    the local-affine projection 3DGS rasterisers use; their 0.3 px^2 dilation is added to both
+    eigenvalues as DILATION * (distance * pixel_angle)^2 (an isotropic term keeps the axes), like
+    Render Splats' rasteriser (classic 3DGS: peak opacity not compensated). Fields are evaluated
+    on `pts` (its positions are the posed centres)."""
     cam = b.node('GeometryNodeObjectInfo', {"Object": b.node('GeometryNodeInputActiveCamera').outputs[0]},
                  transform_space='RELATIVE').outputs["Location"]
-    v = _math(b, 'NORMALIZE', _math(b, 'SUBTRACT', b.node('GeometryNodeInputPosition').outputs[0], cam, vector=True), vector=True)
+    ray = _math(b, 'SUBTRACT', b.node('GeometryNodeInputPosition').outputs[0], cam, vector=True)
+    v = _math(b, 'NORMALIZE', ray, vector=True)
+    pixel = _math(b, 'MULTIPLY', _math(b, 'LENGTH', ray, vector=True), pixel_angle)
+    dilation = _math(b, 'MULTIPLY', _math(b, 'MULTIPLY', pixel, pixel), DILATION_PX2)
     frame = b.node('FunctionNodeAxesToRotation', {"Primary Axis": v, "Secondary Axis": (1.0, 0.0, 0.0)},
                    primary_axis='Z', secondary_axis='X').outputs[0]
 
@@ -230,8 +242,8 @@ def _gaussian_quads(b: _Builder, pts, rotation, scale):
     half = _math(b, 'MULTIPLY', _math(b, 'SUBTRACT', a, c), 0.5)
     mid = _math(b, 'MULTIPLY', _math(b, 'ADD', a, c), 0.5)
     dev = _math(b, 'SQRT', _math(b, 'ADD', _math(b, 'MULTIPLY', half, half), _math(b, 'MULTIPLY', bb, bb)))
-    sd1 = _math(b, 'SQRT', _math(b, 'ADD', mid, dev))
-    sd2 = _math(b, 'SQRT', _math(b, 'MAXIMUM', _math(b, 'SUBTRACT', mid, dev), 0.0))
+    sd1 = _math(b, 'SQRT', _math(b, 'ADD', _math(b, 'ADD', mid, dev), dilation))
+    sd2 = _math(b, 'SQRT', _math(b, 'ADD', _math(b, 'MAXIMUM', _math(b, 'SUBTRACT', mid, dev), 0.0), dilation))
     theta = _math(b, 'MULTIPLY', _math(b, 'ARCTAN2', bb, half), 0.5)
     major = b.node('ShaderNodeVectorMath', {0: e1, 1: _math(b, 'COSINE', theta), 2: _math(
         b, 'SCALE', e2, _math(b, 'SINE', theta), vector=True)}, operation='MULTIPLY_ADD').outputs[0]
@@ -401,9 +413,25 @@ def get_display_mode(obj) -> str:
         return 'SPLATS'
 
 
+def camera_pixel_angle(scene) -> float:
+    """Radians per pixel at the centre of the scene camera's render (1 / focal in pixels: lens,
+    sensor fit, resolution x percentage, pixel aspect), 0 for a non-perspective camera."""
+    cam = scene.camera.data
+    if cam.type != 'PERSP':
+        return 0.0
+    r = scene.render
+    w, h = r.resolution_x * r.resolution_percentage / 100, r.resolution_y * r.resolution_percentage / 100
+    K = L.conventions().opencv_intrinsics_from_blender(cam.lens, cam.sensor_width, cam.sensor_height, cam.sensor_fit,
+                                                       cam.shift_x, cam.shift_y, int(w), int(h),
+                                                       r.pixel_aspect_x, r.pixel_aspect_y)
+    return float(2.0 / (K[0][0] + K[1][1]))
+
+
 def set_display_mode(obj, mode: str) -> None:
     """Switch the splat display: 'POINTS' (fast point cloud), 'SPLATS' (opaque-ish ellipsoids),
-    'GAUSSIAN' (projected ellipses with a Gaussian alpha falloff, for EEVEE / Cycles). A display
+    'GAUSSIAN' (projected ellipses with a Gaussian alpha falloff, for EEVEE / Cycles; its Pixel
+    Angle from the scene camera, when there is one: call again after changing the camera's lens
+    or the render resolution). A display
     still on an older node group (no Gaussian Mode) gets the current one (layout-2 meshes)."""
     if mode not in MODES:
         raise ValueError(f"display mode {mode!r} not in {MODES}")
@@ -417,8 +445,13 @@ def set_display_mode(obj, mode: str) -> None:
         mod.node_group = ensure_group()
         set_modifier_input(mod, "Splat Size", size)
         set_modifier_input(mod, "Points Mode", points)
-    if "Gaussian Mode" in {i.name for i in mod.node_group.interface.items_tree}:
+    names = {i.name for i in mod.node_group.interface.items_tree}
+    if "Gaussian Mode" in names:
         set_modifier_input(mod, "Gaussian Mode", mode == 'GAUSSIAN')
+    if mode == 'GAUSSIAN' and "Pixel Angle" in names:
+        scene = bpy.context.scene
+        if scene is not None and scene.camera is not None and scene.camera.type == 'CAMERA':
+            set_modifier_input(mod, "Pixel Angle", camera_pixel_angle(scene))
     set_modifier_input(mod, "Points Mode", mode == 'POINTS')
     obj.update_tag()
 
