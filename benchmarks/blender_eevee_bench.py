@@ -13,6 +13,7 @@ and a side-by-side PNG to --out.
 
     python benchmarks/blender_eevee_bench.py [--gaussians 50000] [--size 512] [--samples 64]
         [--method DITHERED] [--yaw 0] [--out out/eevee] [--json out.json] [--skip-eevee-timing]
+        [--no-dilation] [--save scene.blend]
 
 Headless EEVEE in the bpy module runs on whatever OpenGL it finds (here: Mesa's llvmpipe over
 EGL, software): seconds per frame are that machine's, not a GPU's.
@@ -53,6 +54,7 @@ def main() -> None:
     ap.add_argument("--photo", type=Path, default=ROOT / "examples/photos/pose2sim_cam01_frame000.jpg")
     ap.add_argument("--out", type=Path, default=ROOT / "out/eevee")
     ap.add_argument("--json", type=Path)
+    ap.add_argument("--save", type=Path, help="also save the scene (camera, Gaussian mode, EEVEE settings) as this .blend")
     ap.add_argument("--no-dilation", action="store_true", help="Gaussian mode without the 0.3 px^2 low-pass")
     ap.add_argument("--skip-eevee-timing", action="store_true", help="only the first EEVEE frame")
     args = ap.parse_args()
@@ -134,6 +136,8 @@ def main() -> None:
         bpy.ops.render.render(write_still=True)
         return time.perf_counter() - t0
 
+    if args.save:
+        bpy.ops.wm.save_as_mainfile(filepath=str(args.save), copy=True)
     times["first_frame_s"] = eevee(args.out / "eevee.png", args.samples)
     if not args.skip_eevee_timing:
         times[f"again_{args.samples}_samples_s"] = eevee(args.out / "eevee_again.png", args.samples)
