@@ -5,7 +5,8 @@ avatar in the Gaussian mode, Material Preview (EEVEE), looking through the scene
 
 Waits for the shaders to compile, then times `wm.redraw_timer(type='DRAW')` of the 3D view's
 main region (one EEVEE viewport sample per draw; the first draws after a change are the cost of
-a new frame), writes OUT_DIR/viewport_time.json and a window screenshot after the timed draws.
+a new frame), writes OUT_DIR/viewport_time.json and, after the timed draws, a viewport render
+(render.opengl: the same Material Preview drawing at the render resolution) as viewport.png.
 """
 import json
 import os
@@ -70,12 +71,18 @@ def step():
     log(f"draw {len(state['times'])}: {dt * 1000:.0f} ms")
     if len(state["times"]) < DRAWS:
         return 0.01
-    shot = os.path.join(OUT, "viewport.png")
-    with bpy.context.temp_override(window=win, area=area):
-        bpy.ops.screen.screenshot_area(filepath=shot)
+    # The window's own pixels read back black under llvmpipe/Xvfb (docs/BLENDER_GUI.md): the
+    # image is a viewport render instead (View > Viewport Render Image: the same EEVEE
+    # Material Preview drawing, at the render resolution, the scene's viewport samples).
+    t = time.perf_counter()
+    with bpy.context.temp_override(window=win, area=area, region=region):
+        bpy.ops.render.opengl(write_still=False)
+    state["viewport_render_s"] = time.perf_counter() - t
+    bpy.data.images["Render Result"].save_render(os.path.join(OUT, "viewport.png"))
     sp = [o for o in bpy.data.objects if o.type == 'MESH' and "IDOL Splats" in o.modifiers]
     res = {"blender": bpy.app.version_string, "view_px": [area.width, area.height], "draw_s": state["times"],
            "median_draw_s": sorted(state["times"])[len(state["times"]) // 2], "shader_compile_s": state["compiled_s"],
+           "viewport_render_s": state["viewport_render_s"], "viewport_samples": bpy.context.scene.eevee.taa_samples,
            "gaussians": [o.data.get("idol_num_gaussians") for o in sp], "renderer": bpy.app.build_platform.decode() if isinstance(bpy.app.build_platform, bytes) else ""}
     try:
         import gpu

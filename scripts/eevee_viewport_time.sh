@@ -28,4 +28,5 @@ chroot "$CHROOT" env HOME=/root DISPLAY=":$DISPLAY_NUM" PATH=/usr/sbin:/usr/bin:
   timeout 1500 blender /tmp/eevee_vt/scene.blend --python /repo/scripts/eevee_viewport_time.py -- /tmp/eevee_vt "$DRAWS" 2>&1 |
   grep -E "eevee-viewport|Error|error" || true
 cp "$CHROOT/tmp/eevee_vt/viewport_time.json" "$CHROOT/tmp/eevee_vt/viewport.png" "$OUT/"
+rm -rf "$CHROOT/tmp/eevee_vt"
 cat "$OUT/viewport_time.json"
