@@ -1,7 +1,7 @@
 """Inside a real Blender window (see eevee_viewport_time.sh): viewport frame time of the
 avatar in the Gaussian mode, Material Preview (EEVEE), looking through the scene camera.
 
-    blender SCENE.blend --python scripts/eevee_viewport_time.py -- OUT_DIR [draws]
+    blender SCENE.blend --python scripts/eevee_viewport_time.py -- OUT_DIR [draws [noimage]]
 
 Waits for the shaders to compile, then times `wm.redraw_timer(type='DRAW')` of the 3D view's
 main region (one EEVEE viewport sample per draw; the first draws after a change are the cost of
@@ -18,6 +18,7 @@ import bpy
 argv = sys.argv[sys.argv.index("--") + 1:] if "--" in sys.argv else []
 OUT = argv[0] if argv else "/tmp"
 DRAWS = int(argv[1]) if len(argv) > 1 else 8
+IMAGE = len(argv) < 3 or argv[2] != "noimage"  # the viewport render takes minutes in software GL
 T0 = time.perf_counter()
 state = {"phase": "setup", "times": []}
 
@@ -74,11 +75,13 @@ def step():
     # The window's own pixels read back black under llvmpipe/Xvfb (docs/BLENDER_GUI.md): the
     # image is a viewport render instead (View > Viewport Render Image: the same EEVEE
     # Material Preview drawing, at the render resolution, the scene's viewport samples).
-    t = time.perf_counter()
-    with bpy.context.temp_override(window=win, area=area, region=region):
-        bpy.ops.render.opengl(write_still=False)
-    state["viewport_render_s"] = time.perf_counter() - t
-    bpy.data.images["Render Result"].save_render(os.path.join(OUT, "viewport.png"))
+    state["viewport_render_s"] = None
+    if IMAGE:
+        t = time.perf_counter()
+        with bpy.context.temp_override(window=win, area=area, region=region):
+            bpy.ops.render.opengl(write_still=False)
+        state["viewport_render_s"] = time.perf_counter() - t
+        bpy.data.images["Render Result"].save_render(os.path.join(OUT, "viewport.png"))
     sp = [o for o in bpy.data.objects if o.type == 'MESH' and "IDOL Splats" in o.modifiers]
     res = {"blender": bpy.app.version_string, "view_px": [area.width, area.height], "draw_s": state["times"],
            "median_draw_s": sorted(state["times"])[len(state["times"]) // 2], "shader_compile_s": state["compiled_s"],
