@@ -645,3 +645,20 @@ def test_gaussian_quads_match_the_projected_covariance(built, avatar):
     v2 = ref["positions"] - c2
     v2 /= np.linalg.norm(v2, axis=1, keepdims=True)
     np.testing.assert_allclose(np.abs(np.einsum("ni,ni->n", m2[:, :3, 2], v2)), 1.0, atol=1e-5)
+
+
+def test_gaussian_mode_on_an_older_display_gets_the_current_group(built):
+    """An avatar from a file with a version-2 display: choosing Gaussian gives it the current
+    group (its Splat Size and Points Mode kept); the other modes leave the old group alone."""
+    _, sp = built
+    mod = sp.modifiers["IDOL Splats"]
+    old = mod.node_group
+    old["idol_version"] = 2
+    nodes.set_display_input(sp, "Splat Size", 1.7)
+    nodes.set_display_mode(sp, 'SPLATS')
+    assert mod.node_group is old
+    nodes.set_display_mode(sp, 'GAUSSIAN')
+    assert mod.node_group is not old and mod.node_group.get("idol_version") == nodes.VERSION
+    assert nodes.get_modifier_input(mod, "Splat Size") == pytest.approx(1.7)
+    assert nodes.get_display_mode(sp) == 'GAUSSIAN'
+    assert len(evaluated_transforms(sp)) == S.num_gaussians(sp)
