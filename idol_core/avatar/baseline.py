@@ -9,6 +9,8 @@ on the same body part (the front is mirrored onto the back), or the nearest visi
 point in 3-D when its part is not visible at all."""
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 from scipy.spatial import cKDTree
 
@@ -44,18 +46,38 @@ def bilinear(img: np.ndarray, xy: np.ndarray) -> np.ndarray:
             + img[y1, x0] * (1 - fx) * fy + img[y1, x1] * fx * fy)
 
 
-def visible_points(points: np.ndarray, normals: np.ndarray, k: np.ndarray, world_to_camera: np.ndarray,
-                   mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """points/normals [N, 3] (world, posed as in the photo) -> (visible [N] bool, pixel xy [N, 2])."""
+@dataclass
+class PhotoDepth:
+    """N surface points seen from the photo camera: pixel positions, depths, facing cosines, and
+    a z-buffer on a grid about as coarse as the projected point spacing (so it has no holes)."""
+    xy: np.ndarray  # [N, 2] pixels
+    z: np.ndarray  # [N] camera depth
+    cos: np.ndarray  # [N] cosine between the normal and the direction to the camera
+    inside: np.ndarray  # [N] bool: in front of the camera and inside the photo
+    px: np.ndarray  # indices of the inside points
+    cell: float  # z-buffer cell size (pixels)
+    gx: int
+    gy: int
+    ci: np.ndarray  # [N] z-buffer cell of each point (0 outside)
+    front: np.ndarray  # [N] bool: the nearest surface in its cell (within DEPTH_TOLERANCE)
+    on_person: np.ndarray  # [N] bool: on the person mask
+
+    @property
+    def visible(self) -> np.ndarray:
+        return (self.cos > FACING_COS) & self.front & self.on_person
+
+
+def photo_depth(points: np.ndarray, normals: np.ndarray, k: np.ndarray, world_to_camera: np.ndarray,
+                mask: np.ndarray) -> PhotoDepth:
+    """points/normals [N, 3] (world, posed as in the photo) -> PhotoDepth."""
     cam = points @ world_to_camera[:3, :3].T + world_to_camera[:3, 3]
     z = cam[:, 2]
     xy = (cam[:, :2] / np.maximum(z[:, None], 1e-6)) * np.diag(k)[:2] + k[:2, 2]
     n_cam = normals @ world_to_camera[:3, :3].T
     view = -cam / np.maximum(np.linalg.norm(cam, axis=1, keepdims=True), 1e-9)
-    facing = (n_cam * view).sum(1) > FACING_COS
+    cos = (n_cam * view).sum(1)
     h, w = mask.shape
     inside = (z > 1e-3) & (xy[:, 0] >= 0) & (xy[:, 0] < w) & (xy[:, 1] >= 0) & (xy[:, 1] < h)
-    # z-buffer on a grid about as coarse as the projected point spacing (so it has no holes)
     px = np.where(inside)[0]
     span = np.ptp(xy[px], axis=0).prod() if len(px) else 1.0
     cell = max(1.0, 1.5 * np.sqrt(span / max(len(px), 1)))
@@ -67,7 +89,14 @@ def visible_points(points: np.ndarray, normals: np.ndarray, k: np.ndarray, world
     front = inside & (z <= zbuf[ci] + DEPTH_TOLERANCE)
     on_person = np.zeros(len(points), dtype=bool)
     on_person[px] = mask[np.clip(xy[px, 1].astype(int), 0, h - 1), np.clip(xy[px, 0].astype(int), 0, w - 1)] > 0.5
-    return facing & front & on_person, xy
+    return PhotoDepth(xy, z, cos, inside, px, cell, gx, gy, ci, front, on_person)
+
+
+def visible_points(points: np.ndarray, normals: np.ndarray, k: np.ndarray, world_to_camera: np.ndarray,
+                   mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """points/normals [N, 3] (world, posed as in the photo) -> (visible [N] bool, pixel xy [N, 2])."""
+    d = photo_depth(points, normals, k, world_to_camera, mask)
+    return d.visible, d.xy
 
 
 def baseline_colors(canonical: np.ndarray, posed: np.ndarray, normals: np.ndarray, weights: np.ndarray,

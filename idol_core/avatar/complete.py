@@ -40,7 +40,7 @@ from scipy.ndimage import minimum_filter
 from scipy.spatial import cKDTree
 
 from ..body import joints as J
-from .baseline import DEPTH_TOLERANCE, FACING_COS
+from .baseline import DEPTH_TOLERANCE, FACING_COS, photo_depth
 
 # part -> the joints whose skinning weight belongs to it (a joint not listed: its nearest listed ancestor)
 PART_JOINTS: dict[str, tuple[str, ...]] = {
@@ -131,28 +131,12 @@ def seen_confidence(posed: np.ndarray, normals: np.ndarray, part: np.ndarray, k:
                     world_to_camera: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(confidence [N] in [0, 1], facing cosine [N]) of N posed surface points (world, photo pose)
     with part labels [N]: see the module doc. The z-buffer is the baseline's (visible_points)."""
-    cam = posed @ world_to_camera[:3, :3].T + world_to_camera[:3, 3]
-    z = cam[:, 2]
-    xy = (cam[:, :2] / np.maximum(z[:, None], 1e-6)) * np.diag(k)[:2] + k[:2, 2]
-    view = -cam / np.maximum(np.linalg.norm(cam, axis=1, keepdims=True), 1e-9)
-    cos = ((normals @ world_to_camera[:3, :3].T) * view).sum(1)
+    d = photo_depth(posed, normals, k, world_to_camera, mask)
+    xy, z, cos, px, cell, gx, gy, ci = d.xy, d.z, d.cos, d.px, d.cell, d.gx, d.gy, d.ci
     h, w = mask.shape
-    inside = (z > 1e-3) & (xy[:, 0] >= 0) & (xy[:, 0] < w) & (xy[:, 1] >= 0) & (xy[:, 1] < h)
-    px = np.where(inside)[0]
-    conf = np.zeros(len(posed))
     if not len(px):
-        return conf, cos
-    span = np.ptp(xy[px], axis=0).prod()
-    cell = max(1.0, 1.5 * np.sqrt(span / max(len(px), 1)))
-    gx, gy = int(np.ceil(w / cell)), int(np.ceil(h / cell))
-    ci = np.zeros(len(posed), dtype=np.int64)
-    ci[px] = (xy[px, 1] // cell).astype(np.int64) * gx + (xy[px, 0] // cell).astype(np.int64)
-    zbuf = np.full(gx * gy, np.inf)
-    np.minimum.at(zbuf, ci[px], z[px])
-    front = inside & (z <= zbuf[ci] + DEPTH_TOLERANCE)
-    on_person = np.zeros(len(posed), dtype=bool)
-    on_person[px] = mask[np.clip(xy[px, 1].astype(int), 0, h - 1), np.clip(xy[px, 0].astype(int), 0, w - 1)] > 0.5
-    vis = (cos > FACING_COS) & front & on_person
+        return np.zeros(len(posed)), cos
+    vis = d.visible
     # occluders: per part, the nearest depth of every OTHER part's front-most points within the margin
     rows = np.ptp(xy[px, 1]) if len(px) > 1 else 0.0
     radius = max(1, int(round(OCCLUDER_MARGIN * rows / cell)))
