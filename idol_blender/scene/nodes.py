@@ -275,11 +275,10 @@ def ensure_group() -> bpy.types.NodeTree:
     return build_group()
 
 
-def ensure_material() -> bpy.types.Material:
-    mat = _current(bpy.data.materials, MATERIAL_NAME, MATERIAL_VERSION)
-    if mat is not None:
-        return mat
-    mat = bpy.data.materials.new(MATERIAL_NAME)
+def _new_node_material(name: str):
+    """A new, empty node material of this version: (material, its _Builder, attr(name, kind) ->
+    an Attribute node)."""
+    mat = bpy.data.materials.new(name)
     mat["idol_version"] = MATERIAL_VERSION
     if mat.node_tree is None:  # Blender < 5 (from 5.0 always on; use_nodes deprecated, no effect)
         mat.use_nodes = True
@@ -287,8 +286,17 @@ def ensure_material() -> bpy.types.Material:
     nt.nodes.clear()
     b = _Builder(nt)
 
-    def attr(name: str, kind: str):
-        return b.node('ShaderNodeAttribute', attribute_type=kind, attribute_name=name)
+    def attr(attr_name: str, kind: str):
+        return b.node('ShaderNodeAttribute', attribute_type=kind, attribute_name=attr_name)
+
+    return mat, b, attr
+
+
+def ensure_material() -> bpy.types.Material:
+    mat = _current(bpy.data.materials, MATERIAL_NAME, MATERIAL_VERSION)
+    if mat is not None:
+        return mat
+    mat, b, attr = _new_node_material(MATERIAL_NAME)
 
     # Instances (splats) carry the attributes on the instancer, points on the geometry; the other
     # lookup finds nothing (zero), so the sum is the one that exists.
@@ -300,7 +308,7 @@ def ensure_material() -> bpy.types.Material:
     clear = b.node('ShaderNodeBsdfTransparent').outputs[0]
     shader = b.node('ShaderNodeMixShader', {0: opacity, 1: clear, 2: emission}).outputs[0]
     out = b.node('ShaderNodeOutputMaterial')
-    nt.links.new(shader, out.inputs["Surface"])
+    mat.node_tree.links.new(shader, out.inputs["Surface"])
     mat.diffuse_color = (0.8, 0.7, 0.6, 1.0)
     return mat
 
@@ -328,16 +336,7 @@ def ensure_gaussian_material() -> bpy.types.Material:
     mat = _current(bpy.data.materials, GAUSSIAN_MATERIAL_NAME, MATERIAL_VERSION)
     if mat is not None:
         return mat
-    mat = bpy.data.materials.new(GAUSSIAN_MATERIAL_NAME)
-    mat["idol_version"] = MATERIAL_VERSION
-    if mat.node_tree is None:  # Blender < 5
-        mat.use_nodes = True
-    nt = mat.node_tree
-    nt.nodes.clear()
-    b = _Builder(nt)
-
-    def attr(name: str, kind: str):
-        return b.node('ShaderNodeAttribute', attribute_type=kind, attribute_name=name)
+    mat, b, attr = _new_node_material(GAUSSIAN_MATERIAL_NAME)
 
     color = attr(L.DISPLAY_COLOR, 'INSTANCER').outputs["Color"]
     opacity = attr(L.DISPLAY_OPACITY, 'INSTANCER').outputs["Fac"]
@@ -350,7 +349,7 @@ def ensure_gaussian_material() -> bpy.types.Material:
     clear = b.node('ShaderNodeBsdfTransparent').outputs[0]
     shader = b.node('ShaderNodeMixShader', {0: alpha, 1: clear, 2: emission}).outputs[0]
     out = b.node('ShaderNodeOutputMaterial')
-    nt.links.new(shader, out.inputs["Surface"])
+    mat.node_tree.links.new(shader, out.inputs["Surface"])
     set_transparent_render_method(mat)
     mat.diffuse_color = (0.8, 0.7, 0.6, 1.0)
     return mat
