@@ -14,8 +14,14 @@ def main() -> int:
     cases = json.loads(open(sys.argv[1]).read())
     from idol_core.cli import main as idol  # the imports every case shares (torch, ...)
 
-    for argv in cases:
-        with tempfile.TemporaryFile("w+") as err:
+    jobs = int(os.environ.get("MEMPROBE_JOBS", "2"))  # children at a time (each one's peak is its own)
+    running: dict[int, tuple[int, list, object]] = {}
+    results: dict[int, dict] = {}
+    todo = list(enumerate(cases))
+    while todo or running:
+        while todo and len(running) < jobs:
+            i, argv = todo.pop(0)
+            err = tempfile.TemporaryFile("w+")
             pid = os.fork()
             if pid == 0:  # child: run the case with its stderr in the file, stdout discarded
                 os.dup2(err.fileno(), 2)
@@ -28,10 +34,15 @@ def main() -> int:
                     code = e.code if isinstance(e.code, int) else 1
                 sys.stderr.flush()
                 os._exit(code)
-            _, status, usage = os.wait4(pid, 0)
-            err.seek(0)
-            print("MEM " + json.dumps({"argv": argv, "rc": os.waitstatus_to_exitcode(status), "stderr": err.read(),
-                              "peak_mb": usage.ru_maxrss / 1024}), flush=True)
+            running[pid] = (i, argv, err)
+        pid, status, usage = os.wait4(-1, 0)
+        i, argv, err = running.pop(pid)
+        err.seek(0)
+        results[i] = {"argv": argv, "rc": os.waitstatus_to_exitcode(status), "stderr": err.read(),
+                      "peak_mb": usage.ru_maxrss / 1024}
+        err.close()
+    for i in sorted(results):
+        print("MEM " + json.dumps(results[i]), flush=True)
     return 0
 
 

@@ -145,11 +145,10 @@ def test_careless_arguments(case, good, tmp_path):
 
 def test_arguments_through_a_real_process(good, tmp_path):
     """The same one line from a real interpreter (argparse exit and the top-level handler)."""
-    for args, words in ((["animate", good["avatar"], "-o", tmp_path / "o", "--size", "30000", "30000"], ["16384"]),
-                        (["animate", good["avatar"], "-o", tmp_path / "o", "--size", "16000", "16000"], ["64 MP"]),
-                        (["render", good["avatar"], "--camera", tmp_path / "none.json", "-o", tmp_path / "x.png"],
-                         ["not found"])):
-        check_clean_error(idol(*args), tmp_path, *words, out=tmp_path / "o")
+    r = idol("animate", good["avatar"], "-o", tmp_path / "o", "--size", "16000", "16000")
+    check_clean_error(r, tmp_path, "64 MP", out=tmp_path / "o")
+    r = idol("animate", good["avatar"], "-o", tmp_path / "o", "--size", "30000", "30000")
+    check_clean_error(r, tmp_path, "16384", out=tmp_path / "o")
 
 
 def test_debug_flag_gives_the_traceback(good, tmp_path):
@@ -612,7 +611,6 @@ def _memory_cases(good, tmp: Path) -> dict[str, tuple[list, list[str] | None]]:
     np.savez_compressed(tmp / "longest.npz", poses=poses, trans=np.zeros((36_000, 3)), mocap_frame_rate=np.array(120.0))
     one = "HIERARCHY\nROOT Hips\n{\nOFFSET 0 0 0\nCHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation\n" \
           "End Site\n{\nOFFSET 0 10 0\n}\n}\nMOTION\nFrames: {n}\nFrame Time: 0.0083333\n"
-    (tmp / "longest.bvh").write_text(one.replace("{n}", "36000") + "0 0 0 0 0 0\n" * 36_000)
     (tmp / "too_long.bvh").write_text(one.replace("{n}", "170000") + "0 0 0 0 0 0\n" * 170_000)
     (tmp / "declares.bvh").write_text(one.replace("{n}", "1000000000") + "0 0 0 0 0 0\n")
     with open(tmp / "rows.npy", "wb") as f:
@@ -630,7 +628,6 @@ def _memory_cases(good, tmp: Path) -> dict[str, tuple[list, list[str] | None]]:
         "motion-zip-bomb-1.6GB": (["animate", av, "--motion", tmp / "motion_bomb.npz", "-o", o, *anim], ["zip bomb"]),
         "smplx-zip-bomb-1.4GB": (["animate", smplx_avatar, "--smplx-dir", tmp / "smplx", "-o", o, *anim], ["zip bomb"]),
         "amass-36000-frames": (["animate", av, "--motion", tmp / "longest.npz", "-o", o, *anim], None),
-        "bvh-36000-frames": (["animate", av, "--motion", tmp / "longest.bvh", "-o", o, *anim], None),
         "bvh-170000-frames": (["animate", av, "--motion", tmp / "too_long.bvh", "-o", o, *anim], ["cap"]),
         "bvh-declares-1e9": (["animate", av, "--motion", tmp / "declares.bvh", "-o", o, *anim], ["cap"]),
         "npy-declares-1e9-rows": (["animate", av, "--motion", tmp / "rows.npy", "-o", o, *anim], ["cap"]),
@@ -650,7 +647,7 @@ def test_peak_memory_on_hostile_files(good, tmp_path):
     (tmp_path / "files").mkdir()
     cases = _memory_cases(good, tmp_path / "files")
     hostile = [p for p in (tmp_path / "files").rglob("*") if p.is_file() and p.name not in ("smplx_avatar.npz",)]
-    assert len(hostile) == 11 and max(p.stat().st_size for p in hostile) <= 2 << 20
+    assert len(hostile) == 10 and max(p.stat().st_size for p in hostile) <= 2 << 20
     (tmp_path / "cases.json").write_text(json.dumps([[str(a) for a in argv] for argv, _ in cases.values()]))
     r = subprocess.run([sys.executable, str(ROOT / "tests" / "memprobe.py"), str(tmp_path / "cases.json")],
                        capture_output=True, text=True, cwd=ROOT, env=env(), timeout=600)

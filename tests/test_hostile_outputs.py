@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hostile import BVH, ROOT, assert_one_line_error, debris, env, idol, idol_here, snapshot
+from hostile import BVH, PHOTO, ROOT, assert_one_line_error, debris, env, idol, idol_here, snapshot
 from idol_core.io import atomic
 
 ANIM = ["--size", "32", "48", "--camera", "front"]
@@ -56,25 +56,70 @@ def _copy(src: Path, dst: Path) -> None:
     shutil.copytree(src, dst)
 
 
-@pytest.mark.parametrize("point, no_exchange, expect", [
-    ("staged", False, "old"), ("swapped", False, "new"), ("cleaning", False, "new"),
-    ("aside", True, "old"), ("swapped", True, "new"),
-])
-def test_killed_in_the_commit_window_leaves_old_or_new(point, no_exchange, expect, avatar_file, results, tmp_path):
-    base, old, new = results
-    out = tmp_path / "out"
-    _copy(base / "old", out)
-    extra = {"IDOL_TEST_KILL_AT": point} | ({"IDOL_ATOMIC_NO_EXCHANGE": "1"} if no_exchange else {})
-    r = idol("animate", avatar_file, "-o", out, "--max-frames", "4", *ANIM, extra_env=extra)
+KILLS = [("staged", False, "old"), ("swapped", False, "new"), ("cleaning", False, "new"),
+         ("aside", True, "old"), ("swapped", True, "new")]
+
+
+def _start(*args, extra_env=None, preexec_fn=None) -> subprocess.Popen:
+    cmd = [sys.executable, "-m", "idol_core.cli", *map(str, args)]
+    return subprocess.Popen(cmd, cwd=ROOT, env=env(**(extra_env or {})), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            stdin=subprocess.DEVNULL, text=True, preexec_fn=preexec_fn)
+
+
+def _small_files():
+    import resource
+
+    signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+    resource.setrlimit(resource.RLIMIT_FSIZE, (20_000, 20_000))
+
+
+@pytest.fixture(scope="module")
+def runs(avatar_file, results, tmp_path_factory):
+    """The subprocess runs of this file, started together (two cores: about half the wall time):
+    each kill point of the commit window, a full disk, and reconstruct killed after the switch.
+    -> {name: (folder, CompletedProcess)}."""
+    from idol_core.pipeline.reconstruct import OUTPUT_NAMES
+
+    base = results[0]
+    jobs = {}
+    for point, no_exchange, _ in KILLS:
+        d = tmp_path_factory.mktemp(f"kill_{point}")
+        _copy(base / "old", d / "out")
+        extra = {"IDOL_TEST_KILL_AT": point} | ({"IDOL_ATOMIC_NO_EXCHANGE": "1"} if no_exchange else {})
+        jobs[(point, no_exchange)] = (d, _start("animate", avatar_file, "-o", d / "out", "--max-frames", "4", *ANIM,
+                                                extra_env=extra))
+    d = tmp_path_factory.mktemp("full_disk")
+    _copy(base / "old", d / "out")
+    # RLIMIT_FSIZE makes every write past 20 kB fail (EFBIG, as a full disk fails with ENOSPC)
+    jobs["full_disk"] = (d, _start("animate", avatar_file, "-o", d / "out", "--max-frames", "4", "--ply", *ANIM,
+                                   preexec_fn=_small_files))
+    d = tmp_path_factory.mktemp("reconstruct")
+    (d / "avatar").mkdir()
+    for name in sorted(OUTPUT_NAMES - {"animation", "scene.blend"}):
+        (d / "avatar" / name).write_bytes(b"old " + name.encode())
+    jobs["reconstruct"] = (d, _start("reconstruct", PHOTO, "-o", d / "avatar", "--model", "baseline", "--num-gaussians",
+                                     "1000", "--no-clothing", extra_env={"IDOL_TEST_KILL_AT": "cleaning"}))
+    out = {}
+    for key, (d, p) in jobs.items():
+        so, se = p.communicate(timeout=600)
+        out[key] = (d, subprocess.CompletedProcess(p.args, p.returncode, so, se))
+    return out
+
+
+@pytest.mark.parametrize("point, no_exchange, expect", KILLS)
+def test_killed_in_the_commit_window_leaves_old_or_new(point, no_exchange, expect, avatar_file, results, runs):
+    _, old, new = results
+    tmp, r = runs[(point, no_exchange)]
+    out = tmp / "out"
     assert r.returncode == -signal.SIGKILL, (r.returncode, r.stderr[-2000:])
     if point == "aside":  # portable path, killed between its renames: the old result is set aside ...
-        assert not out.exists() and len(debris(tmp_path)) == 2  # (and the new one is still staged)
+        assert not out.exists() and len(debris(tmp)) == 2  # (and the new one is still staged)
         atomic.clean_stale(out)  # ... and the next run (any command on this folder) puts it back
     assert snapshot(out) == {"old": old, "new": new}[expect]
     # the next run removes what the killed one left and writes a complete result
     r = idol_here("animate", avatar_file, "-o", out, "--max-frames", "4", *ANIM)
     assert r.returncode == 0, r.stderr
-    assert snapshot(out) == new and debris(tmp_path) == []
+    assert snapshot(out) == new and debris(tmp) == []
 
 
 def test_killed_from_outside_while_writing(avatar_file, results, tmp_path):
@@ -149,22 +194,12 @@ def test_read_only_folder_is_one_line_before_the_work(tmp_path):
         os.chmod(ro, 0o755)
 
 
-def test_full_disk_keeps_the_old_result(avatar_file, results, tmp_path):
-    """A real write failure in a subprocess: RLIMIT_FSIZE makes every write past 20 kB fail
-    (EFBIG, as a full disk fails with ENOSPC) while the frames are written."""
-    import resource
-
-    base, old, _ = results
-    out = tmp_path / "out"
-    _copy(base / "old", out)
-
-    def small_files():
-        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
-        resource.setrlimit(resource.RLIMIT_FSIZE, (20_000, 20_000))
-
-    r = idol("animate", avatar_file, "-o", out, "--max-frames", "4", "--ply", *ANIM, preexec_fn=small_files)
+def test_full_disk_keeps_the_old_result(results, runs):
+    """A real write failure in a subprocess while the frames are written (see `runs`)."""
+    _, old, _ = results
+    tmp, r = runs["full_disk"]
     assert_one_line_error(r, "file")
-    assert snapshot(out) == old and debris(tmp_path) == []
+    assert snapshot(tmp / "out") == old and debris(tmp) == []
 
 
 def test_no_space_left_message_and_old_result(monkeypatch, tmp_path):
@@ -205,3 +240,21 @@ def test_new_folder_permissions_and_exchange(tmp_path):
     with atomic.atomic_dir(out, lambda n: True) as stage:
         (stage / "y").write_text("2")
     assert sorted(p.name for p in out.iterdir()) == ["y"] and debris(out.parent) == []
+
+
+def test_reconstruct_killed_after_the_switch_holds_the_new_result(runs):
+    """`idol reconstruct` over an older result (stand-in files of the same names), killed while
+    the old folder is half removed: DIR holds exactly the new, complete result."""
+    from idol_core.avatar.avatar import load_avatar
+    from idol_core.pipeline.reconstruct import OUTPUT_NAMES
+
+    tmp, r = runs["reconstruct"]
+    out = tmp / "avatar"
+    old_files = sorted(OUTPUT_NAMES - {"animation", "scene.blend"})
+    assert r.returncode == -signal.SIGKILL, (r.returncode, r.stderr[-2000:])
+    assert sorted(p.name for p in out.iterdir()) == old_files
+    assert not any((out / n).read_bytes().startswith(b"old ") for n in old_files)  # all new, none old
+    assert load_avatar(out / "avatar.npz").num_gaussians == 1000
+    assert len(debris(tmp)) == 1  # the half-removed old folder, until the next run
+    atomic.clean_stale(out)
+    assert debris(tmp) == []

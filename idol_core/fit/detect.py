@@ -269,27 +269,23 @@ def torso_angle(det: Detection) -> float | None:
 
 def detect_upright(rgb: np.ndarray, alpha: np.ndarray | None = None, name: str = "image") -> tuple[Detection, int]:
     """detect_person, and when its person is not upright (torso > UPRIGHT_MAX_DEG off image-up:
-    an upside-down or sideways photo) or nobody is found, the photo turned by 90 / 180 / 270
-    degrees. Returns (detection in the turned photo, k) for np.rot90(rgb, k); k = 0: as it is."""
+    an upside-down or sideways photo) the photo turned by 90 / 180 / 270 degrees, the turn the
+    torso points to first. Returns (detection in the turned photo, k) for np.rot90(rgb, k); k = 0:
+    as it is (also when no turn gives an upright person). Nobody found: DetectionError, at once
+    (mediapipe finds turned people; it is their fit that fails)."""
     def turned(k):
         a = None if alpha is None else np.ascontiguousarray(np.rot90(alpha, k))
         return detect_person(np.ascontiguousarray(np.rot90(rgb, k)), a, name=name, search_tiles=k == 0)
 
-    try:
-        first = turned(0)
-    except DetectionError as e:
-        first, error = None, e
-    angle = None if first is None else torso_angle(first)
-    if first is not None and (angle is None or angle <= UPRIGHT_MAX_DEG):
+    first = turned(0)
+    angle = torso_angle(first)
+    if angle is None or angle <= UPRIGHT_MAX_DEG:
         return first, 0
-    order = [1, 2, 3]
-    if first is not None:  # the torso says which turn makes it upright: try that one first
-        kp = first.keypoints
-        v = kp[[MP_POSE_INDEX["left_shoulder"], MP_POSE_INDEX["right_shoulder"]], :2].mean(0) - \
-            kp[[MP_POSE_INDEX["left_hip"], MP_POSE_INDEX["right_hip"]], :2].mean(0)
-        best = 2 if abs(v[1]) >= abs(v[0]) else (3 if v[0] < 0 else 1)  # rot90 k turns counter-clockwise
-        order = [best] + [k for k in order if k != best]
-    for k in order:
+    kp = first.keypoints
+    v = kp[[MP_POSE_INDEX["left_shoulder"], MP_POSE_INDEX["right_shoulder"]], :2].mean(0) - \
+        kp[[MP_POSE_INDEX["left_hip"], MP_POSE_INDEX["right_hip"]], :2].mean(0)
+    best = 2 if abs(v[1]) >= abs(v[0]) else (3 if v[0] < 0 else 1)  # rot90 k turns counter-clockwise
+    for k in [best] + [k for k in (1, 2, 3) if k != best]:
         try:
             det = turned(k)
         except DetectionError:
@@ -299,6 +295,4 @@ def detect_upright(rgb: np.ndarray, alpha: np.ndarray | None = None, name: str =
             det.warnings.insert(0, f"the photo was turned by {90 * k} degrees counter-clockwise to stand the person "
                                    "upright (the fit and the crop refer to the turned photo)")
             return det, k
-    if first is None:
-        raise error
     return first, 0
