@@ -66,7 +66,17 @@ def _fault(point: str) -> None:
         os.kill(os.getpid(), signal.SIGKILL)
 
 
-def _pid_alive(pid: int) -> bool:
+def _pid_alive(pid: int, path: Path | None = None) -> bool:
+    """Whether the process that made a staging folder may still be writing it."""
+    if os.name == "nt":  # os.kill(pid, 0) would terminate it there: go by age instead
+        try:
+            import time
+
+            return path is not None and time.time() - os.stat(path).st_mtime < 24 * 3600
+        except OSError:
+            return False
+    if pid <= 0:
+        return False
     try:
         os.kill(pid, 0)
     except ProcessLookupError:
@@ -96,7 +106,7 @@ def clean_stale(out: str | Path) -> None:
     process had set the previous result aside (no-exchange fallback), put it back."""
     out = Path(out)
     for p, pid in _aside_names(out, OLD_TAG):
-        if _pid_alive(pid) and pid != os.getpid():
+        if _pid_alive(pid, p) and pid != os.getpid():
             continue
         if not os.path.lexists(out):
             try:
@@ -106,7 +116,7 @@ def clean_stale(out: str | Path) -> None:
                 pass
         shutil.rmtree(p, ignore_errors=True)
     for p, pid in _aside_names(out, STAGE_TAG):
-        if not _pid_alive(pid) or pid == os.getpid():
+        if not _pid_alive(pid, p) or pid == os.getpid():
             shutil.rmtree(p, ignore_errors=True)
 
 
