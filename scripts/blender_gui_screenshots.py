@@ -302,12 +302,8 @@ def find_button(win, area, python_command: str):
     raise RuntimeError(f"no {python_command} button found in the sidebar")
 
 
-def press_reconstruct_in_window(win, area):
-    """The sidebar on the IDOL tab, the photo picked; Reconstruct clicked with xdotool; the modal
-    job followed to its end with shots on the way (see the module docstring)."""
-    scene = bpy.context.scene
-    space = area.spaces.active
-    space.show_region_ui = True
+def sidebar_with_photo(win, area, shot: str):
+    """Pick the photo, show the sidebar's IDOL tab with its thumbnail, take the shot `shot`."""
     pick_photo()
     yield 2.0
     yield from select_sidebar_tab(win, area)
@@ -315,7 +311,16 @@ def press_reconstruct_in_window(win, area):
     yield ARGS.settle
     bpy.context.scene.idol.image.preview_ensure()
     yield ARGS.settle
-    screenshot("ready")
+    screenshot(shot)
+
+
+def press_reconstruct_in_window(win, area):
+    """The sidebar on the IDOL tab, the photo picked; Reconstruct clicked with xdotool; the modal
+    job followed to its end with shots on the way (see the module docstring)."""
+    scene = bpy.context.scene
+    space = area.spaces.active
+    space.show_region_ui = True
+    yield from sidebar_with_photo(win, area, "ready")
     recon = addon_submodule("operators.reconstruct")
     before = {o.name for o in scene.objects}
     x, y = yield from find_button(win, area, "bpy.ops.idol.reconstruct")
@@ -421,14 +426,7 @@ def steps():
     if "sidebar" in shots:
         open_idol_subpanels()
         frame_avatar(area, region)
-        pick_photo()
-        yield 2.0
-        yield from select_sidebar_tab(win, area)
-        park_mouse(win)
-        yield ARGS.settle
-        bpy.context.scene.idol.image.preview_ensure()
-        yield ARGS.settle
-        screenshot("sidebar")
+        yield from sidebar_with_photo(win, area, "sidebar")
     if "viewport" in shots:
         frame_avatar(area, region)
         area.spaces.active.show_region_ui = False
