@@ -102,13 +102,19 @@ def weighted_nms(dets: list[Detection], iou_threshold: float = 0.3) -> list[Dete
     return out
 
 
+def unletterbox(xy: np.ndarray, padding: tuple[float, float, float, float]) -> np.ndarray:
+    """[N, 2] normalised points of a letterboxed tensor -> of the padded-away content
+    (LandmarkLetterboxRemovalCalculator); padding (left, top, right, bottom), normalised."""
+    left, top, right, bottom = padding
+    return np.stack([(xy[:, 0] - left) / (1.0 - left - right), (xy[:, 1] - top) / (1.0 - top - bottom)], 1)
+
+
 def remove_letterbox(det: Detection, padding: tuple[float, float, float, float]) -> Detection:
-    """DetectionLetterboxRemovalCalculator: padding (left, top, right, bottom), normalised."""
+    """DetectionLetterboxRemovalCalculator: the box and keypoints through unletterbox."""
     left, top, right, bottom = padding
     sx, sy = 1.0 - left - right, 1.0 - top - bottom
     box = np.array([(det.box[0] - left) / sx, (det.box[1] - top) / sy, det.box[2] / sx, det.box[3] / sy], np.float32)
-    kp = np.stack([(det.keypoints[:, 0] - left) / sx, (det.keypoints[:, 1] - top) / sy], 1).astype(np.float32)
-    return Detection(box, kp, det.score)
+    return Detection(box, unletterbox(det.keypoints, padding).astype(np.float32), det.score)
 
 
 def _rotation(det: Detection, start: int, end: int, size: tuple[int, int], target_deg: float) -> float:

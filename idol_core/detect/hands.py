@@ -46,8 +46,8 @@ def detect_hand(image_u8: np.ndarray, min_detection: float = 0.4, min_presence: 
         return None
     lm = raw.reshape(NUM_LANDMARKS, 3).astype(np.float32)
     xy = lm[:, :2] / _LANDMARK_SIZE
-    left, top, right, bottom = crop.padding
-    xy = np.stack([(xy[:, 0] - left) / (1 - left - right), (xy[:, 1] - top) / (1 - top - bottom)], 1)
+    xy = geo.unletterbox(xy, crop.padding)
+    left, right = crop.padding[0], crop.padding[2]
     z = lm[:, 2] / _LANDMARK_SIZE / 0.4 / (1 - left - right) * rect.width
     left_score = float(handedness.reshape(-1)[0])  # binary classification: class 0 "Left"
     label, score = ("Left", left_score) if left_score >= 1.0 - left_score else ("Right", 1.0 - left_score)

@@ -59,8 +59,8 @@ def landmarks_in_roi(image_u8: np.ndarray, rect: geo.NormRect, min_presence: flo
     lm = raw.reshape(NUM_LANDMARKS, 5).astype(np.float32)
     xy = lm[:, :2] / _LANDMARK_SIZE
     xy = _refine_from_heatmap(xy, heatmap)
-    left, top, right, bottom = crop.padding  # LandmarkLetterboxRemovalCalculator
-    xy = np.stack([(xy[:, 0] - left) / (1 - left - right), (xy[:, 1] - top) / (1 - top - bottom)], 1)
+    xy = geo.unletterbox(xy, crop.padding)
+    left, right = crop.padding[0], crop.padding[2]
     image_xy = geo.project_landmarks(xy, rect)
     z = lm[:, 2] / _LANDMARK_SIZE / (1 - left - right) * rect.width
     landmarks = np.concatenate([image_xy, z[:, None], _sigmoid(lm[:, 3:5])], 1)[:NUM_POSE]
