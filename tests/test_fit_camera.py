@@ -99,12 +99,13 @@ def test_preview_side_view_shows_the_body_and_the_camera(free_body):
 
 def test_rotate_world_turns_every_vertex_and_tilt_angles(free_body):
     from idol_core.body.params import body_vertices
-    from idol_core.fit.gravity import _axis_angle_matrix, rotate_world, tilt_angles_deg
+    from idol_core import quat as Q
+    from idol_core.fit.gravity import rotate_world, tilt_angles_deg
     from idol_core.fit.smplify import CAM_R
     from idol_core.fit.synthetic import make_case
 
     params = make_case(free_body, seed=1, width=200, height=300).params
-    r_g = _axis_angle_matrix(np.array([1.0, 0.0, 0.3]), 0.4)
+    r_g = Q.to_matrix(Q.from_axis_angle(0.4 * np.array([1.0, 0.0, 0.3]) / np.hypot(1.0, 0.3)))
     v0, _ = body_vertices(free_body, params)
     v1, _ = body_vertices(free_body, rotate_world(free_body, params, r_g))
     assert np.abs(v1 - v0 @ r_g.T).max() < 1e-6

@@ -15,6 +15,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from .. import quat as Q
 from ..body import joints as J
 from ..body.model import BodyModelData
 from ..body.params import BodyParams, body_vertices
@@ -43,12 +44,6 @@ def body_up(joints: np.ndarray, upper_body_only: bool = False) -> np.ndarray:
     return _unit(torso + _unit(hips - ankles))
 
 
-def _axis_angle_matrix(axis: np.ndarray, angle: float) -> np.ndarray:
-    a = _unit(axis)
-    k = np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
-    return np.eye(3) + math.sin(angle) * k + (1.0 - math.cos(angle)) * (k @ k)
-
-
 def gravity_rotation(up: np.ndarray, upper_body_only: bool = False) -> np.ndarray:
     """[3, 3] R_g taking the fitting (level-camera) world to the gravity world, where the body's
     `up` has moved towards +y by the priors' compromise."""
@@ -60,19 +55,17 @@ def gravity_rotation(up: np.ndarray, upper_body_only: bool = False) -> np.ndarra
     k_up = 1.0 / (UPRIGHT_SIGMA_UPPER_DEG if upper_body_only else UPRIGHT_SIGMA_DEG) ** 2
     k_tilt = 1.0 / TILT_SIGMA_DEG ** 2
     angle = min(tilt * k_up / (k_up + k_tilt), math.radians(MAX_TILT_DEG))
-    return _axis_angle_matrix(axis, angle)
+    return Q.to_matrix(Q.from_axis_angle(_unit(axis) * angle))
 
 
 def rotate_world(body: BodyModelData, params: BodyParams, r_g: np.ndarray) -> BodyParams:
     """The same posed body expressed in the world turned by r_g (about the origin): root
     orientation r_g @ R_root, translation such that every vertex v -> r_g @ v."""
-    from scipy.spatial.transform import Rotation
-
     _, joints0 = body_vertices(body, replace(params, full_pose=np.zeros_like(params.full_pose),
                                              transl=np.zeros(3)))
     j0 = joints0[0]  # the pelvis of the shaped rest body: the root rotates about it
     pose = params.full_pose.copy()
-    pose[0] = (Rotation.from_matrix(r_g) * Rotation.from_rotvec(pose[0])).as_rotvec()
+    pose[0] = Q.to_axis_angle(Q.mul(Q.from_matrix(r_g), Q.from_axis_angle(pose[0])))
     transl = r_g @ (j0 + np.asarray(params.transl)) - j0
     return replace(params, full_pose=pose, transl=transl)
 

@@ -7,6 +7,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from .. import quat as Q
 from ..body import joints as J
 from ..body.model import BodyModelData
 from ..body.params import BodyParams, body_vertices
@@ -65,14 +66,15 @@ def make_case(body: BodyModelData, seed: int = 0, width: int = 720, height: int 
     params = random_params(body, rng, num_betas)
     if yaw_deg is not None or lean_deg:
         pose = params.full_pose.copy()
-        yaw = np.radians(rng.uniform(-yaw_deg, yaw_deg)) if yaw_deg is not None else pose[0, 1]
+        # (the yaw draw is negated: a symmetric draw, kept so the documented benchmark cases stay)
+        yaw = -np.radians(rng.uniform(-yaw_deg, yaw_deg)) if yaw_deg is not None else pose[0, 1]
         lean = np.radians(rng.uniform(-lean_deg, lean_deg))
-        pose[0] = _rotvec(_rot(1, yaw) @ _rot(0, lean))  # turned about the vertical, the pelvis leaning
+        pose[0] = Q.to_axis_angle(Q.mul(Q.from_axis(1, yaw), Q.from_axis(0, lean)))  # turned, the pelvis leaning
         for side in ("left", "right"):  # the thighs turned back: the torso leans, the legs do not
             j = J.JOINT_INDEX[f"{side}_hip"]
-            pose[j] = _rotvec(_rot(0, -lean) @ _matrix(pose[j]))
+            pose[j] = Q.to_axis_angle(Q.mul(Q.from_axis(0, -lean), Q.from_axis_angle(pose[j])))
         params = replace(params, full_pose=pose)
-    r_pitch = _rot(0, np.radians(rng.uniform(-pitch_deg, pitch_deg))) if pitch_deg else np.eye(3)
+    r_pitch = Q.to_matrix(Q.from_axis(0, np.radians(rng.uniform(-pitch_deg, pitch_deg)))) if pitch_deg else np.eye(3)
     params = rotate_world(body, params, r_pitch)  # gravity world -> the level camera's world
     verts, joints = body_vertices(body, params)
     if vfov_deg is not None:
@@ -116,32 +118,10 @@ def make_case(body: BodyModelData, seed: int = 0, width: int = 720, height: int 
                          camera_r=CAM_R @ r_pitch)
 
 
-def _rot(axis: int, angle: float) -> np.ndarray:
-    c, s = np.cos(angle), np.sin(angle)
-    i, j = [a for a in range(3) if a != axis]
-    r = np.eye(3)
-    r[i, i], r[i, j], r[j, i], r[j, j] = c, -s, s, c
-    return r
-
-
-def _matrix(rotvec: np.ndarray) -> np.ndarray:
-    from scipy.spatial.transform import Rotation
-
-    return Rotation.from_rotvec(rotvec).as_matrix()
-
-
-def _rotvec(r: np.ndarray) -> np.ndarray:
-    from scipy.spatial.transform import Rotation
-
-    return Rotation.from_matrix(r).as_rotvec()
-
-
 def root_angle_deg(a: BodyParams, b: BodyParams) -> float:
     """Angle (degrees) between two bodies' global orientations."""
-    from scipy.spatial.transform import Rotation
-
-    ra, rb = Rotation.from_rotvec(a.full_pose[0]), Rotation.from_rotvec(b.full_pose[0])
-    return float(np.degrees((ra.inv() * rb).magnitude()))
+    qa, qb = Q.from_axis_angle(a.full_pose[0]), Q.from_axis_angle(b.full_pose[0])
+    return float(np.degrees(Q.angle(Q.mul(Q.conj(qa), qb))))
 
 
 def pelvis_depth(joints: np.ndarray) -> float:
