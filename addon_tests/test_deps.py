@@ -346,8 +346,8 @@ def test_the_install_command_never_lets_numpy_in(tmp_path, wheel_folder):
     no numpy although both packages ask for it. The control without --no-deps installs numpy:
     that is what --target (which ignores Blender's numpy) would do."""
     target = tmp_path / "site"
-    cmd = deps.pip_command(target, requirements=tmp_path / "lock.txt", use_pytorch_cpu_index=False,
-                           extra_args=["--no-index", "--find-links", str(wheel_folder)])
+    (cmd,) = deps.pip_commands(target, requirements=tmp_path / "lock.txt",
+                               extra_args=["--no-index", "--find-links", str(wheel_folder)])
     assert "--no-deps" in cmd and "--only-binary=:all:" in cmd
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stdout + r.stderr
@@ -383,26 +383,147 @@ def test_the_linux_set_needs_the_cpu_index_or_a_wheel_source(addon, prefs, monke
 
 def test_pip_command_construction(tmp_path):
     lock = deps.LOCK_FILES[(3, 13)]
-    cmd = deps.pip_command(tmp_path / "site", python="/blender/python", requirements=lock)
-    assert cmd[:4] == ["/blender/python", "-m", "pip", "install"]
+    (cmd,) = deps.pip_commands(tmp_path / "site", python="/blender/python", requirements=lock)
+    assert cmd[:7] == ["/blender/python", "-I", "-m", "pip", "install", "--isolated", "--no-input"]
     assert cmd[cmd.index("--target") + 1] == str(tmp_path / "site")
     assert cmd[cmd.index("-r") + 1] == str(lock)
-    assert cmd[cmd.index("--extra-index-url") + 1] == "https://download.pytorch.org/whl/cpu"
-    assert {"--upgrade", "--no-deps", "--only-binary=:all:"} <= set(cmd) and deps.needs_network(cmd)
-    assert not [a for a in cmd if "numpy" in a]
+    assert cmd[cmd.index("--index-url") + 1] == deps.PYPI_INDEX and cmd.count("--index-url") == 1
+    assert {"--upgrade", "--no-deps", "--only-binary=:all:"} <= set(cmd) and deps.needs_network([cmd])
+    assert not [a for a in cmd if "numpy" in a or "pytorch" in a or "extra-index" in a]
 
-    offline = deps.pip_command(tmp_path, use_pytorch_cpu_index=False,
-                               extra_args=deps.split_args("--no-index --find-links '/my wheels'"))
-    assert offline[0] == sys.executable
-    assert offline[offline.index("-r") + 1] == str(deps.REQUIREMENTS_FILE)
-    assert "--extra-index-url" not in offline
-    assert offline[-3:] == ["--no-index", "--find-links", "/my wheels"]
+    offline = deps.pip_commands(tmp_path, extra_args=deps.split_args("--no-index --find-links '/my wheels'"))
+    assert len(offline) == 1 and offline[0][0] == sys.executable
+    assert offline[0][offline[0].index("-r") + 1] == str(deps.REQUIREMENTS_FILE)
+    assert offline[0][-3:] == ["--no-index", "--find-links", "/my wheels"]
     assert not deps.needs_network(offline)
-    assert deps.names_an_index(offline) and deps.names_an_index(["--index-url=https://m/simple"])
+    assert deps.names_an_index(offline[0]) and deps.names_an_index(["--index-url=https://m/simple"])
     assert not deps.names_an_index(["--proxy", "http://p:3128"])
 
     with pytest.raises(IDOLError):
         deps.split_args("--find-links 'unclosed")
+
+
+# --------------------------------------------------------------------------- supply chain (issue 19, item 8)
+
+def _requirement_args(cmd: list[str], env: dict[str, str] | None = None) -> list[str]:
+    """What a pip run installs on the platform of marker variables `env`: its positional
+    requirements and the lines of its -r file whose markers hold there."""
+    flags_with_value = {"--target", "--progress-bar", "--index-url", "-i", "--extra-index-url", "--find-links",
+                        "-f", "-r", "--requirement", "--proxy", "--cert"}
+    reqs, i = [], 5   # after `<python> -I -m pip install`
+    while i < len(cmd):
+        a = cmd[i]
+        if a in ("-r", "--requirement"):
+            for ln in deps.read_requirements(Path(cmd[i + 1])):
+                req = Requirement(ln)
+                if req.marker is None or req.marker.evaluate(env):
+                    reqs.append(ln.split(";")[0].strip())
+        if a in flags_with_value:
+            i += 2
+            continue
+        if not a.startswith("-"):
+            reqs.append(a)
+        i += 1
+    return reqs
+
+
+@pytest.mark.parametrize("plat", [p.key for p in deps.PLATFORMS])
+@pytest.mark.parametrize("python", sorted(deps.LOCK_FILES))
+def test_the_cpu_index_serves_torch_alone(plat, python, addon, prefs, monkeypatch):
+    """The install's pip runs for each set and platform: the PyTorch CPU index only ever in a run
+    of its own, as THE index (--index-url) of torch alone; never --extra-index-url (pip would
+    then take any package from whichever index offers the higher version: the torchtriton
+    dependency confusion); every other pin from PyPI alone; together exactly the set's lines."""
+    from idol_blender.operators.dependencies import command_text, install_settings
+    p = next(x for x in deps.PLATFORMS if x.key == plat)
+    real = deps.lock_choice
+    monkeypatch.setattr(deps, "lock_choice", lambda: real(python, p.sys_platform, p.machines[0], "15.0"))
+    monkeypatch.setattr(deps, "found_outside", lambda module, folders: None)  # install every line
+    for cpu_on in (True, False):
+        prefs.use_pytorch_cpu_index = cpu_on
+        prefs.pip_extra_args = "" if cpu_on or plat != "linux-x86_64" else "--find-links /w"
+        runs = [list(c) for c in install_settings(bpy.context).commands]
+        text = command_text(runs)
+        assert "extra-index" not in text and "--pre" not in text
+        indexes = [r[r.index("--index-url") + 1] for r in runs]
+        if cpu_on and plat == "linux-x86_64":
+            assert indexes == [deps.PYTORCH_CPU_INDEX, deps.PYPI_INDEX]
+            assert _requirement_args(runs[0]) == ["torch==2.13.0+cpu"]
+        else:
+            assert indexes == [deps.PYPI_INDEX] and deps.PYTORCH_CPU_INDEX not in text
+        assert all(r.count("--index-url") == 1 for r in runs)
+        env = _env(plat, python)
+        pypi = _requirement_args(runs[-1], env)
+        assert not any(r.startswith("torch==") and "+cpu" in r for r in pypi) or not cpu_on
+        installed = sorted(x for r in runs for x in _requirement_args(r, env))
+        assert installed == sorted(ln.requirement for ln in real(python, p.sys_platform, p.machines[0], "15.0").lines)
+        for r in runs:
+            assert r[1:3] == ["-I", "-m"] and {"--isolated", "--no-input", "--no-deps", "--only-binary=:all:"} <= set(r)
+
+
+HOSTILE_ENV = {"PIP_INDEX_URL": "http://evil.invalid/simple", "PIP_EXTRA_INDEX_URL": "http://evil.invalid/x",
+               "PIP_CONFIG_FILE": "/evil/pip.conf", "PIP_FIND_LINKS": "/evil/wheels", "pip_trusted_host": "evil",
+               "PYTHONPATH": "/evil/path", "PYTHONHOME": "/evil/home", "PYTHONUSERBASE": "/evil/user",
+               "PYTHONSTARTUP": "/evil/startup.py", "REQUESTS_CA_BUNDLE": "/evil/ca.pem"}
+
+
+def test_pip_runs_in_a_clean_environment(monkeypatch):
+    """What the child process really gets: none of the variables that redirect pip or Python."""
+    for k, v in HOSTILE_ENV.items():
+        monkeypatch.setenv(k, v)
+    monkeypatch.setenv("HTTPS_PROXY", "http://proxy.example:3128")   # kept: a proxy cannot change a TLS download
+    script = "import json, os; print('ENV ' + json.dumps(dict(os.environ)))"
+    job = deps.PipJob([[sys.executable, "-c", script]], expected=1)
+    assert not set(HOSTILE_ENV) & set(job.env) and job.env["PYTHONNOUSERSITE"] == "1"
+    job.start()
+    status = job.wait(timeout=60)
+    assert status.returncode == 0, status.tail
+    seen = json.loads(next(ln for ln in status.tail if ln.startswith("ENV "))[4:])
+    assert not [k for k in seen if k.upper().startswith("PIP_") or k in HOSTILE_ENV], seen
+    assert seen["HTTPS_PROXY"] == "http://proxy.example:3128"
+
+
+def test_a_hostile_environment_does_not_redirect_a_real_install(tmp_path, wheel_folder, monkeypatch):
+    """The add-on's real pip run (offline) with a hostile environment: PIP_CONSTRAINT that
+    contradicts the lock, PIP_CONFIG_FILE, and a PYTHONPATH whose sitecustomize would run code.
+    Installed as locked, nothing of it ran. The control (the same argv without -I / --isolated,
+    the raw environment) is redirected: pip fails on the constraint and the code runs."""
+    evil = tmp_path / "evil"
+    evil.mkdir()
+    marker = tmp_path / "ran"
+    (evil / "sitecustomize.py").write_text(f"open({str(marker)!r}, 'w').write('x')\n")
+    (evil / "constraints.txt").write_text("idolfake-lib==9.9\n")
+    (evil / "pip.conf").write_text("[global]\nno-deps = false\n")
+    hostile = dict(__import__("os").environ, PYTHONPATH=str(evil), PIP_CONSTRAINT=str(evil / "constraints.txt"),
+                   PIP_CONFIG_FILE=str(evil / "pip.conf"))
+    target = tmp_path / "site"
+    runs = deps.pip_commands(target, requirements=tmp_path / "lock.txt",
+                             extra_args=["--no-index", "--find-links", str(wheel_folder)])
+    job = deps.PipJob(runs, expected=2, env=deps.pip_env(hostile))
+    job.start()
+    status = job.wait(timeout=120)
+    assert status.returncode == 0, status.tail
+    assert _installed(target) == {"idolfake_lib", "idolfake_dep"} and not marker.exists()
+
+    control = [[a for a in runs[0] if a not in ("-I", "--isolated")]]
+    job = deps.PipJob(control, expected=2, env=hostile)
+    job.start()
+    status = job.wait(timeout=120)
+    assert status.returncode != 0 and marker.exists(), status.tail
+
+
+def test_a_job_of_several_runs_stops_at_the_first_failure(tmp_path):
+    ok = [sys.executable, "-c", "print('Collecting a==1'); print('Successfully installed a-1')"]
+    bad = [sys.executable, "-c", "import sys; print('ERROR: no b'); sys.exit(3)"]
+    never = [sys.executable, "-c", f"open({str(tmp_path / 'ran')!r}, 'w')"]
+    job = deps.PipJob([ok, bad, never], expected=2)
+    job.start()
+    status = job.wait(timeout=60)
+    assert status.returncode == 3 and status.tail[-1] == "ERROR: no b" and status.fraction < 1.0
+    assert not (tmp_path / "ran").exists()
+    job = deps.PipJob([ok, ok], expected=1)
+    job.start()
+    assert job.wait(timeout=60).fraction == 1.0
 
 
 def test_what_would_shadow_blenders_own_is_found_and_removed(tmp_path, monkeypatch):
@@ -559,7 +680,7 @@ print("Successfully installed scipy-1.15.3 torch-2.13.0", flush=True)
 
 
 def _fake_job(mode: str) -> deps.PipJob:
-    job = deps.PipJob([sys.executable, "-c", FAKE_PIP, mode], expected=2)
+    job = deps.PipJob([[sys.executable, "-c", FAKE_PIP, mode]], expected=2)
     job.start()
     return job
 

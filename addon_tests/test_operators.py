@@ -97,9 +97,9 @@ class RecordingJob(deps.PipJob):
     commands: list = []
     mode = "ok"
 
-    def __init__(self, cmd, *, expected, **kw):
-        RecordingJob.commands.append(list(cmd))
-        super().__init__([sys.executable, "-c", FAKE_PIP, self.mode], expected=expected, **kw)
+    def __init__(self, cmds, *, expected, **kw):
+        RecordingJob.commands.append([list(c) for c in cmds])
+        super().__init__([[sys.executable, "-c", FAKE_PIP, self.mode]], expected=expected, **kw)
 
 
 @pytest.fixture
@@ -122,14 +122,16 @@ def test_install_refuses_when_online_access_is_off(addon, recording_job):
 def test_install_runs_pip_command_into_private_folder(addon, prefs, recording_job):
     prefs.pip_extra_args = "--no-index --find-links /wheels"   # offline: allowed without online access
     assert bpy.ops.idol.install_dependencies() == {'FINISHED'}  # background mode: waits for the job
-    (cmd,) = recording_job.commands
+    (runs,) = recording_job.commands
+    cmd = runs[-1]   # (Linux: the CPU build of torch alone comes first, from its own index)
     target = deps.private_site_dir()
-    assert cmd[:4] == [sys.executable, "-m", "pip", "install"]
+    assert cmd[:5] == [sys.executable, "-I", "-m", "pip", "install"]
     assert cmd[cmd.index("--target") + 1] == str(target)
     # the lock for this Python, less what is importable outside the private folder (OpenImageIO)
     choice = deps.lock_choice()
     lines, _ = deps.install_lines(choice, target)
-    assert cmd[cmd.index("-r") + 1] == str(deps.install_requirements(choice, target, lines))
+    rest = [ln for ln in lines if ln not in deps.cpu_index_lines(lines, prefs.use_pytorch_cpu_index)]
+    assert cmd[cmd.index("-r") + 1] == str(deps.install_requirements(choice, target, rest))
     assert "--no-deps" in cmd
     assert cmd[-3:] == ["--no-index", "--find-links", "/wheels"]
     assert str(target) in sys.path and target.is_dir()
@@ -186,7 +188,7 @@ def _wait_until(predicate, timeout=10.0):
 
 
 def test_modal_polls_until_done(addon):
-    job = deps.start_job([sys.executable, "-c", FAKE_PIP, "ok"], expected=2)
+    job = deps.start_job([[sys.executable, "-c", FAKE_PIP, "ok"]], expected=2)
     harness = ModalHarness(job, bpy.context)
     assert harness.step(bpy.context, 'MOUSEMOVE') == {'PASS_THROUGH'}
     _wait_until(lambda: not job.poll().running)
@@ -196,7 +198,7 @@ def test_modal_polls_until_done(addon):
 
 
 def test_modal_escape_cancels(addon):
-    job = deps.start_job([sys.executable, "-c", FAKE_PIP, "hang"], expected=2)
+    job = deps.start_job([[sys.executable, "-c", FAKE_PIP, "hang"]], expected=2)
     harness = ModalHarness(job, bpy.context)
     assert harness.step(bpy.context, 'TIMER') == {'RUNNING_MODAL'}
     assert bpy.ops.idol.install_dependencies.poll() is False, "one install at a time"

@@ -10,8 +10,9 @@ Blender's own Python has numpy but not torch & co. This module
   macOS arm64; anything else gets one line saying there is none and why;
 - names the private site-packages folder (`bpy.utils.extension_path_user`) that
   register() puts first on sys.path, and the optional external one the user points to;
-- builds the `python -m pip install --no-deps --target <private> -r <lock>` command and runs it
-  as a background job that can be polled and cancelled.
+- builds the pip runs (`python -I -m pip install --isolated --no-deps --target <private> ...`:
+  the CPU build of torch alone from the PyTorch CPU index, everything else from PyPI alone) and
+  runs them, in a clean environment, as a background job that can be polled and cancelled.
 
 numpy is never installed: a lock is the whole closure WITHOUT numpy, installed with
 `--no-deps`, so nothing pulls numpy in transitively and Blender's own numpy (1.26 on 3.11,
@@ -511,35 +512,73 @@ def split_args(text: str) -> list[str]:
         raise IDOLError(f"Cannot parse the extra pip arguments: {ex}") from None
 
 
-def pip_command(target: Path, *, python: str | None = None,
-                requirements: Path | None = None,
-                use_pytorch_cpu_index: bool = True,
-                extra_args: Sequence[str] = ()) -> list[str]:
-    """`<python> -m pip install --no-deps --only-binary=:all: --target <target> -r <lock> ...`
-    as an argv list.
+# pip's own index: every pin but the CPU build of torch comes from here, named explicitly.
+PYPI_INDEX = "https://pypi.org/simple"
+
+# What of the user's environment never reaches pip: PIP_* (PIP_INDEX_URL, PIP_EXTRA_INDEX_URL,
+# PIP_CONFIG_FILE, PIP_FIND_LINKS, ... redirect what is installed), the Python start-up variables
+# (PYTHONPATH, PYTHONHOME, PYTHONUSERBASE, PYTHONSTARTUP: another pip or sitecustomize), and CA
+# bundles that would let a proxy answer in PyPI's name. Proxies (HTTPS_PROXY, NO_PROXY) stay: they
+# cannot change a TLS-checked download. `-I` and `--isolated` repeat this inside the child.
+_DROPPED_ENV = ("PYTHONPATH", "PYTHONHOME", "PYTHONUSERBASE", "PYTHONSTARTUP", "PYTHONEXECUTABLE",
+                "REQUESTS_CA_BUNDLE", "CURL_CA_BUNDLE", "SSL_CERT_FILE", "SSL_CERT_DIR")
+
+
+def pip_env(environ: dict[str, str] | None = None) -> dict[str, str]:
+    """The environment a pip run gets: `environ` (default os.environ) less PIP_* and
+    _DROPPED_ENV, with no user site and unbuffered output."""
+    src = os.environ if environ is None else environ
+    env = {k: v for k, v in src.items()
+           if not k.upper().startswith("PIP_") and k.upper() not in _DROPPED_ENV}
+    env["PYTHONNOUSERSITE"] = "1"       # never pick up the user's ~/.local packages
+    env["PYTHONUNBUFFERED"] = "1"
+    return env
+
+
+def pip_base(target: Path, python: str | None = None) -> list[str]:
+    """`<python> -I -m pip install --isolated --no-input ... --target <target>`: pip ignores
+    PYTHON* variables (-I), its config files and PIP_* variables (--isolated), never prompts."""
+    return [python or sys.executable, "-I", "-m", "pip", "install", "--isolated", "--no-input",
+            "--target", str(target), "--upgrade", "--no-deps", "--only-binary=:all:",
+            "--disable-pip-version-check", "--no-warn-script-location", "--progress-bar", "off"]
+
+
+def pip_commands(target: Path, *, python: str | None = None,
+                 requirements: Path | None = None,
+                 cpu_index_requirements: Sequence[str] = (),
+                 extra_args: Sequence[str] = ()) -> list[list[str]]:
+    """The pip runs of an install, in order, each an argv list:
+
+    1. (only when `cpu_index_requirements` is given: the Linux `torch==<v>+cpu` pin) that pin
+       ALONE from the PyTorch CPU index, `--index-url` (never an extra index: with
+       `--extra-index-url` pip takes any package from whichever index has the higher version,
+       which is how torchtriton's dependency confusion worked);
+    2. `-r <requirements>` (every other pin) from PyPI alone, `--index-url` PYPI_INDEX.
 
     `--no-deps`: the lock is the whole closure, so pip installs exactly its lines for this
     platform and nothing they depend on: numpy (Blender's own) is never pulled in. With
     `--target` pip ignores what Blender already has, so without `--no-deps` it WOULD install a
     numpy there. `--only-binary=:all:`: wheels only (Blender has no compiler). `--upgrade` lets
-    a re-run replace what an earlier run put in `target`. The PyTorch CPU index is an EXTRA
-    index so the other pins still come from PyPI (or whatever `extra_args` names, last:
-    `--no-index --find-links <folder>` for an offline wheel folder, `--index-url <mirror>`,
-    `--proxy ...`).
+    a re-run replace what an earlier run put in `target` (each run replaces only the packages it
+    installs). `extra_args` (the user's, last, so they win: `--no-index --find-links <folder>`
+    for an offline wheel folder, `--index-url <mirror>`, `--proxy ...`) go to every run.
     """
     requirements = REQUIREMENTS_FILE if requirements is None else requirements
     if requirements is None:
         from .errors import IDOLError
         raise IDOLError(lock_choice().problem or "No pinned dependency set for this Python")
-    cmd = [python or sys.executable, "-m", "pip", "install",
-           "--target", str(target), "--upgrade", "--no-deps", "--only-binary=:all:",
-           "--disable-pip-version-check", "--no-input", "--no-warn-script-location",
-           "--progress-bar", "off",
-           "-r", str(requirements)]
-    if use_pytorch_cpu_index:
-        cmd += ["--extra-index-url", PYTORCH_CPU_INDEX]
-    cmd += list(extra_args)
-    return cmd
+    runs = []
+    if cpu_index_requirements:
+        runs.append(pip_base(target, python) + ["--index-url", PYTORCH_CPU_INDEX, *cpu_index_requirements,
+                                                *extra_args])
+    runs.append(pip_base(target, python) + ["--index-url", PYPI_INDEX, "-r", str(requirements), *extra_args])
+    return runs
+
+
+def cpu_index_lines(lines: Sequence[LockLine], use_pytorch_cpu_index: bool) -> tuple[LockLine, ...]:
+    """The lines the PyTorch CPU index alone installs: the `+cpu` torch pin (Linux), when the
+    user keeps that index on."""
+    return tuple(ln for ln in lines if "+cpu" in ln.requirement) if use_pytorch_cpu_index else ()
 
 
 def names_an_index(args: Sequence[str]) -> bool:
@@ -548,9 +587,9 @@ def names_an_index(args: Sequence[str]) -> bool:
     return any(a in flags or a.startswith(tuple(f + "=" for f in flags if f.startswith("--"))) for a in args)
 
 
-def needs_network(cmd: Sequence[str]) -> bool:
-    """False only when the command cannot reach an index (`--no-index`)."""
-    return "--no-index" not in cmd
+def needs_network(cmds: Sequence[Sequence[str]]) -> bool:
+    """False only when no run can reach an index (each has `--no-index`)."""
+    return any("--no-index" not in cmd for cmd in cmds)
 
 
 def pip_available(python: str | None = None) -> bool:
@@ -571,10 +610,11 @@ _COLLECT = re.compile(r"^\s*Collecting\s+(\S+)")
 class PipProgress:
     """Turns pip's output lines into a progress fraction and a short status text."""
 
-    expected: int                  # number of pinned requirements
+    expected: int                  # number of pinned requirements (over all runs)
     collected: set[str] = field(default_factory=set)
     fraction: float = 0.0
     text: str = "Starting pip..."
+    last_run: bool = True          # False while an earlier run of several is going
 
     def feed(self, line: str) -> None:
         line = line.strip()
@@ -584,9 +624,9 @@ class PipProgress:
             self.collected.add(m.group(1).lower())
             done = min(len(self.collected), self.expected)
             self.fraction = max(self.fraction, 0.05 + 0.75 * done / max(self.expected, 1))
-        elif line.startswith("Installing collected packages"):
+        elif line.startswith("Installing collected packages") and self.last_run:
             self.fraction = max(self.fraction, 0.85)
-        elif line.startswith("Successfully installed"):
+        elif line.startswith("Successfully installed") and self.last_run:
             self.fraction = 1.0
         self.text = line if len(line) <= 100 else line[:97] + "..."
 
@@ -602,61 +642,92 @@ class JobStatus:
 
 
 class PipJob:
-    """A subprocess whose output is read on a thread; poll() from a timer, never blocks."""
+    """pip runs (argv lists) one after the other, each a subprocess whose output is read on a
+    thread; the first that fails ends the job. poll() from a timer, never blocks. Every run gets
+    `env` (default: pip_env(), the caller's environment less what redirects pip)."""
 
-    def __init__(self, cmd: Sequence[str], *, expected: int, env: dict[str, str] | None = None,
+    def __init__(self, cmds: Sequence[Sequence[str]], *, expected: int, env: dict[str, str] | None = None,
                  tail_lines: int = 40) -> None:
-        self.cmd = list(cmd)
-        self.env = env
-        self.progress = PipProgress(expected)
+        self.cmds = [list(c) for c in cmds]
+        if not self.cmds or not all(self.cmds):
+            raise ValueError("PipJob needs at least one non-empty command")
+        self.env = pip_env() if env is None else dict(env)
+        self.progress = PipProgress(expected, last_run=len(self.cmds) == 1)
         self._tail: collections.deque[str] = collections.deque(maxlen=tail_lines)
         self._lock = threading.Lock()
         self._proc: subprocess.Popen[str] | None = None
-        self._reader: threading.Thread | None = None
+        self._thread: threading.Thread | None = None
+        self._returncode: int | None = None
         self._cancelled = False
 
-    def start(self) -> None:
-        env = dict(os.environ if self.env is None else self.env)
-        env["PYTHONNOUSERSITE"] = "1"       # never pick up the user's ~/.local packages
-        env["PYTHONUNBUFFERED"] = "1"
-        flags = getattr(subprocess, "CREATE_NO_WINDOW", 0)  # no console window on Windows
-        self._proc = subprocess.Popen(
-            self.cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-            text=True, encoding="utf-8", errors="replace", bufsize=1, env=env, creationflags=flags)
-        self._reader = threading.Thread(target=self._read, name="idol-pip-reader", daemon=True)
-        self._reader.start()
+    @property
+    def cmd(self) -> list[str]:
+        """The last run (the one with the requirements file)."""
+        return self.cmds[-1]
 
-    def _read(self) -> None:
-        assert self._proc is not None and self._proc.stdout is not None
-        for line in self._proc.stdout:
+    def _popen(self, cmd: list[str]) -> subprocess.Popen[str]:
+        flags = getattr(subprocess, "CREATE_NO_WINDOW", 0)  # no console window on Windows
+        return subprocess.Popen(
+            cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+            text=True, encoding="utf-8", errors="replace", bufsize=1, env=self.env, creationflags=flags)
+
+    def start(self) -> None:
+        self._proc = self._popen(self.cmds[0])  # a command that cannot start raises here
+        self._thread = threading.Thread(target=self._run_all, name="idol-pip-reader", daemon=True)
+        self._thread.start()
+
+    def _run_all(self) -> None:
+        rc = 0
+        for i, cmd in enumerate(self.cmds):
             with self._lock:
-                self._tail.append(line.rstrip("\n"))
-                self.progress.feed(line)
-        self._proc.stdout.close()
+                if self._cancelled:
+                    break
+                if i > 0:
+                    try:
+                        self._proc = self._popen(cmd)
+                    except OSError as ex:
+                        self._tail.append(f"ERROR: cannot start {cmd[0]}: {ex}")
+                        rc = 1
+                        break
+                self.progress.last_run = i == len(self.cmds) - 1
+                proc = self._proc
+            assert proc is not None and proc.stdout is not None
+            for line in proc.stdout:
+                with self._lock:
+                    self._tail.append(line.rstrip("\n"))
+                    self.progress.feed(line)
+            proc.stdout.close()
+            rc = proc.wait()
+            if rc != 0:
+                break
+        with self._lock:
+            self._returncode = rc
 
     def poll(self) -> JobStatus:
-        if self._proc is None:
+        if self._thread is None:
             return JobStatus(False, None, self._cancelled, 0.0, "Not started", ())
-        rc = self._proc.poll()
-        if rc is not None and self._reader is not None:
-            self._reader.join(timeout=1.0)   # drain the last lines
         with self._lock:
+            rc = self._returncode
             return JobStatus(rc is None, rc, self._cancelled, self.progress.fraction,
                              self.progress.text, tuple(self._tail))
 
     def cancel(self, timeout: float = 5.0) -> None:
-        self._cancelled = True
-        if self._proc is not None and self._proc.poll() is None:
-            self._proc.terminate()
+        with self._lock:
+            self._cancelled = True   # no further run starts
+            proc = self._proc
+        if proc is not None and proc.poll() is None:
+            proc.terminate()
             try:
-                self._proc.wait(timeout=timeout)
+                proc.wait(timeout=timeout)
             except subprocess.TimeoutExpired:
-                self._proc.kill()
-                self._proc.wait()
+                proc.kill()
+                proc.wait()
+        if self._thread is not None:
+            self._thread.join(timeout=timeout)
 
     def wait(self, timeout: float | None = None) -> JobStatus:
-        if self._proc is not None:
-            self._proc.wait(timeout=timeout)
+        if self._thread is not None:
+            self._thread.join(timeout=timeout)
         return self.poll()
 
 
@@ -664,12 +735,13 @@ _job: PipJob | None = None
 last_result: str = ""   # one line about the last finished install, shown in the UI
 
 
-def start_job(cmd: Sequence[str], *, expected: int) -> PipJob:
+def start_job(cmds: Sequence[Sequence[str]], *, expected: int) -> PipJob:
+    """Start the pip runs `cmds` (argv lists, in order) as the one install of this session."""
     global _job
     if current_job() is not None:
         from .errors import IDOLError
         raise IDOLError("A dependency install is already running")
-    job = PipJob(cmd, expected=expected)
+    job = PipJob(cmds, expected=expected)
     job.start()
     _job = job
     return job

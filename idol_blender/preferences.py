@@ -75,9 +75,10 @@ class IDOL_AddonPreferences(bpy.types.AddonPreferences):
     )
     use_pytorch_cpu_index: BoolProperty(
         name="CPU-only torch",
-        description="Also look in the PyTorch CPU wheel index (" + deps.PYTORCH_CPU_INDEX +
-                    "). The Linux sets pin its CPU build (torch==...+cpu, a much smaller download than "
-                    "PyPI's CUDA build): off, give --find-links or --index-url below",
+        description="Install torch's CPU build from the PyTorch CPU wheel index (" + deps.PYTORCH_CPU_INDEX +
+                    ") in a pip run of its own, torch alone; everything else comes from PyPI alone. The Linux "
+                    "sets pin that build (torch==...+cpu, a much smaller download than PyPI's CUDA build): "
+                    "off, give --find-links or --index-url below",
         default=True,
     )
     pip_extra_args: StringProperty(

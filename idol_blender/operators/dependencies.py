@@ -4,10 +4,12 @@ The install never runs at register time and never by itself: only the button. It
 pinned set for this Blender's Python and platform (`deps.lock_choice()`; one line when there is
 none), leaves out what this Blender already has (OpenImageIO in 4.5+), removes from the private
 folder what would shadow Blender's own (a numpy an earlier version installed), and runs
-`python -m pip install --no-deps --only-binary=:all: --target <private site folder> -r
-requirements-blender-py3XX.txt` as a subprocess (numpy is never installed: Blender's own is
-used), polled by a modal timer so the UI stays live; Esc or Cancel stops it. In background
-mode (no window) it blocks until pip is done.
+`python -I -m pip install --isolated --no-deps --only-binary=:all: --target <private site
+folder> ...` (`deps.pip_commands`: on Linux the CPU build of torch alone from the PyTorch CPU
+index, then `-r requirements-blender-py3XX.txt` less torch from PyPI alone; numpy is never
+installed: Blender's own is used) as subprocesses in a clean environment (`deps.pip_env`),
+polled by a modal timer so the UI stays live; Esc or Cancel stops it. In background mode (no
+window) it blocks until pip is done.
 """
 import os
 import shlex
@@ -28,7 +30,7 @@ POLL_SECONDS = 0.25
 
 @dataclass(frozen=True)
 class InstallSettings:
-    command: tuple[str, ...]
+    commands: tuple[tuple[str, ...], ...]   # the pip runs, in order (deps.pip_commands)
     target: Path
     requirements: Path
     expected: int                  # lines pip installs here (for the progress bar)
@@ -47,18 +49,22 @@ def install_settings(context) -> InstallSettings:
                         f"{deps.PYTORCH_CPU_INDEX} has: turn 'CPU-only torch' on, or give --find-links/--index-url")
     target = deps.private_site_dir(create=False)
     lines, _ = deps.install_lines(choice, target)   # less what this Blender has (OpenImageIO 4.5+)
-    requirements = deps.install_requirements(choice, target, lines)
-    cmd = deps.pip_command(target, python=sys.executable, requirements=requirements,
-                           use_pytorch_cpu_index=prefs.use_pytorch_cpu_index,
-                           extra_args=prefs.pip_extra_args)
+    torch_cpu = deps.cpu_index_lines(lines, prefs.use_pytorch_cpu_index)  # from the CPU index alone
+    rest = tuple(ln for ln in lines if ln not in torch_cpu)
+    requirements = deps.install_requirements(choice, target, rest)
+    cmds = deps.pip_commands(target, python=sys.executable, requirements=requirements,
+                             cpu_index_requirements=[ln.requirement for ln in torch_cpu],
+                             extra_args=prefs.pip_extra_args)
     # bpy.app.online_access: Preferences > System > Network > Allow Online Access (4.2+).
-    return InstallSettings(tuple(cmd), target, requirements, len(lines),
+    return InstallSettings(tuple(tuple(c) for c in cmds), target, requirements, len(lines),
                            bool(getattr(bpy.app, "online_access", True)))
 
 
-def command_text(cmd) -> str:
-    """The argv list as one line for this platform's shell."""
-    return subprocess.list2cmdline(list(cmd)) if os.name == "nt" else shlex.join(cmd)
+def command_text(cmds) -> str:
+    """The pip runs as one line for this platform's shell (joined with &&)."""
+    def one(cmd) -> str:
+        return subprocess.list2cmdline(list(cmd)) if os.name == "nt" else shlex.join(cmd)
+    return " && ".join(one(c) for c in cmds)
 
 
 def _redraw_all(context) -> None:
@@ -86,18 +92,19 @@ class IDOL_OT_install_dependencies(IDOLOperator, bpy.types.Operator):
     def run(self, context, settings: InstallSettings) -> set[str]:
         if not settings.requirements.is_file():
             raise IDOLError(f"Missing {settings.requirements.name}: the add-on is incomplete, reinstall it")
-        if deps.needs_network(settings.command) and not settings.online_access:
+        if deps.needs_network(settings.commands) and not settings.online_access:
             raise IDOLError("Online access is off (Preferences > System > Network): allow it, "
                             "or add '--no-index --find-links <wheel folder>' to the pip arguments")
-        if not deps.pip_available(settings.command[0]):
-            raise IDOLError(f"pip is missing in Blender's Python; run '{settings.command[0]} -m ensurepip' "
+        python = settings.commands[0][0]
+        if not deps.pip_available(python):
+            raise IDOLError(f"pip is missing in Blender's Python; run '{python} -m ensurepip' "
                             "once, or point 'External Python site-packages' at a ready folder")
         settings.target.mkdir(parents=True, exist_ok=True)
         for p in deps.remove_shadowing(settings.target):  # would shadow Blender's own numpy & co
             print("IDOL: removed", p, "(Blender's own copy is used)")
-        self._job = deps.start_job(settings.command, expected=settings.expected)
+        self._job = deps.start_job(settings.commands, expected=settings.expected)
         self._target = settings.target
-        print("IDOL: installing dependencies:", command_text(settings.command))
+        print("IDOL: installing dependencies:", command_text(settings.commands))
 
         if bpy.app.background or context.window is None:  # no event loop to poll from: wait
             return self._finish(context, self._job.wait())
@@ -192,7 +199,7 @@ class IDOL_OT_copy_pip_command(IDOLOperator, bpy.types.Operator):
     bl_options = {'REGISTER', 'INTERNAL'}
 
     def run(self, context, settings) -> set[str]:
-        text = command_text(install_settings(context).command)
+        text = command_text(install_settings(context).commands)
         context.window_manager.clipboard = text
         self.report({'INFO'}, "pip command copied to the clipboard")
         return {'FINISHED'}

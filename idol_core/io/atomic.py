@@ -1,7 +1,9 @@
 """Atomic file writes: write to a temp file in the same folder, then rename, so a crash or
 an error never leaves a half-written file behind. The one writer of the project (files,
-checkpoints, the training state); `durable=True` also fsyncs the file and the folder, so the
-rename survives a power cut (checkpoints); and atomic output folders (below)."""
+checkpoints, the training state). Every write is durable by default: the file is fsynced
+before the rename and its folder after it, so a power cut leaves the old file or the new one
+(a few ms per file: benchmarks/bench_fsync.py); and atomic output folders (below), whose files
+and folders are fsynced the same way around the swap."""
 from __future__ import annotations
 
 import contextlib
@@ -32,8 +34,19 @@ def _fsync_file(path: Path) -> None:
         os.fsync(f.fileno())
 
 
+def fsync_tree(root: str | Path) -> None:
+    """fsync every file and folder under `root` (bottom-up), then `root` itself: what a staged
+    output folder holds is on disk before the rename that publishes it."""
+    for folder, _dirs, files in os.walk(root, topdown=False):
+        for name in files:
+            p = os.path.join(folder, name)
+            if not os.path.islink(p):
+                _fsync_file(Path(p))
+        fsync_dir(folder)
+
+
 @contextlib.contextmanager
-def atomic_path(path: str | Path, suffix: str | None = None, durable: bool = False) -> Iterator[Path]:
+def atomic_path(path: str | Path, suffix: str | None = None, durable: bool = True) -> Iterator[Path]:
     """Yields a temporary path next to `path`; renames it onto `path` if the block succeeds.
     The temporary file is created with the process umask's normal permissions (os.open 0o666)."""
     path = Path(path)
@@ -52,19 +65,19 @@ def atomic_path(path: str | Path, suffix: str | None = None, durable: bool = Fal
             tmp_path.unlink()
 
 
-def write_atomic(path: str | Path, write: Callable[[Path], object], durable: bool = False) -> Path:
+def write_atomic(path: str | Path, write: Callable[[Path], object], durable: bool = True) -> Path:
     """write(tmp_path) fills a temporary file that then replaces `path` (e.g. safetensors' save_file)."""
     with atomic_path(path, durable=durable) as tmp:
         write(tmp)
     return Path(path)
 
 
-def write_bytes_atomic(path: str | Path, data: bytes, durable: bool = False) -> None:
+def write_bytes_atomic(path: str | Path, data: bytes, durable: bool = True) -> None:
     with atomic_path(path, durable=durable) as tmp:
         tmp.write_bytes(data)
 
 
-def write_text_atomic(path: str | Path, text: str, durable: bool = False) -> None:
+def write_text_atomic(path: str | Path, text: str, durable: bool = True) -> None:
     write_bytes_atomic(path, text.encode("utf-8"), durable)
 
 
@@ -273,6 +286,7 @@ def atomic_dir(out: str | Path, owned: Callable[[str], bool], what: str = "outpu
         mode = (os.stat(out).st_mode & 0o7777) if out.is_dir() else _usual_dir_mode(out.parent)
         os.chmod(stage, mode)  # mkdtemp makes 0700: keep the old folder's, or the usual, permissions
         yield stage
+        fsync_tree(stage)  # the new result is on disk before it is published
         _fault("staged")
         if out.is_dir():
             if _exchange(stage, out):  # stage now holds the old result
@@ -285,9 +299,11 @@ def atomic_dir(out: str | Path, owned: Callable[[str], bool], what: str = "outpu
                 os.rename(stage, out)
                 stage = aside
                 _fault("swapped")
+            fsync_dir(out.parent)  # the swap itself survives a power cut
             _remove_tree(stage)
         else:
             os.rename(stage, out)
+        fsync_dir(out.parent)
     finally:
         if os.path.lexists(stage):
             shutil.rmtree(stage, ignore_errors=True)
