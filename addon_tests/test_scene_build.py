@@ -17,6 +17,7 @@ import pytest
 import torch
 
 from conftest import ROOT, blender_env
+from evaluated import HAS_EVALUATED_GEOMETRY, evaluated_geometry
 from idol_core import conventions as C
 from idol_core import quat as Q
 from idol_core.avatar.build import build_avatar
@@ -121,28 +122,15 @@ def synthetic_avatar(body: BodyModelData, n: int, seed: int = 0, colors=None):
 
 def evaluated_instances(obj) -> dict[str, np.ndarray]:
     """The GN display's instances (splats mode): positions, wxyz rotations, scales [N, ...]."""
-    dg = bpy.context.evaluated_depsgraph_get()
-    dg.update()
-    geom = obj.evaluated_get(dg).evaluated_geometry()
-    inst = geom.instances_pointcloud()
-    m = np.empty(len(inst.points) * 16, dtype=np.float32)
-    inst.attributes["instance_transform"].data.foreach_get("value", m)
-    m = m.reshape(-1, 4, 4).transpose(0, 2, 1).astype(np.float64)  # stored column-major
+    m = evaluated_geometry(obj).transforms
     scale = np.linalg.norm(m[:, :3, :3], axis=1)
     rot = matrix_to_quat(torch.as_tensor(m[:, :3, :3] / scale[:, None, :])).numpy()
     return {"positions": m[:, :3, 3], "rotations": rot, "scales": scale}
 
 
 def evaluated_points(obj) -> dict[str, np.ndarray]:
-    dg = bpy.context.evaluated_depsgraph_get()
-    dg.update()
-    geom = obj.evaluated_get(dg).evaluated_geometry()
-    pc = geom.pointcloud
-    p = np.empty(len(pc.points) * 3, dtype=np.float32)
-    pc.attributes["position"].data.foreach_get("vector", p)
-    r = np.empty(len(pc.points), dtype=np.float32)
-    pc.attributes["radius"].data.foreach_get("value", r)
-    return {"positions": p.reshape(-1, 3).astype(np.float64), "radius": r.astype(np.float64)}
+    geom = evaluated_geometry(obj)
+    return {"positions": geom.point_positions, "radius": geom.point_radius}
 
 
 def quat_angle_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -315,13 +303,10 @@ sys.path = [p for p in sys.path if p not in ("", {root!r})]
 import bpy, numpy as np
 bpy.ops.wm.open_mainfile(filepath={blend!r})
 sp, rig = bpy.data.objects["test_splats"], bpy.data.objects["test_rig"]
+sys.path.append({helpers!r})
+from evaluated import evaluated_geometry  # (bpy and numpy only)
 def instances():
-    dg = bpy.context.evaluated_depsgraph_get(); dg.update()
-    geom = sp.evaluated_get(dg).evaluated_geometry()
-    inst = geom.instances_pointcloud()
-    m = np.empty(len(inst.points) * 16, dtype=np.float32)
-    inst.attributes["instance_transform"].data.foreach_get("value", m)
-    return m.reshape(-1, 4, 4).transpose(0, 2, 1).tolist()
+    return evaluated_geometry(sp).transforms.tolist()
 posed = instances()
 for pb in rig.pose.bones:
     pb.rotation_quaternion = (1, 0, 0, 0); pb.location = (0, 0, 0)
@@ -340,7 +325,7 @@ def test_save_reopen_without_idol_core(built, avatar, body, tmp_path):
     want = evaluated_instances(sp)
     blend, out = tmp_path / "avatar.blend", tmp_path / "out.json"
     bpy.ops.wm.save_as_mainfile(filepath=str(blend), copy=True)
-    script = _REOPEN_SCRIPT.format(root=str(ROOT), blend=str(blend), out=str(out))
+    script = _REOPEN_SCRIPT.format(root=str(ROOT), blend=str(blend), out=str(out), helpers=str(ROOT / "addon_tests"))
     r = subprocess.run([sys.executable, "-c", textwrap.dedent(script)], cwd=tmp_path, env=blender_env(tmp_path / "user"),
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr[-3000:]
@@ -516,13 +501,7 @@ def _camera(scene, location=(0.3, -2.5, 1.4), rotation=(np.radians(85), 0.0, np.
 
 def evaluated_transforms(obj) -> np.ndarray:
     """[N, 4, 4] instance transforms of the evaluated display (object space)."""
-    dg = bpy.context.evaluated_depsgraph_get()
-    dg.update()
-    geom = obj.evaluated_get(dg).evaluated_geometry()  # keep: the point cloud lives as long as it
-    inst = geom.instances_pointcloud()
-    m = np.empty(len(inst.points) * 16, dtype=np.float32)
-    inst.attributes["instance_transform"].data.foreach_get("value", m)
-    return m.reshape(-1, 4, 4).transpose(0, 2, 1).astype(np.float64)
+    return evaluated_geometry(obj).transforms
 
 
 def test_display_mode_switch_builds_the_node_setup(built):
@@ -536,28 +515,22 @@ def test_display_mode_switch_builds_the_node_setup(built):
     assert {'GeometryNodeInputActiveCamera', 'GeometryNodeMeshGrid', 'FunctionNodeInvertRotation'} <= kinds
     n = S.num_gaussians(sp)
     assert nodes.get_display_mode(sp) == 'SPLATS'
-    dg = bpy.context.evaluated_depsgraph_get()
     for mode in ('GAUSSIAN', 'POINTS', 'SPLATS', 'GAUSSIAN'):
         nodes.set_display_mode(sp, mode)
         assert nodes.get_display_mode(sp) == mode
-        dg.update()
-        geom = sp.evaluated_get(dg).evaluated_geometry()
-        inst = geom.instances_pointcloud()
+        geom = evaluated_geometry(sp)
         if mode == 'POINTS':
-            assert inst is None or len(inst.points) == 0
-            assert len(geom.pointcloud.points) == n
+            assert geom.num_instances == 0
+            assert len(geom.point_positions) == n
             continue
-        assert len(inst.points) == n
-        ref = geom.instance_references()
-        assert len(ref) == 1
-        mesh = ref[0].mesh
+        assert geom.num_instances == n
+        assert len(geom.references) == 1
+        mesh = geom.references[0]
         if mode == 'GAUSSIAN':
-            assert (len(mesh.vertices), len(mesh.polygons)) == (4, 1)
-            quad = np.empty(12, dtype=np.float32)
-            mesh.attributes[nodes.ATTR_QUAD].data.foreach_get("vector", quad)
-            np.testing.assert_allclose(np.abs(quad.reshape(4, 3)[:, :2]), 1.0)
+            assert (mesh.vertices, mesh.polygons) == (4, 1)
+            np.testing.assert_allclose(np.abs(mesh.attributes[nodes.ATTR_QUAD][:, :2]), 1.0)
         else:
-            assert len(mesh.polygons) == 20  # ico sphere, Sphere Detail 1
+            assert mesh.polygons == 20  # ico sphere, Sphere Detail 1
     # the quads get the Gaussian material (evaluated instance meshes do not expose their material
     # slots to Python: follow the links from the Set Material node to the grid)
     setmat = [n for n in tree.nodes if n.bl_idname == 'GeometryNodeSetMaterial'
@@ -579,18 +552,13 @@ def test_gaussian_material_reads_existing_attributes(built):
     mat = bpy.data.materials[nodes.GAUSSIAN_MATERIAL_NAME]
     reads = {(n.attribute_type, n.attribute_name) for n in mat.node_tree.nodes if n.bl_idname == 'ShaderNodeAttribute'}
     assert reads == {('INSTANCER', L.DISPLAY_COLOR), ('INSTANCER', L.DISPLAY_OPACITY), ('GEOMETRY', nodes.ATTR_QUAD)}
-    dg = bpy.context.evaluated_depsgraph_get()
-    dg.update()
-    geom = sp.evaluated_get(dg).evaluated_geometry()
-    inst = geom.instances_pointcloud()
+    geom = evaluated_geometry(sp)
     n = S.num_gaussians(sp)
-    col = np.empty(n * 4, dtype=np.float32)
-    inst.attributes[L.DISPLAY_COLOR].data.foreach_get("color", col)
-    op = np.empty(n, dtype=np.float32)
-    inst.attributes[L.DISPLAY_OPACITY].data.foreach_get("value", op)
-    np.testing.assert_allclose(col.reshape(n, 4), S.read_attribute(sp.data, L.ATTR_COLOR, 4, n), atol=1e-6)
-    np.testing.assert_allclose(op, S.read_attribute(sp.data, L.ATTR_OPACITY, 1, n), atol=1e-6)
-    assert nodes.ATTR_QUAD in geom.instance_references()[0].mesh.attributes
+    assert geom.num_instances == n and nodes.ATTR_QUAD in geom.references[0].attributes
+    if HAS_EVALUATED_GEOMETRY:  # (4.2's Python has no access to instance attributes)
+        col, op = geom.instance_attributes[L.DISPLAY_COLOR], geom.instance_attributes[L.DISPLAY_OPACITY]
+        np.testing.assert_allclose(col, S.read_attribute(sp.data, L.ATTR_COLOR, 4, n), atol=1e-6)
+        np.testing.assert_allclose(op[:, 0], S.read_attribute(sp.data, L.ATTR_OPACITY, 1, n), atol=1e-6)
     if hasattr(mat, "surface_render_method"):
         assert mat.surface_render_method == nodes.GAUSSIAN_RENDER_METHOD
     else:
