@@ -59,15 +59,56 @@ def _span(lo, hi, lo_open: bool = False) -> str:
 SEED = int_range(0, 2 ** 32 - 1)
 
 
+def torch_device(text: str) -> str:
+    """'cpu', 'cuda' or 'cuda:N' (whether this torch can use it is checked by check_device)."""
+    import re
+
+    if not re.fullmatch(r"cpu|cuda(:\d{1,2})?", text or ""):
+        raise argparse.ArgumentTypeError(f"expected cpu, cuda or cuda:N, got {text!r}")
+    return text
+
+
+def view_list(text: str) -> list[int] | None:
+    """'all' (None) or comma-separated view numbers, each in [0, 1023], at least one."""
+    if text == "all":
+        return None
+    try:
+        views = [int(v, 10) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected 'all' or comma-separated view numbers, got {text!r}") from None
+    if not views or any(v < 0 or v > 1023 for v in views):
+        raise argparse.ArgumentTypeError(f"view numbers must be in [0, 1023], at least one; got {text!r}")
+    return views
+
+
+def dataset_source(text: str) -> str:
+    """A dataset folder, or a synthetic spec 'synthetic:N[:WxH[:SEED]]' whose numbers are in
+    range (train.datasets.parse_synthetic); the folder itself is read later."""
+    if not text or not text.strip():
+        raise argparse.ArgumentTypeError("expected a dataset folder or synthetic:N[:WxH[:SEED]]")
+    if text.startswith("synthetic:"):
+        from .errors import IdolError
+        from .train.datasets import parse_synthetic
+
+        try:
+            parse_synthetic(text)
+        except IdolError as e:
+            raise argparse.ArgumentTypeError(str(e)) from None
+    return text
+
+
 def check_device(device: str) -> str:
-    """'cpu', or 'cuda' when this torch can use it (checked before the work, not after)."""
-    if device == "cuda":
+    """'cpu', or 'cuda' / 'cuda:N' when this torch can use it (checked before the work, not after)."""
+    if device.startswith("cuda"):
         import torch
 
-        if not torch.cuda.is_available():
-            from .errors import IdolError
+        from .errors import IdolError
 
-            raise IdolError("--device cuda: this torch build has no usable CUDA device; use --device cpu")
+        if not torch.cuda.is_available():
+            raise IdolError(f"--device {device}: this torch build has no usable CUDA device; use --device cpu")
+        index = int(device.partition(":")[2] or 0)
+        if index >= torch.cuda.device_count():
+            raise IdolError(f"--device {device}: there are {torch.cuda.device_count()} CUDA devices")
     return device
 
 

@@ -24,6 +24,16 @@ MAX_JOINTS = 1000
 MAX_JOINT_DEPTH = 128
 # JSON files: nesting depth (a real camera / fit / motion file nests 4 or 5 deep).
 MAX_JSON_DEPTH = 64
+# Training / evaluation (idol train, finetune, eval and their config files): optimiser steps,
+# the batch per process, torch threads, the learning rate, a synthetic data set's subjects and
+# image side, test-time refinement steps.
+MAX_TRAIN_STEPS = 10_000_000
+MAX_BATCH_SIZE = 256
+MAX_THREADS = 1024
+MAX_LR = 1.0
+MAX_SYNTHETIC_SUBJECTS = 100_000
+MIN_DATA_SIDE, MAX_DATA_SIDE = 16, 4096
+MAX_REFINE_STEPS = 100_000
 # Compressed archives (.npz): inflated bytes may be at most this plus ZIP_MAX_RATIO x the
 # file's own size (real avatars and motions inflate 1-3x; a zip bomb 1000x).
 ZIP_BASE_BYTES = 64 << 20

@@ -8,7 +8,8 @@ from __future__ import annotations
 import argparse
 import sys
 
-from ..argtypes import OneLineParser
+from ..argtypes import OneLineParser, int_range
+from ..limits import MAX_THREADS
 from ..errors import debug_enabled, one_line_warnings, report_exception
 
 
@@ -16,12 +17,13 @@ def build_parser() -> argparse.ArgumentParser:
     from . import cli_eval, cli_finetune, cli_train
 
     p = OneLineParser(prog="python -m idol_core.train", description="IDOL training / evaluation")
-    p.add_argument("--threads", dest="threads_top", type=int, default=0, help="torch intra-op threads (0: torch's default)")
+    threads = int_range(0, MAX_THREADS)
+    p.add_argument("--threads", dest="threads_top", type=threads, default=0, help="torch intra-op threads (0: torch's default)")
     p.add_argument("--debug", action="store_true", help="on an error, print the traceback too (or IDOL_DEBUG=1)")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND", parser_class=OneLineParser)
     for mod in (cli_train, cli_finetune, cli_eval):
         sp = mod.add_parser(sub)
-        sp.add_argument("--threads", type=int, default=0, help="torch intra-op threads (0: torch's default)")
+        sp.add_argument("--threads", type=threads, default=0, help="torch intra-op threads (0: torch's default)")
         sp.set_defaults(_run=mod.run)
     return p
 

@@ -5,27 +5,29 @@ from __future__ import annotations
 
 import argparse
 
+from ..argtypes import SEED, dataset_source, int_range, torch_device, view_list
 from ..errors import IdolError
+from ..limits import MAX_GAUSSIANS, MAX_REFINE_STEPS
 
 
 def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p = sub.add_parser("eval", help="score models on a dataset's test split (MSE, PSNR, SSIM, LPIPS)")
-    p.add_argument("--data", required=True, help="dataset folder or synthetic:N[:WxH]")
+    p.add_argument("--data", required=True, type=dataset_source, help="dataset folder or synthetic:N[:WxH]")
     p.add_argument("--model", action="append", default=None,
                    help="baseline | untrained | tiny | paper | checkpoint path; repeat (default: baseline untrained tiny)")
     p.add_argument("-o", "--output", required=True, help="output folder (metrics.json, grid.png)")
     p.add_argument("--split", default="test", choices=["train", "val", "test", "all"])
-    p.add_argument("--views", default="all", help="'all' (all but the front) or comma-separated view numbers")
-    p.add_argument("--refine-steps", type=int, default=0, help="also score <model>+refine (test-time optimisation)")
+    p.add_argument("--views", default=None, type=view_list, help="'all' (all but the front) or comma-separated view numbers")
+    p.add_argument("--refine-steps", type=int_range(0, MAX_REFINE_STEPS), default=0, help="also score <model>+refine (test-time optimisation)")
     p.add_argument("--refine-models", help="comma-separated models to refine (default: the trained networks)")
-    p.add_argument("--num-gaussians", type=int, default=50_000)
-    p.add_argument("--max-subjects", type=int, default=0)
+    p.add_argument("--num-gaussians", type=int_range(16, MAX_GAUSSIANS), default=50_000)
+    p.add_argument("--max-subjects", type=int_range(0, None), default=0, help="0: all")
     p.add_argument("--no-lpips", action="store_true", help="skip LPIPS (no converted weights needed)")
-    p.add_argument("--grid-subjects", type=int, default=3)
+    p.add_argument("--grid-subjects", type=int_range(0, 64), default=3)
     p.add_argument("--body", default="free", choices=["free", "smplx"])
     p.add_argument("--smplx-dir")
-    p.add_argument("--device", default="cpu")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--device", type=torch_device, default="cpu")
+    p.add_argument("--seed", type=SEED, default=0)
     return p
 
 
@@ -34,13 +36,10 @@ def run(args: argparse.Namespace) -> int:
     from .datasets import open_dataset
     from .evaluate import evaluate, summary_table
 
-    if args.views == "all":
-        views = None
-    else:
-        try:
-            views = [int(v) for v in args.views.split(",") if v.strip()]
-        except ValueError:
-            raise IdolError(f"--views must be 'all' or comma-separated integers, got {args.views!r}") from None
+    from ..argtypes import check_device
+
+    check_device(args.device)
+    views = args.views   # None: all but the front
     body = load_body(args.body, args.smplx_dir)
     records = open_dataset(args.data, args.split, args.max_subjects, args.body, cache_views=False)
     if not records:

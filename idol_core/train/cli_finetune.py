@@ -6,7 +6,9 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from ..argtypes import float_range, int_range
 from ..errors import IdolError
+from ..limits import MAX_LR, MAX_TRAIN_STEPS
 from .cli_train import add_common, overrides_from_args
 
 
@@ -15,8 +17,8 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--from", dest="source", required=True,
                    help="tiny | a model .safetensors | a training checkpoint folder (checkpoints/step_N)")
     p.add_argument("--config", help="training config file; default: the preset matching the network")
-    p.add_argument("--steps", type=int, default=1000, help="fine-tuning steps (default 1000)")
-    p.add_argument("--lr", type=float, help="peak learning rate (default: the preset's / 5)")
+    p.add_argument("--steps", type=int_range(1, MAX_TRAIN_STEPS), default=1000, help="fine-tuning steps (default 1000)")
+    p.add_argument("--lr", type=float_range(0, MAX_LR, lo_open=True), help="peak learning rate (default: the preset's / 5)")
     add_common(p)
     return p
 

@@ -4,23 +4,25 @@
 from __future__ import annotations
 
 import argparse
-import json
 from typing import TYPE_CHECKING
 
+from ..argtypes import dataset_source, int_range, torch_device
 from ..errors import IdolError
+from ..io.safe_files import SafeFileError, loads_json
+from ..limits import MAX_TRAIN_STEPS
 
 if TYPE_CHECKING:
     from .config import TrainConfig
 
 
 def add_common(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--data", help="dataset folder (runner output / HuGe100K root) or synthetic:N[:WxH]; overrides data.root")
+    p.add_argument("--data", type=dataset_source, help="dataset folder (runner output / HuGe100K root) or synthetic:N[:WxH]; overrides data.root")
     p.add_argument("-o", "--out", help="run folder (checkpoints, log.jsonl, loss.png, model.safetensors); overrides out_dir")
-    p.add_argument("--max-steps", type=int, help="overrides optim.max_steps (the cosine ends at optim.decay_steps)")
-    p.add_argument("--stop-at", type=int, help="checkpoint and stop after this step (resume later)")
+    p.add_argument("--max-steps", type=int_range(1, MAX_TRAIN_STEPS), help="overrides optim.max_steps (the cosine ends at optim.decay_steps)")
+    p.add_argument("--stop-at", type=int_range(1, MAX_TRAIN_STEPS), help="checkpoint and stop after this step (resume later)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override any config key, dotted, JSON value (e.g. --set optim.lr=1e-4 --set data.render_factor=2)")
-    p.add_argument("--device", help="cpu | cuda | cuda:N (default: cuda if available)")
+    p.add_argument("--device", type=torch_device, help="cpu | cuda | cuda:N (default: cuda if available)")
     p.add_argument("--no-resume", action="store_true", help="ignore checkpoints already in the run folder")
 
 
@@ -41,8 +43,10 @@ def parse_sets(items: list[str]) -> dict:
             raise IdolError(f"--set expects KEY=VALUE, got {item!r}")
         key, raw = item.split("=", 1)
         try:
-            value = json.loads(raw)
-        except ValueError:
+            value = loads_json(raw, f"--set {key}")
+        except SafeFileError:
+            if raw.lstrip()[:1] in ("[", "{") or raw.strip().lower() in ("nan", "inf", "-inf", "infinity"):
+                raise  # meant as JSON, or not a finite number: one line
             value = raw
         d = out
         parts = key.strip().split(".")
@@ -79,8 +83,11 @@ def run(args: argparse.Namespace) -> int:
 
 def train_and_report(cfg: TrainConfig, args: argparse.Namespace) -> int:
     """Train `cfg` with the command line's --device / --no-resume / --stop-at; print where it ended."""
+    from ..argtypes import check_device
     from .loop import train
 
+    if args.device:
+        check_device(args.device)
     result = train(cfg, device=args.device, resume=not args.no_resume, stop_at=args.stop_at)
     print(f"step {result['step']}: {result['out_dir']}")
     return 0

@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Union
 
+from ..limits import MAX_BATCH_SIZE, MAX_GAUSSIANS, MAX_LR, MAX_TRAIN_STEPS
 from ..model.config import ConfigError, config_from_dict, config_to_jsonable
 
 
@@ -30,8 +31,11 @@ class DataConfig:
     cache_views: bool = True  # keep decoded views in memory (uint8)
 
     def __post_init__(self) -> None:
-        _check(self.supervise_views >= 1 and self.view_bins >= 1, "data.supervise_views/view_bins must be >= 1")
-        _check(self.render_factor >= 1 and self.input_factor >= 1, "data.render_factor/input_factor must be >= 1")
+        _check(1 <= self.supervise_views <= 64 and 1 <= self.view_bins <= 64,
+               f"data.supervise_views/view_bins must be in [1, 64], got {self.supervise_views}/{self.view_bins}")
+        _check(1 <= self.render_factor <= 64 and 1 <= self.input_factor <= 64,
+               f"data.render_factor/input_factor must be in [1, 64], got {self.render_factor}/{self.input_factor}")
+        _check(self.max_subjects >= 0, f"data.max_subjects must be >= 0, got {self.max_subjects}")
         _check(0 <= self.color_jitter < 1, "data.color_jitter must be in [0, 1)")
         _check(self.split in ("train", "val", "test", "all"), f"data.split must be train|val|test|all, got {self.split!r}")
 
@@ -52,9 +56,11 @@ class LossConfig:
     mv_color_until: int = 0
 
     def __post_init__(self) -> None:
-        _check(min(self.mse, self.lpips, self.offset, self.ssim, self.mv_color) >= 0, "loss weights must be >= 0")
+        for k in ("mse", "lpips", "offset", "ssim", "mv_color"):
+            _in(f"loss.{k}", getattr(self, k), 0, 1e6)
         _check(self.mv_color_until >= 0, "loss.mv_color_until must be >= 0")
-        _check(self.lpips_every >= 1 and self.lpips_factor >= 1, "loss.lpips_every/lpips_factor must be >= 1")
+        _check(1 <= self.lpips_every <= MAX_TRAIN_STEPS and 1 <= self.lpips_factor <= 64,
+               "loss.lpips_every must be >= 1, loss.lpips_factor in [1, 64]")
 
 
 @dataclass(frozen=True)
@@ -73,9 +79,17 @@ class OptimConfig:
     batch_size: int = 1  # per process
 
     def __post_init__(self) -> None:
-        _check(self.lr > 0 and self.max_steps >= 1 and self.batch_size >= 1, "optim lr/max_steps/batch_size invalid")
+        _in("optim.lr", self.lr, 0, MAX_LR, lo_open=True)
+        _in("optim.max_steps", self.max_steps, 1, MAX_TRAIN_STEPS)
+        _in("optim.decay_steps", self.decay_steps, 1, MAX_TRAIN_STEPS)
+        _in("optim.batch_size", self.batch_size, 1, MAX_BATCH_SIZE)
         _check(0 <= self.warmup_steps < self.decay_steps, "optim needs 0 <= warmup_steps < decay_steps")
         _check(0 < self.warmup_start <= 1 and 0 <= self.final_fraction <= 1, "optim warmup_start/final_fraction in (0, 1]")
+        for i, b in enumerate(self.betas):
+            _in(f"optim.betas[{i}]", b, 0, 1)
+        _check(self.betas[0] < 1 and self.betas[1] < 1, f"optim.betas must be < 1, got {list(self.betas)}")
+        _in("optim.weight_decay", self.weight_decay, 0, 10)
+        _in("optim.grad_clip", self.grad_clip, 0, 1e6)
 
 
 @dataclass(frozen=True)
@@ -103,7 +117,9 @@ class TrainConfig:
     optim: OptimConfig = field(default_factory=OptimConfig)
 
     def __post_init__(self) -> None:
-        _check(self.num_gaussians >= 16, "num_gaussians must be >= 16")
+        _in("num_gaussians", self.num_gaussians, 16, MAX_GAUSSIANS)
+        _in("seed", self.seed, 0, 2 ** 32 - 1)
+        _in("sample_seed", self.sample_seed, 0, 2 ** 32 - 1)
         _check(min(self.log_every, self.plot_every, self.ckpt_every, self.keep_checkpoints) >= 1,
                "log_every/plot_every/ckpt_every/keep_checkpoints must be >= 1")
 
@@ -131,6 +147,15 @@ class TrainConfig:
 def _check(cond: bool, msg: str) -> None:
     if not cond:
         raise ConfigError(msg)
+
+
+def _in(name: str, value: float, lo: float, hi: float, lo_open: bool = False) -> None:
+    """A finite number in [lo, hi] ((lo, hi] with lo_open), else ConfigError naming the key."""
+    def num(v: float) -> str:
+        return str(int(v)) if float(v).is_integer() and abs(v) < 1e15 else f"{v:g}"
+
+    ok = math.isfinite(value) and (value > lo if lo_open else value >= lo) and value <= hi
+    _check(ok, f"{name} must be in {'(' if lo_open else '['}{num(lo)}, {num(hi)}], got {value!r}")
 
 
 # ------------------------------------------------------------------------------ presets
@@ -176,23 +201,22 @@ def merge(base: dict, over: dict, where: str = "config") -> dict:
 
 def load_train_config(path: Union[str, Path], overrides: dict | None = None) -> TrainConfig:
     """A config file (JSON or TOML): {"base": preset, ...overrides}; a saved full config works too."""
+    from ..io.safe_files import load_json
+
     path = Path(path)
-    try:
-        text = path.read_text()
-    except OSError as e:
-        raise ConfigError(f"cannot read training config {path}: {e.strerror}") from None
     if path.suffix.lower() == ".toml":
         import tomllib
 
         try:
-            d = tomllib.loads(text)
-        except tomllib.TOMLDecodeError as e:
-            raise ConfigError(f"{path}: invalid TOML: {e}") from None
-    else:
+            text = path.read_text(encoding="utf-8")
+        except (OSError, UnicodeDecodeError) as e:
+            raise ConfigError(f"cannot read training config {path}: {getattr(e, 'strerror', None) or e}") from None
         try:
-            d = json.loads(text)
-        except json.JSONDecodeError as e:
-            raise ConfigError(f"{path}: invalid JSON: {e}") from None
+            d = tomllib.loads(text)
+        except (tomllib.TOMLDecodeError, RecursionError) as e:
+            raise ConfigError(f"{path}: invalid TOML: {e}") from None
+    else:  # depth-capped, no NaN / Infinity / 1e999, a regular file of at most 1 MB
+        d = load_json(path, max_bytes=1 << 20, what="training config")
     if not isinstance(d, dict):
         raise ConfigError(f"{path}: expected an object")
     base = get_train_preset(d.pop("base", "paper")).to_dict()

@@ -45,8 +45,15 @@ def parse_synthetic(spec: str) -> tuple[int, int, int, int]:
         seed = int(parts[3]) if len(parts) > 3 else 0
     except (IndexError, ValueError):
         raise DatasetError(f"bad synthetic dataset spec {spec!r}; expected synthetic:N[:WxH[:SEED]]") from None
-    if n < 1:
-        raise DatasetError("synthetic dataset needs N >= 1")
+    from ..limits import MAX_DATA_SIDE, MAX_SYNTHETIC_SUBJECTS, MIN_DATA_SIDE
+
+    if not 1 <= n <= MAX_SYNTHETIC_SUBJECTS:
+        raise DatasetError(f"synthetic dataset {spec!r}: N must be in [1, {MAX_SYNTHETIC_SUBJECTS}], got {n}")
+    if not (MIN_DATA_SIDE <= w <= MAX_DATA_SIDE and MIN_DATA_SIDE <= h <= MAX_DATA_SIDE):
+        raise DatasetError(f"synthetic dataset {spec!r}: image sides must be in [{MIN_DATA_SIDE}, {MAX_DATA_SIDE}], "
+                           f"got {w}x{h}")
+    if not 0 <= seed < 2 ** 32:
+        raise DatasetError(f"synthetic dataset {spec!r}: the seed must be in [0, 2^32-1], got {seed}")
     return n, w, h, seed
 
 
