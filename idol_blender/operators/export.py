@@ -74,6 +74,10 @@ class IDOL_OT_export_ply(IDOLOperator, bpy.types.Operator, ExportHelper):
             frames = tuple(range(scene.frame_start, scene.frame_end + 1, max(1, scene.frame_step)))
         else:
             frames = (scene.frame_current,)
+        from idol_core.io.atomic import check_output_file
+
+        # before any work: not under a file, its folder writable (one line, the scene untouched)
+        check_output_file(range_path(path, frames[0]) if self.what == 'RANGE' else path, what=".ply file")
         return ExportSettings(path, self.what, self.frame_space, splats.name, frames, scene.frame_current)
 
     def invoke(self, context, event):

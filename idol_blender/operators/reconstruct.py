@@ -42,8 +42,17 @@ def photo_path(image) -> str:
     path = bpy.path.abspath(image.filepath_raw or image.filepath) if (image.filepath_raw or image.filepath) else ""
     if path and os.path.isfile(path) and not image.packed_file and not image.is_dirty:
         return path
-    copy = os.path.join(tempfile.mkdtemp(prefix="idol_photo_"), bpy.path.clean_name(image.name) + ".png")
-    image.save_render(copy)
+    if not image.has_data and path and not image.packed_file and image.source == 'FILE':
+        raise IDOLError(f"the photo's file is missing or unreadable: {path}")
+    folder = tempfile.mkdtemp(prefix="idol_photo_")
+    copy = os.path.join(folder, bpy.path.clean_name(image.name) + ".png")
+    try:
+        image.save_render(copy)
+    except RuntimeError as ex:  # e.g. "does not have any image data"
+        import shutil
+
+        shutil.rmtree(folder, ignore_errors=True)
+        raise IDOLError(f"cannot read the photo '{image.name}': {str(ex).removeprefix('Error: ').strip()}") from None
     return copy
 
 

@@ -276,9 +276,13 @@ class IDOL_OT_render_splats(ModalProgress, IDOLOperator, bpy.types.Operator):
             restore = scene.frame_current
         else:
             frames, restore = (scene.frame_current,), None
+        prefix = bpy.path.clean_name(self.file_prefix) if self.file_prefix else ""
+        if self.to_files:  # before any frame: a folder under a file, a folder we cannot write in: one line
+            from idol_core.io.atomic import check_output_file
+
+            check_output_file(frame_path(directory, prefix, frames[0]), what="rendered frame")
         return RenderSettings(frames, restore, bool(self.to_image), bool(self.to_files), directory,
-                              bpy.path.clean_name(self.file_prefix) if self.file_prefix else "",
-                              self.background, bool(self.blocking))
+                              prefix, self.background, bool(self.blocking))
 
     def invoke(self, context, event):
         if bpy.app.background or context.window is None:

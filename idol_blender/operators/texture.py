@@ -107,6 +107,9 @@ class IDOL_OT_export_texture(IDOLOperator, bpy.types.Operator):
         path = bpy.path.abspath(self.filepath) if self.filepath else default_texture_path(splats)
         if not path.lower().endswith(".png"):
             path += ".png"
+        from idol_core.io.atomic import check_output_file
+
+        check_output_file(path, what="texture file")  # before the bake: one line, the scene untouched
         return ExportTextureSettings(splats.name, path, int(self.size), _avatar_path_or_none(rig))
 
     def run(self, context, settings: ExportTextureSettings) -> set:
