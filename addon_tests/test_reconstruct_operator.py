@@ -133,3 +133,77 @@ def test_ctrl_z_undoes_a_reconstruction_and_redo_restores_it(photo_scene):
     assert {"pose2sim_rig", "pose2sim_splats"} <= set(_objects())
     splats = bpy.data.objects["pose2sim_splats"]
     assert splats.modifiers[0].object == bpy.data.objects["pose2sim_rig"]  # the restored objects are whole
+
+
+class _Recorder:
+    """Stands in for Blender's window manager / workspace (headless Blender has no window):
+    records every call."""
+
+    def __init__(self):
+        self.calls = []
+
+    def __getattr__(self, name):
+        def record(*args, **kwargs):
+            self.calls.append((name, args, kwargs))
+            return f"timer-{len(self.calls)}" if name == "event_timer_add" else None
+        return record
+
+
+class _Context:
+    """bpy.context with a recording window manager and workspace (the modal path's UI)."""
+
+    def __init__(self, **over):
+        self.__dict__.update(over)
+
+    def __getattr__(self, name):
+        return getattr(bpy.context, name)
+
+
+def test_the_done_line_stays_in_the_status_bar(photo_scene, monkeypatch):
+    """The modal path as a button click runs it (timer events until the job ends): the outcome
+    line is reported AND left in the status bar (status_text_set), then cleared by a one-shot
+    app timer, which leaves a newer status line of ours alone."""
+    from idol_blender.operators.base import IDOLOperator
+    from idol_blender.operators.modal import OUTCOME_SECONDS, ModalProgress
+    from idol_blender.operators.reconstruct import IDOL_OT_reconstruct as Op
+
+    timers = []
+    monkeypatch.setattr(bpy.app.timers, "register", lambda fn, first_interval=0.0: timers.append((fn, first_interval)))
+
+    class Harness(ModalProgress):
+        guarded, expected_errors = IDOLOperator.guarded, ()
+        modal, _finish, _cleanup, _start, to_settings = Op.modal, Op._finish, Op._cleanup, Op._start, Op.to_settings
+
+        def __init__(self):
+            self.reports = []
+
+        def report(self, kind, message):
+            self.reports.append((set(kind), message))
+
+    wm, ws = _Recorder(), _Recorder()
+    ctx = _Context(window_manager=wm, workspace=ws, window="win", screen=None)
+    op = Harness()
+    op._settings = op.to_settings(ctx)
+    op._job = op._start(op._settings, ctx.scene)
+    op._modal_begin(ctx, 0.2)
+    event = type("Event", (), {"type": 'TIMER', "value": 'NOTHING'})()
+    result, deadline = {'RUNNING_MODAL'}, time.monotonic() + 600
+    while result == {'RUNNING_MODAL'} and time.monotonic() < deadline:
+        time.sleep(0.05)
+        result = op.modal(ctx, event)
+    assert result == {'FINISHED'}
+    info = [m for k, m in op.reports if k == {'INFO'}]
+    assert len(info) == 1 and info[0].startswith("pose2sim_rig + pose2sim_splats: 3000 Gaussians")
+    status = [c[1][0] for c in ws.calls if c[0] == "status_text_set"]
+    assert status[-1] == f"IDOL: {info[0]}" and None in status[:-1]  # progress line cleared, then the outcome
+    assert [c[0] for c in wm.calls].count("progress_end") == 1
+    (clear, seconds), = timers
+    assert seconds == OUTCOME_SECONDS
+    assert clear() is None and ws.calls[-1] == ("status_text_set", (None,), {})   # one-shot clear
+    # a newer status of ours (another job started meanwhile) is not cleared by an old timer
+    op._modal_outcome(ctx, "IDOL: first")
+    op._modal_begin(ctx, 0.2)
+    n = len(ws.calls)
+    timers[-1][0]()
+    assert len(ws.calls) == n
+    op._modal_end(ctx)

@@ -1,12 +1,17 @@
 """The modal half shared by the long-running operators (Reconstruct, Render Splats, Retarget
 bake): a window timer that drives modal(), Blender's progress cursor, the status-bar line and
-viewport redraws, all set up and torn down in one place."""
+viewport redraws, all set up and torn down in one place; and the outcome line ("... done")
+left in the status bar for OUTCOME_SECONDS after the job (Blender's own report banner is gone
+before the first redraw when the end of a job is followed by seconds of main-thread work: the
+undo push and the first draw of a large avatar)."""
 from __future__ import annotations
 
 from typing import Generic, TypeVar
 
 _TIMER_ATTR = "_timer"
 T = TypeVar("T")
+OUTCOME_SECONDS = 10.0
+_status_owner = [0]   # bumped by every status change of ours: a pending clear only clears its own line
 
 
 class SceneJobs(Generic[T]):
@@ -34,6 +39,7 @@ class ModalProgress:
     _timer = None
 
     def _modal_begin(self, context, interval: float) -> None:
+        _status_owner[0] += 1
         wm = context.window_manager
         self._timer = wm.event_timer_add(interval, window=context.window)
         wm.progress_begin(0, 100)
@@ -55,3 +61,27 @@ class ModalProgress:
             wm.progress_end()
             if context.workspace is not None:
                 context.workspace.status_text_set(None)
+
+    def _modal_outcome(self, context, text: str | None):
+        """After `_modal_end`: show `text` (the job's one-line outcome, also reported) in the
+        status bar for OUTCOME_SECONDS, then clear it unless something of ours replaced it.
+        Returns the clear callback registered with bpy.app.timers (None when nothing shown)."""
+        ws = context.workspace
+        if not text or ws is None:
+            return None
+        _status_owner[0] += 1
+        token = _status_owner[0]
+        ws.status_text_set(text)
+
+        def clear():
+            if _status_owner[0] == token:
+                try:
+                    ws.status_text_set(None)
+                except (ReferenceError, AttributeError, RuntimeError):  # the workspace went away
+                    pass
+            return None  # once
+
+        import bpy
+
+        bpy.app.timers.register(clear, first_interval=OUTCOME_SECONDS)
+        return clear

@@ -172,7 +172,10 @@ class IDOL_OT_reconstruct(ModalProgress, IDOLOperator, bpy.types.Operator):
         if not st.done:
             return {'RUNNING_MODAL'}
         self._cleanup(context)
-        return self.guarded(context, lambda: self._finish(context, self._settings, self._job))
+        self._outcome = None
+        result = self.guarded(context, lambda: self._finish(context, self._settings, self._job))
+        self._modal_outcome(context, self._outcome)  # the "done" line stays in the status bar
+        return result
 
     def _cleanup(self, context) -> None:
         self._modal_end(context)
@@ -187,12 +190,15 @@ class IDOL_OT_reconstruct(ModalProgress, IDOLOperator, bpy.types.Operator):
             raise st.error
         rig, splats = build_in_scene(context, settings, st.result)
         n = st.result.avatar.num_gaussians
-        self.report({'INFO'}, f"{rig.name} + {splats.name}: {n} Gaussians in {st.result.timings['total']:.1f} s "
-                              f"(files in {Path(settings.output_dir).name})")
+        done = (f"{rig.name} + {splats.name}: {n} Gaussians in {st.result.timings['total']:.1f} s "
+                f"(files in {Path(settings.output_dir).name})")
+        self.report({'INFO'}, done)
         from idol_core.fit.api import attention_warnings
 
-        for w in attention_warnings(st.result.fit):  # e.g. an implausible fit: say so, not a silent success
+        warnings = attention_warnings(st.result.fit)
+        for w in warnings:  # e.g. an implausible fit: say so, not a silent success
             self.report({'WARNING'}, w)
+        self._outcome = f"IDOL: {done}" + (f" - warning: {warnings[0]}" if warnings else "")
         return {'FINISHED'}
 
 

@@ -338,7 +338,9 @@ class IDOL_OT_render_splats(ModalProgress, IDOLOperator, bpy.types.Operator):
             self.report({'WARNING'}, f"Render Splats cancelled after {done} of {n} frame(s)"
                         + ("; the files written are kept" if loop.settings.to_files and done else ""))
             return {'CANCELLED'}
-        self.report({'INFO'}, loop.deliver(context))
+        done = loop.deliver(context)
+        self.report({'INFO'}, done)
+        self._modal_outcome(context, f"IDOL: {done}")  # stays in the status bar
         return {'FINISHED'}
 
     def cancel(self, context):  # the window manager stops the operator (file closed, Blender quits)

@@ -188,7 +188,9 @@ class IDOL_OT_retarget_bake(ModalProgress, IDOLOperator, bpy.types.Operator):
             if out is None:
                 return {'RUNNING_MODAL'}
             self._cleanup(context)
-            return self._finish(context, *out)
+            result = self._finish(context, *out)
+            self._modal_outcome(context, f"IDOL: {self._outcome}")  # stays in the status bar
+            return result
 
         result = self.guarded(context, step)
         if result == {'CANCELLED'}:
@@ -208,8 +210,9 @@ class IDOL_OT_retarget_bake(ModalProgress, IDOLOperator, bpy.types.Operator):
         req = self._settings.request
         if req.bone_map is None:  # detected on the fly: show what was used
             fill_bone_map(rs, result.bone_map, _source_names(context.scene, req), source_key(req))
-        self.report({'INFO'}, f"{action.name}: {result.num_frames} frames at {result.fps:g} fps, "
-                              f"root scale {result.root_scale:.3f}, {len(result.bone_map.mapping)} joints mapped")
+        self._outcome = (f"{action.name}: {result.num_frames} frames at {result.fps:g} fps, "
+                         f"root scale {result.root_scale:.3f}, {len(result.bone_map.mapping)} joints mapped")
+        self.report({'INFO'}, self._outcome)
         return {'FINISHED'}
 
 
