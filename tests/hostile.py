@@ -32,6 +32,26 @@ def idol(*args, timeout: float = 300, extra_env: dict | None = None, module: str
                           preexec_fn=preexec_fn)
 
 
+def forkrun(cases: list, workdir: Path, timeout: float = 900) -> list[dict]:
+    """tests/forkrun.py: each case (argv list or {"argv", "env", "fsize"}) in a forked child of one
+    interpreter; -> one dict per case (argv, rc, stdout, stderr, peak_mb, seconds), in order."""
+    import json
+
+    cases_file = Path(workdir) / "forkrun_cases.json"
+    cases_file.write_text(json.dumps([c if isinstance(c, dict) else [str(a) for a in c] for c in cases]))
+    r = subprocess.run([sys.executable, str(ROOT / "tests" / "forkrun.py"), str(cases_file)], capture_output=True,
+                       text=True, cwd=ROOT, env=env(), timeout=timeout, stdin=subprocess.DEVNULL)
+    cases_file.unlink()
+    assert r.returncode == 0, r.stderr[-3000:]
+    out = [json.loads(ln[4:]) for ln in r.stdout.splitlines() if ln.startswith("RUN ")]
+    assert len(out) == len(cases), r.stdout[-2000:] + r.stderr[-2000:]
+    return out
+
+
+def completed(res: dict) -> subprocess.CompletedProcess:
+    return subprocess.CompletedProcess(res["argv"], res["rc"], res["stdout"], res["stderr"])
+
+
 def error_lines(r: subprocess.CompletedProcess) -> list[str]:
     return [ln for ln in r.stderr.splitlines() if ln.strip()]
 

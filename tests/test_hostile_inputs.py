@@ -144,11 +144,10 @@ def test_careless_arguments(case, good, tmp_path):
 
 
 def test_arguments_through_a_real_process(good, tmp_path):
-    """The same one line from a real interpreter (argparse exit and the top-level handler)."""
+    """The same one line from a real interpreter (argparse's exit; the top-level handler's is in
+    test_hostile_outputs.test_output_checked_before_the_work); the other sizes: ARG_CASES."""
     r = idol("animate", good["avatar"], "-o", tmp_path / "o", "--size", "16000", "16000")
     check_clean_error(r, tmp_path, "64 MP", out=tmp_path / "o")
-    r = idol("animate", good["avatar"], "-o", tmp_path / "o", "--size", "30000", "30000")
-    check_clean_error(r, tmp_path, "16384", out=tmp_path / "o")
 
 
 def test_debug_flag_gives_the_traceback(good, tmp_path):
@@ -638,29 +637,21 @@ def _memory_cases(good, tmp: Path) -> dict[str, tuple[list, list[str] | None]]:
 
 
 def test_peak_memory_on_hostile_files(good, tmp_path):
-    """Each case in a forked child of one interpreter (tests/memprobe.py), peak RSS from wait4."""
-    import subprocess
-    import sys
-
-    from hostile import ROOT, env
+    """Each case in a forked child of one interpreter (tests/forkrun.py), peak RSS from wait4."""
+    from hostile import completed, forkrun
 
     (tmp_path / "files").mkdir()
     cases = _memory_cases(good, tmp_path / "files")
     hostile = [p for p in (tmp_path / "files").rglob("*") if p.is_file() and p.name not in ("smplx_avatar.npz",)]
     assert len(hostile) == 10 and max(p.stat().st_size for p in hostile) <= 2 << 20
-    (tmp_path / "cases.json").write_text(json.dumps([[str(a) for a in argv] for argv, _ in cases.values()]))
-    r = subprocess.run([sys.executable, str(ROOT / "tests" / "memprobe.py"), str(tmp_path / "cases.json")],
-                       capture_output=True, text=True, cwd=ROOT, env=env(), timeout=600)
-    assert r.returncode == 0, r.stderr[-3000:]
-    results = [json.loads(ln[4:]) for ln in r.stdout.splitlines() if ln.startswith("MEM ")]
+    results = forkrun([argv for argv, _ in cases.values()], tmp_path)
     report = []
     for (name, (_, words)), res in zip(cases.items(), results):
-        report.append(f"{name}: {res['peak_mb']:.0f} MB, rc {res['rc']}")
-        res_r = subprocess.CompletedProcess(res["argv"], res["rc"], "", res["stderr"])
+        report.append(f"{name}: {res['peak_mb']:.0f} MB, rc {res['rc']}, {res['seconds']:.1f} s")
         if words is None:
             assert res["rc"] == 0, (name, res["stderr"])
         else:
-            assert_one_line_error(res_r, *words)
+            assert_one_line_error(completed(res), *words)
         assert res["peak_mb"] <= PEAK_MB, (name, res["peak_mb"])
     print("\npeak memory per hostile file:\n  " + "\n  ".join(report))
     assert len(results) == len(cases)

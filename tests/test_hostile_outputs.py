@@ -60,24 +60,13 @@ KILLS = [("staged", False, "old"), ("swapped", False, "new"), ("cleaning", False
          ("aside", True, "old"), ("swapped", True, "new")]
 
 
-def _start(*args, extra_env=None, preexec_fn=None) -> subprocess.Popen:
-    cmd = [sys.executable, "-m", "idol_core.cli", *map(str, args)]
-    return subprocess.Popen(cmd, cwd=ROOT, env=env(**(extra_env or {})), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            stdin=subprocess.DEVNULL, text=True, preexec_fn=preexec_fn)
-
-
-def _small_files():
-    import resource
-
-    signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
-    resource.setrlimit(resource.RLIMIT_FSIZE, (20_000, 20_000))
-
-
 @pytest.fixture(scope="module")
 def runs(avatar_file, results, tmp_path_factory):
-    """The subprocess runs of this file, started together (two cores: about half the wall time):
-    each kill point of the commit window, a full disk, and reconstruct killed after the switch.
-    -> {name: (folder, CompletedProcess)}."""
+    """The runs of this file that must be processes of their own, each a forked child of one
+    interpreter (tests/forkrun.py: the imports paid once, two at a time): each kill point of the
+    commit window (SIGKILL from inside, at the point), a full disk, and reconstruct killed after
+    the switch. -> {name: (folder, CompletedProcess)}."""
+    from hostile import completed, forkrun
     from idol_core.pipeline.reconstruct import OUTPUT_NAMES
 
     base = results[0]
@@ -86,24 +75,26 @@ def runs(avatar_file, results, tmp_path_factory):
         d = tmp_path_factory.mktemp(f"kill_{point}")
         _copy(base / "old", d / "out")
         extra = {"IDOL_TEST_KILL_AT": point} | ({"IDOL_ATOMIC_NO_EXCHANGE": "1"} if no_exchange else {})
-        jobs[(point, no_exchange)] = (d, _start("animate", avatar_file, "-o", d / "out", "--max-frames", "4", *ANIM,
-                                                extra_env=extra))
+        jobs[(point, no_exchange)] = (d, {"argv": _argv("animate", avatar_file, "-o", d / "out", "--max-frames", "4",
+                                                        *ANIM), "env": extra})
     d = tmp_path_factory.mktemp("full_disk")
     _copy(base / "old", d / "out")
     # RLIMIT_FSIZE makes every write past 20 kB fail (EFBIG, as a full disk fails with ENOSPC)
-    jobs["full_disk"] = (d, _start("animate", avatar_file, "-o", d / "out", "--max-frames", "4", "--ply", *ANIM,
-                                   preexec_fn=_small_files))
+    jobs["full_disk"] = (d, {"argv": _argv("animate", avatar_file, "-o", d / "out", "--max-frames", "4", "--ply",
+                                           *ANIM), "fsize": 20_000})
     d = tmp_path_factory.mktemp("reconstruct")
     (d / "avatar").mkdir()
     for name in sorted(OUTPUT_NAMES - {"animation", "scene.blend"}):
         (d / "avatar" / name).write_bytes(b"old " + name.encode())
-    jobs["reconstruct"] = (d, _start("reconstruct", PHOTO, "-o", d / "avatar", "--model", "baseline", "--num-gaussians",
-                                     "1000", "--no-clothing", extra_env={"IDOL_TEST_KILL_AT": "cleaning"}))
-    out = {}
-    for key, (d, p) in jobs.items():
-        so, se = p.communicate(timeout=600)
-        out[key] = (d, subprocess.CompletedProcess(p.args, p.returncode, so, se))
-    return out
+    jobs["reconstruct"] = (d, {"argv": _argv("reconstruct", PHOTO, "-o", d / "avatar", "--model", "baseline",
+                                             "--num-gaussians", "1000", "--no-clothing"),
+                               "env": {"IDOL_TEST_KILL_AT": "cleaning"}})
+    done = forkrun([case for _, case in jobs.values()], tmp_path_factory.mktemp("forkrun"))
+    return {key: (d, completed(res)) for (key, (d, _)), res in zip(jobs.items(), done)}
+
+
+def _argv(*args) -> list[str]:
+    return [str(a) for a in args]
 
 
 @pytest.mark.parametrize("point, no_exchange, expect", KILLS)

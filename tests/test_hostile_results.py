@@ -46,9 +46,15 @@ def _rotated_photo(tmp_path, k: int):
 
 @pytest.fixture(scope="module")
 def sideways_fit(tmp_path_factory):
-    """`idol fit` on the bundled photo turned by 90 degrees (the person lies on her side)."""
+    """`idol fit` on the bundled photo turned by 90 degrees (the person lies on her side), with the
+    plausibility threshold raised above what a good fit of this photo reaches (0.99): the one real
+    fit serves the turned-photo test and the implausible-fit test (the code path a poor fit takes)."""
+    from idol_core.fit import api
+
     tmp = tmp_path_factory.mktemp("sideways")
-    r = idol_here("fit", _rotated_photo(tmp, 1), "-o", tmp / "fit.json", "--no-clothing")
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(api, "MIN_PLAUSIBLE_IOU", 0.99)
+        r = idol_here("fit", _rotated_photo(tmp, 1), "-o", tmp / "fit.json", "--no-clothing")
     return r, tmp
 
 
@@ -62,21 +68,12 @@ def test_a_sideways_photo_is_turned_upright(sideways_fit):
     assert d["metrics"]["mask_iou"] >= 0.5  # a plausible fit (turned: 0.24-0.33 before)
 
 
-def test_an_implausible_fit_says_so_on_stderr(monkeypatch, tmp_path):
+def test_an_implausible_fit_says_so_on_stderr(sideways_fit):
     """Any fit under the threshold is reported on stderr (and in the fit file), never silently:
-    here the threshold is raised above what the bundled photo reaches, so the same code path
-    a poor fit takes is exercised on a real fit."""
-    from idol_core.fit import api
-
-    monkeypatch.setattr(api, "MIN_PLAUSIBLE_IOU", 0.99)
-    src = tmp_path / "small.png"
-    from idol_core.io.images import read_image, write_image
-
-    im = read_image(PHOTO).rgb
-    write_image(src, im[::2, ::2])
-    r = idol_here("fit", src, "-o", tmp_path / "fit.json", "--no-clothing", "--quiet")
+    the threshold (0.99 in the fixture) is above what this fit reaches."""
+    r, tmp = sideways_fit
     assert r.returncode == 0, r.stderr
     warn = [ln for ln in r.stderr.splitlines() if ln.startswith("warning: implausible fit")]
     assert len(warn) == 1 and "< 0.99" in warn[0]
-    d = json.loads((tmp_path / "fit.json").read_text())
+    d = json.loads((tmp / "fit.json").read_text())
     assert d["warnings"][0].startswith("implausible fit") and d["metrics"]["mask_iou"] < 0.99

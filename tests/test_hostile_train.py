@@ -142,9 +142,9 @@ def test_threads_of_the_training_module(argv, tmp_path):
 
 
 def test_training_arguments_through_a_real_process(tmp_path):
-    """The same checks in a real interpreter: `idol train` and `python -m idol_core.train`."""
+    """The same check in a real interpreter, `python -m idol_core.train` (`idol train` is the
+    same code in idol_core.cli, whose real-process exits test_hostile_inputs / _outputs check)."""
     out = tmp_path / "run"
-    assert_one_line_error(idol(*_fill(T + ["--set", "optim.lr=NaN"], out)), "optim.lr")
     cfg = tmp_path / "c.json"
     cfg.write_text(json.dumps({"base": "tiny_cpu", "optim": {"batch_size": 0}}))
     assert_one_line_error(idol("--threads", "0", "train", "--config", cfg, "-o", out, module="idol_core.train"),
