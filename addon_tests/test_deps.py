@@ -415,6 +415,7 @@ def _requirement_args(cmd: list[str], env: dict[str, str] | None = None) -> list
         a = cmd[i]
         if a in ("-r", "--requirement"):
             for ln in deps.read_requirements(Path(cmd[i + 1])):
+                ln = ln.split(" --hash=", 1)[0]
                 req = Requirement(ln)
                 if req.marker is None or req.marker.evaluate(env):
                     reqs.append(ln.split(";")[0].strip())
@@ -459,6 +460,62 @@ def test_the_cpu_index_serves_torch_alone(plat, python, addon, prefs, monkeypatc
         assert installed == sorted(ln.requirement for ln in real(python, p.sys_platform, p.machines[0], "15.0").lines)
         for r in runs:
             assert r[1:3] == ["-I", "-m"] and {"--isolated", "--no-input", "--no-deps", "--only-binary=:all:"} <= set(r)
+        # the PyPI run installs only the hashed wheels (scripts/lock_hashes.py): every line has hashes;
+        # (with the CPU index off, Linux's +cpu torch comes from the user's wheel source: no hash for it)
+        pypi_hashed = not (plat == "linux-x86_64" and not cpu_on)
+        assert ("--require-hashes" in runs[-1]) == pypi_hashed
+        assert len(runs) == 1 or "--require-hashes" not in runs[0]
+        lines = deps.read_requirements(Path(runs[-1][runs[-1].index("-r") + 1]))
+        assert all(" --hash=sha256:" in ln for ln in lines) == pypi_hashed, lines
+
+
+def test_the_hash_files_cover_the_locks():
+    """Every PyPI pin of every lock and platform has its wheels' sha256 (the PyPI run is then
+    --require-hashes); each hash file was written for the lock as it is now (lock-sha256)."""
+    import hashlib
+    for py, lock_path in deps.LOCK_FILES.items():
+        text = deps.HASH_FILES[py].read_text(encoding="utf-8")
+        assert f"# lock-sha256: {hashlib.sha256(lock_path.read_bytes()).hexdigest()}" in text, \
+            f"{deps.HASH_FILES[py].name} is stale: run python scripts/lock_hashes.py"
+        hashes, lock = deps.read_hashes(deps.HASH_FILES[py]), deps.read_lock(lock_path)
+        for key in lock.platforms:
+            plat = next(p for p in deps.PLATFORMS if p.key == key)
+            pypi = [ln for ln in lock.for_platform(plat) if "+cpu" not in ln.requirement]
+            assert pypi and all(len(hashes.get(ln.requirement, ())) >= 1 for ln in pypi), (py, key)
+            assert all(len(h) == 7 + 64 for ln in pypi for h in hashes[ln.requirement])
+
+
+def test_require_hashes_installs_only_the_recorded_wheels(tmp_path, wheel_folder, monkeypatch):
+    """The PyPI run for real (offline, the test's wheels): with the recorded sha256 it installs;
+    a wheel swapped for another file of the same name is refused by pip."""
+    import hashlib
+    lock = tmp_path / "lock.txt"
+    lock.write_text("# python: 3.11\n# platforms: linux-x86_64\nidolfake-lib==1.0\nidolfake-dep==1.0\n")
+    digests = {w.name.split("-")[0].replace("_", "-") + "==1.0": hashlib.sha256(w.read_bytes()).hexdigest()
+               for w in wheel_folder.glob("idolfake*.whl")}
+    (tmp_path / "hashes.txt").write_text("# test\n" + "".join(f"{r} sha256:{h}\n" for r, h in digests.items()))
+    monkeypatch.setitem(deps.HASH_FILES, (3, 11), tmp_path / "hashes.txt")
+    choice = deps.lock_choice((3, 11), "linux", "x86_64", locks={(3, 11): lock})
+    assert deps.all_hashed(choice, choice.lines)
+    target = tmp_path / "private" / "site"
+    req = deps.install_requirements(choice, target, choice.lines)
+    assert req != lock and all(" --hash=sha256:" in ln for ln in deps.read_requirements(req))
+    (run,) = deps.pip_commands(target, requirements=req, require_hashes=True,
+                               extra_args=["--no-index", "--find-links", str(wheel_folder)])
+    assert "--require-hashes" in run
+    r = subprocess.run(run, capture_output=True, text=True, timeout=120, env=deps.pip_env())
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert _installed(target) == {"idolfake_lib", "idolfake_dep"}
+    # the same name, other content (a tampered or substituted wheel): refused
+    evil = tmp_path / "evil"
+    evil.mkdir()
+    _wheel(evil, "idolfake-dep", "1.0", ("os-sys",))
+    _wheel(evil, "idolfake-lib", "1.0")
+    bad = [a if a != str(wheel_folder) else str(evil) for a in run]
+    bad[bad.index("--target") + 1] = str(tmp_path / "other")
+    r = subprocess.run(bad, capture_output=True, text=True, timeout=120, env=deps.pip_env())
+    assert r.returncode != 0 and "HASHES" in (r.stdout + r.stderr).upper(), r.stdout + r.stderr
+    assert not (tmp_path / "other").exists() or not _installed(tmp_path / "other")
 
 
 HOSTILE_ENV = {"PIP_INDEX_URL": "http://evil.invalid/simple", "PIP_EXTRA_INDEX_URL": "http://evil.invalid/x",

@@ -77,6 +77,10 @@ LOCK_FILES: dict[tuple[int, int], Path] = {
     (3, 13): paths.ADDON_DIR / "requirements-blender-py313.txt",   # Blender 5.1, 5.2 LTS, 5.x
 }
 BLENDER_LINES = {(3, 11): "Blender 4.2-5.0", (3, 13): "Blender 5.1+"}
+# sha256 of the wheels each lock's PyPI pins may install (`python scripts/lock_hashes.py`): the
+# PyPI run is `--require-hashes` when every one of its lines has hashes here.
+HASH_FILES: dict[tuple[int, int], Path] = {
+    py: paths.ADDON_DIR / f"hashes-blender-py{py[0]}{py[1]}.txt" for py in LOCK_FILES}
 
 # Smaller CPU-only torch wheels (PyPI's Linux torch wheel is the CUDA build). The Linux sets pin
 # `torch==<v>+cpu`, which only this index has.
@@ -459,18 +463,45 @@ def install_lines(choice: LockChoice, target: Path) -> tuple[tuple[LockLine, ...
     return tuple(keep), tuple(elsewhere)
 
 
+def read_hashes(path: Path | None) -> dict[str, tuple[str, ...]]:
+    """A hashes file: requirement ("scipy==1.15.3") -> its wheels' "sha256:..." ({} if none)."""
+    out: dict[str, tuple[str, ...]] = {}
+    try:
+        text = Path(path).read_text(encoding="utf-8") if path is not None else ""
+    except OSError:
+        return out
+    for raw in text.splitlines():
+        parts = raw.split("#", 1)[0].split()
+        if len(parts) >= 2 and all(h.startswith("sha256:") for h in parts[1:]):
+            out[parts[0]] = tuple(parts[1:])
+    return out
+
+
+def lock_hashes(choice: LockChoice) -> dict[str, tuple[str, ...]]:
+    return read_hashes(HASH_FILES.get(choice.lock.python)) if choice.lock is not None else {}
+
+
+def all_hashed(choice: LockChoice, lines: Sequence[LockLine]) -> bool:
+    """Whether every line has hashes (then pip can run them with --require-hashes)."""
+    hashes = lock_hashes(choice)
+    return bool(lines) and all(ln.requirement in hashes for ln in lines)
+
+
 def install_requirements(choice: LockChoice, target: Path, lines: Sequence[LockLine]) -> Path:
-    """The requirements file pip gets: the lock itself, or (when some lines are left to
-    Blender's own copies) a file next to the private folder with this platform's other lines."""
-    if len(lines) == len(choice.lines):
+    """The requirements file pip gets: the lock itself, or a file next to the private folder
+    with this platform's lines (when some are left to Blender's own copies or to another run,
+    or when the lines have hashes: then each carries its `--hash=sha256:...` options)."""
+    hashes = lock_hashes(choice) if all_hashed(choice, lines) else {}
+    if len(lines) == len(choice.lines) and not hashes:
         return choice.lock.path
     py = "".join(map(str, choice.lock.python))
     path = Path(target).parent / f"requirements-install-py{py}.txt"
     path.parent.mkdir(parents=True, exist_ok=True)
     left = sorted({ln.name for ln in choice.lines} - {ln.name for ln in lines})
-    path.write_text(f"# {choice.lock.path.name} for {choice.platform.label}, less what this Blender already "
-                    f"has ({', '.join(left)}); written by Install Dependencies\n"
-                    + "".join(f"{ln.requirement}\n" for ln in lines), encoding="utf-8")
+    path.write_text(f"# {choice.lock.path.name} for {choice.platform.label}"
+                    + (f", less {', '.join(left)}" if left else "") + "; written by Install Dependencies\n"
+                    + "".join(ln.requirement + "".join(f" --hash={h}" for h in hashes.get(ln.requirement, ())) + "\n"
+                              for ln in lines), encoding="utf-8")
     return path
 
 
@@ -546,6 +577,7 @@ def pip_base(target: Path, python: str | None = None) -> list[str]:
 def pip_commands(target: Path, *, python: str | None = None,
                  requirements: Path | None = None,
                  cpu_index_requirements: Sequence[str] = (),
+                 require_hashes: bool = False,
                  extra_args: Sequence[str] = ()) -> list[list[str]]:
     """The pip runs of an install, in order, each an argv list:
 
@@ -553,7 +585,9 @@ def pip_commands(target: Path, *, python: str | None = None,
        ALONE from the PyTorch CPU index, `--index-url` (never an extra index: with
        `--extra-index-url` pip takes any package from whichever index has the higher version,
        which is how torchtriton's dependency confusion worked);
-    2. `-r <requirements>` (every other pin) from PyPI alone, `--index-url` PYPI_INDEX.
+    2. `-r <requirements>` (every other pin) from PyPI alone, `--index-url` PYPI_INDEX; with
+       `require_hashes` also `--require-hashes` (each line then carries its wheels' hashes:
+       install_requirements), so pip installs only those exact files.
 
     `--no-deps`: the lock is the whole closure, so pip installs exactly its lines for this
     platform and nothing they depend on: numpy (Blender's own) is never pulled in. With
@@ -571,7 +605,8 @@ def pip_commands(target: Path, *, python: str | None = None,
     if cpu_index_requirements:
         runs.append(pip_base(target, python) + ["--index-url", PYTORCH_CPU_INDEX, *cpu_index_requirements,
                                                 *extra_args])
-    runs.append(pip_base(target, python) + ["--index-url", PYPI_INDEX, "-r", str(requirements), *extra_args])
+    runs.append(pip_base(target, python) + ["--index-url", PYPI_INDEX, *(["--require-hashes"] if require_hashes else []),
+                                            "-r", str(requirements), *extra_args])
     return runs
 
 

@@ -54,7 +54,7 @@ def install_settings(context) -> InstallSettings:
     requirements = deps.install_requirements(choice, target, rest)
     cmds = deps.pip_commands(target, python=sys.executable, requirements=requirements,
                              cpu_index_requirements=[ln.requirement for ln in torch_cpu],
-                             extra_args=prefs.pip_extra_args)
+                             require_hashes=deps.all_hashed(choice, rest), extra_args=prefs.pip_extra_args)
     # bpy.app.online_access: Preferences > System > Network > Allow Online Access (4.2+).
     return InstallSettings(tuple(tuple(c) for c in cmds), target, requirements, len(lines),
                            bool(getattr(bpy.app, "online_access", True)))
