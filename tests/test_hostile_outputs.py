@@ -249,3 +249,32 @@ def test_reconstruct_killed_after_the_switch_holds_the_new_result(runs):
     assert len(debris(tmp)) == 1  # the half-removed old folder, until the next run
     atomic.clean_stale(out)
     assert debris(tmp) == []
+
+
+def test_writes_are_fsynced_around_the_rename(tmp_path, monkeypatch):
+    """Power loss keeps the old result or the new one: a file is fsynced before its rename and its
+    folder after; an output folder's files and folders are fsynced before the swap, the parent
+    after it (what os.fsync was called on, read back from /proc/self/fd)."""
+    synced: list[str] = []
+    real = os.fsync
+
+    def record(fd):
+        synced.append(os.readlink(f"/proc/self/fd/{fd}"))
+        real(fd)
+
+    monkeypatch.setattr(os, "fsync", record)
+    atomic.write_text_atomic(tmp_path / "a.txt", "x")
+    assert len(synced) == 2 and Path(synced[0]).name.startswith(".a.txt.") and synced[1] == str(tmp_path)
+    assert (tmp_path / "a.txt").read_text() == "x"
+    for old in (False, True):  # a new folder, then a swap over the previous result
+        synced.clear()
+        with atomic.atomic_dir(tmp_path / "out", lambda n: True) as stage:
+            (stage / "sub").mkdir()
+            (stage / "sub" / "f.bin").write_bytes(b"1")
+            (stage / "g.bin").write_bytes(b"2")
+        staged = [p for p in synced if atomic.STAGE_TAG in p]
+        assert {Path(p).name for p in staged} >= {"f.bin", "g.bin", "sub"}, synced
+        assert any(Path(p).name.startswith(".out" + atomic.STAGE_TAG) for p in staged)  # the stage folder
+        last_staged = max(i for i, p in enumerate(synced) if atomic.STAGE_TAG in p and Path(p).name in ("f.bin", "g.bin"))
+        assert str(tmp_path) in synced[last_staged + 1:], (old, synced)  # the parent, after the new files
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["g.bin", "sub"] and debris(tmp_path) == []
