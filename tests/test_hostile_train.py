@@ -81,6 +81,8 @@ CONFIGS = {
     "views-0": ('{"base": "tiny_cpu", "data": {"supervise_views": 0}}', ["supervise_views"]),
     "gaussians-huge": ('{"base": "tiny_cpu", "num_gaussians": 10000000000}', ["num_gaussians", "2000000"]),
     "seed-negative": ('{"base": "tiny_cpu", "seed": -1}', ["seed"]),
+    "synthetic-5x5": ('{"base": "tiny_cpu", "data": {"root": "synthetic:2:5x5"}}', ["data.root", "16"]),
+    "synthetic-0": ('{"base": "tiny_cpu", "data": {"root": "synthetic:0"}}', ["data.root", "N must be"]),
     "unknown-preset": ('{"base": "huge"}', ["preset"]),
     "unknown-key": ('{"base": "tiny_cpu", "optim": {"speed": 1}}', ["speed"]),
     "a-list": ("[1, 2]", ["object"]),
@@ -109,7 +111,8 @@ def test_training_config_values(case, tmp_path):
     path = tmp_path / ("train.toml" if case.startswith("toml") else "train.json")
     path.write_bytes(text if isinstance(text, bytes) else text.encode())
     out = tmp_path / "run"
-    r = idol_here("train", "--config", path, "--data", "synthetic:2:16x16", "-o", out)
+    data = [] if "synthetic" in case else ["--data", "synthetic:2:16x16"]
+    r = idol_here("train", "--config", path, *data, "-o", out)
     assert_one_line_error(r, *words)
     assert not out.exists()
 

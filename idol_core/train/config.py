@@ -36,6 +36,13 @@ class DataConfig:
         _check(1 <= self.render_factor <= 64 and 1 <= self.input_factor <= 64,
                f"data.render_factor/input_factor must be in [1, 64], got {self.render_factor}/{self.input_factor}")
         _check(self.max_subjects >= 0, f"data.max_subjects must be >= 0, got {self.max_subjects}")
+        if self.root.startswith("synthetic:"):  # its numbers, before a run folder is made
+            from .datasets import DatasetError, parse_synthetic
+
+            try:
+                parse_synthetic(self.root)
+            except DatasetError as e:
+                raise ConfigError(f"data.root: {e}") from None
         _check(0 <= self.color_jitter < 1, "data.color_jitter must be in [0, 1)")
         _check(self.split in ("train", "val", "test", "all"), f"data.split must be train|val|test|all, got {self.split!r}")
 
