@@ -15,7 +15,7 @@ import pytest
 
 from conftest import ROOT
 
-sys.path.insert(0, str(ROOT / "tests"))
+sys.path.append(str(ROOT / "tests"))
 from hostile import zip_bomb  # noqa: E402  (the battery's zip bomb maker: numpy + zlib only)
 
 DATA = ("objects", "meshes", "armatures", "actions", "images", "materials", "node_groups", "cameras",
