@@ -60,24 +60,13 @@ KILLS = [("staged", False, "old"), ("swapped", False, "new"), ("cleaning", False
          ("aside", True, "old"), ("swapped", True, "new")]
 
 
-def _start(*args, extra_env=None, preexec_fn=None) -> subprocess.Popen:
-    cmd = [sys.executable, "-m", "idol_core.cli", *map(str, args)]
-    return subprocess.Popen(cmd, cwd=ROOT, env=env(**(extra_env or {})), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            stdin=subprocess.DEVNULL, text=True, preexec_fn=preexec_fn)
-
-
-def _small_files():
-    import resource
-
-    signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
-    resource.setrlimit(resource.RLIMIT_FSIZE, (20_000, 20_000))
-
-
 @pytest.fixture(scope="module")
 def runs(avatar_file, results, tmp_path_factory):
-    """The subprocess runs of this file, started together (two cores: about half the wall time):
-    each kill point of the commit window, a full disk, and reconstruct killed after the switch.
-    -> {name: (folder, CompletedProcess)}."""
+    """The runs of this file that must be processes of their own, each a forked child of one
+    interpreter (tests/forkrun.py: the imports paid once, two at a time): each kill point of the
+    commit window (SIGKILL from inside, at the point), a full disk, and reconstruct killed after
+    the switch. -> {name: (folder, CompletedProcess)}."""
+    from hostile import completed, forkrun
     from idol_core.pipeline.reconstruct import OUTPUT_NAMES
 
     base = results[0]
@@ -86,24 +75,26 @@ def runs(avatar_file, results, tmp_path_factory):
         d = tmp_path_factory.mktemp(f"kill_{point}")
         _copy(base / "old", d / "out")
         extra = {"IDOL_TEST_KILL_AT": point} | ({"IDOL_ATOMIC_NO_EXCHANGE": "1"} if no_exchange else {})
-        jobs[(point, no_exchange)] = (d, _start("animate", avatar_file, "-o", d / "out", "--max-frames", "4", *ANIM,
-                                                extra_env=extra))
+        jobs[(point, no_exchange)] = (d, {"argv": _argv("animate", avatar_file, "-o", d / "out", "--max-frames", "4",
+                                                        *ANIM), "env": extra})
     d = tmp_path_factory.mktemp("full_disk")
     _copy(base / "old", d / "out")
     # RLIMIT_FSIZE makes every write past 20 kB fail (EFBIG, as a full disk fails with ENOSPC)
-    jobs["full_disk"] = (d, _start("animate", avatar_file, "-o", d / "out", "--max-frames", "4", "--ply", *ANIM,
-                                   preexec_fn=_small_files))
+    jobs["full_disk"] = (d, {"argv": _argv("animate", avatar_file, "-o", d / "out", "--max-frames", "4", "--ply",
+                                           *ANIM), "fsize": 20_000})
     d = tmp_path_factory.mktemp("reconstruct")
     (d / "avatar").mkdir()
     for name in sorted(OUTPUT_NAMES - {"animation", "scene.blend"}):
         (d / "avatar" / name).write_bytes(b"old " + name.encode())
-    jobs["reconstruct"] = (d, _start("reconstruct", PHOTO, "-o", d / "avatar", "--model", "baseline", "--num-gaussians",
-                                     "1000", "--no-clothing", extra_env={"IDOL_TEST_KILL_AT": "cleaning"}))
-    out = {}
-    for key, (d, p) in jobs.items():
-        so, se = p.communicate(timeout=600)
-        out[key] = (d, subprocess.CompletedProcess(p.args, p.returncode, so, se))
-    return out
+    jobs["reconstruct"] = (d, {"argv": _argv("reconstruct", PHOTO, "-o", d / "avatar", "--model", "baseline",
+                                             "--num-gaussians", "1000", "--no-clothing"),
+                               "env": {"IDOL_TEST_KILL_AT": "cleaning"}})
+    done = forkrun([case for _, case in jobs.values()], tmp_path_factory.mktemp("forkrun"))
+    return {key: (d, completed(res)) for (key, (d, _)), res in zip(jobs.items(), done)}
+
+
+def _argv(*args) -> list[str]:
+    return [str(a) for a in args]
 
 
 @pytest.mark.parametrize("point, no_exchange, expect", KILLS)
@@ -258,3 +249,32 @@ def test_reconstruct_killed_after_the_switch_holds_the_new_result(runs):
     assert len(debris(tmp)) == 1  # the half-removed old folder, until the next run
     atomic.clean_stale(out)
     assert debris(tmp) == []
+
+
+def test_writes_are_fsynced_around_the_rename(tmp_path, monkeypatch):
+    """Power loss keeps the old result or the new one: a file is fsynced before its rename and its
+    folder after; an output folder's files and folders are fsynced before the swap, the parent
+    after it (what os.fsync was called on, read back from /proc/self/fd)."""
+    synced: list[str] = []
+    real = os.fsync
+
+    def record(fd):
+        synced.append(os.readlink(f"/proc/self/fd/{fd}"))
+        real(fd)
+
+    monkeypatch.setattr(os, "fsync", record)
+    atomic.write_text_atomic(tmp_path / "a.txt", "x")
+    assert len(synced) == 2 and Path(synced[0]).name.startswith(".a.txt.") and synced[1] == str(tmp_path)
+    assert (tmp_path / "a.txt").read_text() == "x"
+    for old in (False, True):  # a new folder, then a swap over the previous result
+        synced.clear()
+        with atomic.atomic_dir(tmp_path / "out", lambda n: True) as stage:
+            (stage / "sub").mkdir()
+            (stage / "sub" / "f.bin").write_bytes(b"1")
+            (stage / "g.bin").write_bytes(b"2")
+        staged = [p for p in synced if atomic.STAGE_TAG in p]
+        assert {Path(p).name for p in staged} >= {"f.bin", "g.bin", "sub"}, synced
+        assert any(Path(p).name.startswith(".out" + atomic.STAGE_TAG) for p in staged)  # the stage folder
+        last_staged = max(i for i, p in enumerate(synced) if atomic.STAGE_TAG in p and Path(p).name in ("f.bin", "g.bin"))
+        assert str(tmp_path) in synced[last_staged + 1:], (old, synced)  # the parent, after the new files
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["g.bin", "sub"] and debris(tmp_path) == []

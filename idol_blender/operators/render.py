@@ -276,9 +276,13 @@ class IDOL_OT_render_splats(ModalProgress, IDOLOperator, bpy.types.Operator):
             restore = scene.frame_current
         else:
             frames, restore = (scene.frame_current,), None
+        prefix = bpy.path.clean_name(self.file_prefix) if self.file_prefix else ""
+        if self.to_files:  # before any frame: a folder under a file, a folder we cannot write in: one line
+            from idol_core.io.atomic import check_output_file
+
+            check_output_file(frame_path(directory, prefix, frames[0]), what="rendered frame")
         return RenderSettings(frames, restore, bool(self.to_image), bool(self.to_files), directory,
-                              bpy.path.clean_name(self.file_prefix) if self.file_prefix else "",
-                              self.background, bool(self.blocking))
+                              prefix, self.background, bool(self.blocking))
 
     def invoke(self, context, event):
         if bpy.app.background or context.window is None:
@@ -334,7 +338,9 @@ class IDOL_OT_render_splats(ModalProgress, IDOLOperator, bpy.types.Operator):
             self.report({'WARNING'}, f"Render Splats cancelled after {done} of {n} frame(s)"
                         + ("; the files written are kept" if loop.settings.to_files and done else ""))
             return {'CANCELLED'}
-        self.report({'INFO'}, loop.deliver(context))
+        done = loop.deliver(context)
+        self.report({'INFO'}, done)
+        self._modal_outcome(context, f"IDOL: {done}")  # stays in the status bar
         return {'FINISHED'}
 
     def cancel(self, context):  # the window manager stops the operator (file closed, Blender quits)
