@@ -60,6 +60,7 @@ class FitResult:
     timings: dict[str, float] = field(default_factory=dict)
     metrics: dict[str, float] = field(default_factory=dict)  # reprojection px, mask IoU (body, body + clothing)
     focal_source: str = "estimated"  # camera.FocalChoice.source: given, user, exif:<tag> or estimated
+    world: np.ndarray | None = None  # [33, 3] the detection's metric landmarks (fit/multi.py refits with them)
 
     @property
     def clothing(self) -> np.ndarray | None:
@@ -155,7 +156,7 @@ def fit_image(image, body: BodyModelData, config: FitConfig | None = None, *, fo
     res = FitResult(params=params, camera=camera, body_model={"name": body.name, "num_betas": int(len(out.betas))},
                     image_size=(w, h), mask=det.mask, keypoints=det.keypoints, hands=det.hands, crop=None,
                     upper_body_only=det.upper_body_only, warnings=list(det.warnings), timings=timings,
-                    focal_source=focal.source)
+                    focal_source=focal.source, world=det.world)
     if isinstance(image, LoadedImage) and image.meta.get("downscaled_from"):
         res.warnings.insert(0, "photo downscaled from {}x{} to {}x{} for the fit (image_size)".format(
             *image.meta["downscaled_from"], w, h))

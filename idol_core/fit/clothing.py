@@ -147,18 +147,30 @@ def fit_clothing(body: BodyModelData, verts: np.ndarray, k: np.ndarray, r: np.nd
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     try:
-        return _fit(body, verts, k, r, t, mask, config or ClothingConfig())
+        return _fit(body, [(verts, k, r, t, mask)], config or ClothingConfig())
     finally:
         torch.set_num_threads(threads)
 
 
-def _fit(body, verts, k, r, t, mask, cfg: ClothingConfig) -> tuple[np.ndarray, dict]:
-    t0 = time.perf_counter()
-    cb = clothing_body(body)
+def fit_clothing_views(body: BodyModelData, views: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]],
+                       config: ClothingConfig | None = None) -> tuple[np.ndarray, dict]:
+    """One clothing layer for several photos of one person (fit/multi.py): views = per photo
+    (verts [V, 3] posed as in it, K, R, t, mask), as fit_clothing's arguments; the silhouette
+    terms of every photo are summed (the priors once). Returns (offsets [V], info)."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        return _fit(body, views, config or ClothingConfig())
+    finally:
+        torch.set_num_threads(threads)
+
+
+def _view_term(body, cb, verts, k, r, t, mask, cfg: ClothingConfig):
+    """The silhouette terms of one photo as a function of the offsets d [V] (None: no person)."""
     hard = np.asarray(mask) > 0.5
     rows, cols = np.nonzero(hard.any(1))[0], np.nonzero(hard.any(0))[0]
-    if cols.size == 0 or cfg.iters <= 0:
-        return np.zeros(body.num_vertices), {"seconds": 0.0}
+    if cols.size == 0:
+        return None
     person_px = float(max(rows[-1] - rows[0], cols[-1] - cols[0], 8))
     target = SilhouetteTarget(mask, cfg.sil_grid)
     r_, t_ = np.asarray(r, np.float64), np.asarray(t, np.float64)
@@ -173,18 +185,36 @@ def _fit(body, verts, k, r, t, mask, cfg: ClothingConfig) -> tuple[np.ndarray, d
     cam = torch.tensor(cam_np[sel], dtype=torch.float32)
     ncam = torch.tensor(n_np[sel], dtype=torch.float32)
     fx, fy, cx, cy = float(k[0, 0]), float(k[1, 1]), float(k[0, 2]), float(k[1, 2])
-    x = torch.zeros(body.num_vertices, requires_grad=True)
-    m1 = torch.zeros_like(x)
-    m2 = torch.zeros_like(x)
     nb = max(int(target.boundary.shape[0]), 1)
-    terms = {}
-    for it in range(cfg.iters):
-        x.grad = None
-        d = cb.offsets(x, cfg.smooth_steps, cfg.cap)
+
+    def term(d: Tensor) -> tuple[Tensor, Tensor]:
         uv = render.project_t(cam + d[sel_t, None] * ncam, torch.tensor(fx), torch.tensor(fy), cx, cy)
         outside, cover = target.distances(uv)
         e_out = cfg.w_outside * ((outside / person_px) ** 2).sum() / nb / 1e-4
         e_cov = cfg.w_cover * _gm((cover / person_px) ** 2, cfg.cover_sigma).sum() / nb / 1e-4
+        return e_out, e_cov
+
+    return term
+
+
+def _fit(body, views, cfg: ClothingConfig) -> tuple[np.ndarray, dict]:
+    t0 = time.perf_counter()
+    cb = clothing_body(body)
+    view_terms = [] if cfg.iters <= 0 else [_view_term(body, cb, *v, cfg) for v in views]
+    view_terms = [f for f in view_terms if f is not None]
+    if not view_terms:
+        return np.zeros(body.num_vertices), {"seconds": 0.0}
+    x = torch.zeros(body.num_vertices, requires_grad=True)
+    m1 = torch.zeros_like(x)
+    m2 = torch.zeros_like(x)
+    terms = {}
+    for it in range(cfg.iters):
+        x.grad = None
+        d = cb.offsets(x, cfg.smooth_steps, cfg.cap)
+        e_out = e_cov = None
+        for f in view_terms:
+            o, c = f(d)
+            e_out, e_cov = (o, c) if e_out is None else (e_out + o, e_cov + c)
         e_lap = cfg.w_laplacian * (cb.laplacian(d) ** 2).mean() / 1e-4
         e_mag = cfg.w_magnitude * (d ** 2).mean() / 1e-2
         e_l1 = cfg.w_sparse * d.mean() / 1e-2

@@ -552,3 +552,67 @@ def _fit(body: BodyModelData | FitBody, obs: Observation, cfg: FitConfig, focal_
         )
     timings["total"] = time.perf_counter() - t0
     return out
+
+
+def fit_smplify_joint(fb: FitBody, observations: list[Observation], starts: list[tuple[np.ndarray, np.ndarray, np.ndarray]],
+                      focals_px: list[float], config: FitConfig | None = None, iters: int = 40) -> list[SmplifyOutput]:
+    """Several photos of one person refined together (fit/multi.py): ONE shape (betas, shared)
+    and, per photo, its own global orientation, body and hand pose and translation (the relative
+    orientation between the photos is free), from `starts`: per photo (full_pose [J, 3], betas [S],
+    trans [3]) of its own fit in the level fitting camera's frame; the shared shape starts at their
+    mean. The focal of each photo stays at focals_px (its own fit's). Energy: the sum over the
+    photos of the last stage's terms (keypoints, pose, limits, collision, metric bones, hand
+    prior, silhouette) + the shape prior once."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        cfg = config or FitConfig()
+        t0 = time.perf_counter()
+        torch.manual_seed(cfg.seed)
+        s = fb.num_betas
+        z0 = np.mean([np.asarray(b, np.float64)[:s] for _, b, _ in starts], 0) / fb.beta_scale.numpy()
+        z_betas = torch.tensor(z0, dtype=torch.float32, requires_grad=True)
+        problems, variables = [], []
+        for obs, (pose, _, trans), f in zip(observations, starts, focals_px):
+            pose_t = torch.as_tensor(np.asarray(pose), dtype=torch.float32)
+            problems.append(_problem(fb, obs, cfg, f))
+            variables.append(_Variables(go=pose_t[0].clone().requires_grad_(True),
+                                        body_pose=pose_t[BODY.joints].clone().requires_grad_(True),
+                                        hands=pose_t[list(J.HAND_JOINTS)].clone().requires_grad_(True),
+                                        z_betas=z_betas, trans=torch.as_tensor(np.asarray(trans), dtype=torch.float32)
+                                        .clone().requires_grad_(True), log_f=torch.zeros(1)))
+        stage = len(STAGES) - 1
+        terms_of_stage = [t for t in STAGES[stage].terms if t != "shape"]
+        params = [z_betas] + [getattr(v, n) for p, v in zip(problems, variables)
+                              for n in ("go", "trans", "body_pose", "hands") if n != "hands" or p.tg.hands_found]
+        opt = _Adam(params)
+        sigma = cfg.gm_sigma[stage]
+        losses: dict[str, float] = {}
+        for it in range(iters):
+            for p_ in params:
+                p_.grad = None
+            loss = _e_shape(problems[0], variables[0], None, sigma)
+            for i, (p, v) in enumerate(zip(problems, variables)):
+                pose = v.full_pose()
+                joints, lm, sil, pen = fb.forward(z_betas * fb.beta_scale, pose, v.trans, silhouette=p.sil_target is not None)
+                e = _Evaluation(stage, pose, joints, lm, sil, pen, torch.tensor(p.f_prior))
+                for name in terms_of_stage:
+                    value = ENERGY[name](p, v, e, sigma)
+                    if value is not None:
+                        loss = loss + value
+                        if it == iters - 1:
+                            losses[f"p{i}_{name}"] = float(value.detach())
+            loss.backward()
+            for p, v in zip(problems, variables):
+                if v.hands.grad is not None:
+                    v.hands.grad *= p.hand_mask
+            opt.step(cfg.lr * 0.5 * (0.1 + 0.45 * (1.0 + math.cos(math.pi * it / iters))))
+        total = time.perf_counter() - t0
+        with torch.no_grad():
+            betas = (z_betas * fb.beta_scale).numpy().astype(np.float64)
+            return [SmplifyOutput(full_pose=v.full_pose().numpy().astype(np.float64), betas=betas,
+                                  trans=v.trans.numpy().astype(np.float64), focal=float(p.f_prior),
+                                  princpt=(p.cx, p.cy), losses=losses, timings={"total": total})
+                    for p, v in zip(problems, variables)]
+    finally:
+        torch.set_num_threads(threads)
