@@ -11,6 +11,8 @@ MAX_RENDER_SIDE = 16384
 MAX_RENDER_PIXELS = 64_000_000
 # Gaussians of one avatar (reconstruct's --num-gaussians and any avatar file read).
 MAX_GAUSSIANS = 2_000_000
+# Extra photos of one person (reconstruct --extra, fit/multi.py): each costs ~3-5 s of fitting.
+MAX_EXTRA_PHOTOS = 8
 # Motion: frame rates (of files and of --fps), frames read from a file (5 min at 120 fps, 20 min
 # at 30; retargeting costs ~12 kB a frame: 36000 frames ~ 0.75 GB peak), joints x frames of a
 # skeleton file, frames produced (retargeted / rendered / baked) after resampling.

@@ -158,6 +158,12 @@ def load_avatar(path: str | Path) -> Avatar:
     meta = header.get("meta", {})
     if not isinstance(meta, dict):
         raise AvatarFileError(f"{path.name}: avatar meta must be an object")
+    from .sources import source_photos
+
+    try:
+        source_photos(meta, AvatarFileError)  # the photos that made it (older files: a name, or none)
+    except AvatarFileError as e:
+        raise AvatarFileError(f"{path.name}: {e}") from None
     missing = [k for k in _ARRAYS if k != "radius" and k not in data]
     if missing:
         raise AvatarFileError(f"{path.name}: avatar is missing {', '.join(missing)}")

@@ -108,15 +108,25 @@ def baseline_colors(canonical: np.ndarray, posed: np.ndarray, normals: np.ndarra
     if not vis.any():
         return colors, vis
     colors[vis] = bilinear(photo, xy[vis])
+    return fill_hidden(colors, vis, canonical, weights), vis
+
+
+def fill_hidden(colors: np.ndarray, seen: np.ndarray, canonical: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """The fill rule (module doc): colours [N, 3] where seen [N] (bool) is False copied from the
+    nearest seen point of the same part in the canonical (x, y) plane (else in 3-D), clipped to
+    [0, 1]. canonical [N, 3]; weights [N, J]."""
+    colors = np.array(colors, np.float64)
+    if not seen.any():
+        return np.clip(colors, 0, 1)
     part = _part_of_joint()[weights.argmax(1)]
-    hidden = ~vis
+    hidden = ~seen
     for p in np.unique(part[hidden]):
-        src = np.where(vis & (part == p))[0]
+        src = np.where(seen & (part == p))[0]
         dst = np.where(hidden & (part == p))[0]
         if len(src):
             _, nn = cKDTree(canonical[src, :2]).query(canonical[dst, :2])
         else:
-            src = np.where(vis)[0]
+            src = np.where(seen)[0]
             _, nn = cKDTree(canonical[src]).query(canonical[dst])
         colors[dst] = colors[src[nn]]
-    return np.clip(colors, 0, 1), vis
+    return np.clip(colors, 0, 1)

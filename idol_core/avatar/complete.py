@@ -243,7 +243,8 @@ def _fill_source(p: int, prof: dict, attach: dict[str, float]) -> tuple[int, flo
 def complete_colors(colors: np.ndarray, canonical: np.ndarray, canonical_normals: np.ndarray, weights: np.ndarray,
                     posed: np.ndarray, posed_normals: np.ndarray, rest_joints: np.ndarray, k: np.ndarray,
                     world_to_camera: np.ndarray, mask: np.ndarray, face_top_y: float | None = None,
-                    source_colors: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, dict]:
+                    source_colors: np.ndarray | None = None,
+                    seen: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray, dict]:
     """(completed colours [N, 3], the blend weight c [N]: 1 = the network's colour kept, 0 = all
     fill, a few numbers about it) (module doc).
     colors: the network's [N, 3]; canonical / canonical_normals: T-pose points (on the clothing
@@ -251,10 +252,12 @@ def complete_colors(colors: np.ndarray, canonical: np.ndarray, canonical_normals
     photo (world); rest_joints [J, 3]; k, world_to_camera, mask: the photo's camera and person
     mask; face_top_y: the hairline height in the canonical frame (default: the eyes + 5 cm);
     source_colors [N, 3]: the colours the fill is made of (default: colors; the product passes
-    the photo's, the colour prior: what the photo shows, not the network's reading of it)."""
+    the photo's, the colour prior: what the photo shows, not the network's reading of it);
+    seen: (confidence [N], facing cosine [N]) given instead of seen_confidence of the one photo
+    (several photos: the best photo's per Gaussian, avatar/multiview.py)."""
     colors = np.asarray(colors, np.float64)
     part = part_labels(weights)
-    conf, cos = seen_confidence(posed, posed_normals, part, k, world_to_camera, mask)
+    conf, cos = seen if seen is not None else seen_confidence(posed, posed_normals, part, k, world_to_camera, mask)
     head = PARTS.index("head")
     if face_top_y is None:
         eyes = rest_joints[[J.JOINT_INDEX["left_eye_smplhf"], J.JOINT_INDEX["right_eye_smplhf"]], 1].mean()

@@ -68,6 +68,10 @@ class ColorPrior:
     prior: np.ndarray  # [N, 4] float32: projected photo RGB + visible 0/1
     weights: np.ndarray  # [N, J] template skinning weights at the samples on the clothing layer
     offsets: np.ndarray | None  # [N, 3] clothing_offsets (None: the fit has no layer)
+    # several photos (avatar/multiview.py): how well the best photo sees each sample [N] and its
+    # facing cosine there [N], for the completion (None: the one photo's, computed from the fit)
+    confidence: np.ndarray | None = None
+    facing: np.ndarray | None = None
 
 
 def photo_color_prior(body: BodyModelData, samples: SurfaceSamples, fit, photo: np.ndarray, volume) -> ColorPrior:
@@ -110,27 +114,29 @@ def complete_unseen(body: BodyModelData, samples: SurfaceSamples, fit, colors: n
     n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
     posed, normals = posed_surface(body, samples, fit)
     rest_joints = np.asarray(body.j_regressor @ body.v_template)
+    seen = None if prior.confidence is None else (prior.confidence, prior.facing)
     return complete_colors(colors, canonical, n, prior.weights, posed, normals, rest_joints, fit.intrinsics,
-                           fit.world_to_camera, fit.mask, source_colors=prior.prior[:, :3])
+                           fit.world_to_camera, fit.mask, source_colors=prior.prior[:, :3], seen=seen)
 
 
 def network_avatar(model, body: BodyModelData, samples: SurfaceSamples, fit, photo: np.ndarray, volume,
-                   device: str = "cpu", complete: bool = True) -> Avatar:
+                   device: str = "cpu", complete: bool = True, prior: ColorPrior | None = None) -> Avatar:
     """The network path: model spec or IdolNet + the fit's crop (+ the colour prior from the
     photo when the network reads one) -> Avatar. complete: the network's colours of what the
-    photo does not see are replaced by the part-aware completion (complete_unseen)."""
+    photo does not see are replaced by the part-aware completion (complete_unseen). prior: a
+    colour prior made elsewhere (several photos: avatar/multiview.py), else the photo's."""
     import time
 
     from ..model.inference import load_model, predict_attributes  # the trained network path
 
     net = model if not isinstance(model, (str, Path)) else load_model(model, device)
-    c = None
-    if net.config.color_prior:
-        c = photo_color_prior(body, samples, fit, photo, volume)
-        prior, off = c.prior, c.offsets
+    c = prior
+    if net.config.color_prior or c is not None:
+        c = c if c is not None else photo_color_prior(body, samples, fit, photo, volume)
+        rgbv, off = (c.prior if net.config.color_prior else None), c.offsets
     else:
-        prior, off = None, clothing_offsets(body, samples, fit)
-    attrs = predict_attributes(net, fit.crop.image, samples.uv, device=device, color_prior=prior,
+        rgbv, off = None, clothing_offsets(body, samples, fit)
+    attrs = predict_attributes(net, fit.crop.image, samples.uv, device=device, color_prior=rgbv,
                                name=None if net is model else model)
     colors, radius, rot, meta = attrs.colors, attrs.radius, attrs.rotation_aa, {"model": attrs.model_name}
     if complete:

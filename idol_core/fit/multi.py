@@ -26,6 +26,7 @@ from ..body.model import BodyModelData
 from ..body.params import BodyParams, body_vertices
 from ..errors import IdolError
 from ..io.images import LoadedImage, read_image
+from ..limits import MAX_EXTRA_PHOTOS, LimitError
 from .api import FitResult, evaluate_fit, fit_image
 from .clothing import ClothingConfig, fit_clothing_views
 from .gravity import rotate_world
@@ -38,7 +39,6 @@ from .smplify import CAM_R, FitBody, FitConfig, Observation, fit_smplify_joint
 MAX_STATURE_RATIO = 1.15
 MAX_PROPORTION_RATIO = 1.2
 JOINT_ITERS = 40  # Adam steps of the joint refinement
-MAX_EXTRA_PHOTOS = 8
 _LIMBS = {"upper arm": ("left_shoulder", "left_elbow"), "forearm": ("left_elbow", "left_wrist"),
           "thigh": ("left_hip", "left_knee"), "shin": ("left_knee", "left_ankle"),
           "shoulder width": ("left_shoulder", "right_shoulder"), "torso": ("pelvis", "neck")}
@@ -128,7 +128,7 @@ def fit_images(front, extras: Sequence, body: BodyModelData, config: FitConfig |
 
     say = progress or (lambda stage, frac: None)
     if len(extras) > MAX_EXTRA_PHOTOS:
-        raise IdolError(f"at most {MAX_EXTRA_PHOTOS} extra photos, got {len(extras)}")
+        raise LimitError(f"at most {MAX_EXTRA_PHOTOS} extra photos (MAX_EXTRA_PHOTOS), got {len(extras)}")
     cfg = config or FitConfig()
     fb = FitBody(body, cfg.num_betas, cfg.sil_points, cfg.seed)
     images, names, fits, timings = [], [], [], []

@@ -1,11 +1,11 @@
-"""`idol reconstruct IMAGE -o DIR [--model ...] [--body free|smplx --smplx-dir DIR] ...`"""
+"""`idol reconstruct IMAGE [--extra PHOTO ...] -o DIR [--model ...] [--body free|smplx --smplx-dir DIR] ...`"""
 from __future__ import annotations
 
 import argparse
 import sys
 
 from ..argtypes import SEED, int_range
-from ..limits import MAX_GAUSSIANS
+from ..limits import MAX_EXTRA_PHOTOS, MAX_GAUSSIANS
 from ..progress import tqdm_progress
 
 from .reconstruct import ReconstructOptions, reconstruct
@@ -14,6 +14,10 @@ from .reconstruct import ReconstructOptions, reconstruct
 def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p = sub.add_parser("reconstruct", help="photo -> animatable Gaussian avatar (avatar.npz, .ply, preview)")
     p.add_argument("image", help="photo of one person (any format OpenImageIO reads)")
+    p.add_argument("--extra", action="append", default=[], metavar="PHOTO",
+                   help="another photo of the same person (the back, a side; repeatable, at most "
+                        f"{MAX_EXTRA_PHOTOS}): fitted together with IMAGE, its colours where it sees the person "
+                        "best; IMAGE stays the reference (pose and camera)")
     p.add_argument("-o", "--output", required=True, help="output folder")
     p.add_argument("--model", default="tiny",
                    help="tiny (default: the shipped network) | baseline | paper | path to a checkpoint (.safetensors)")
@@ -38,7 +42,7 @@ def run(args: argparse.Namespace) -> int:
                               num_gaussians=args.num_gaussians, refine_steps=args.refine_steps, seed=args.seed,
                               clothing=not args.no_clothing, completion=not args.no_completion)
     with tqdm_progress("reconstruct") as progress:
-        result = reconstruct(args.image, args.output, opts, progress)
+        result = reconstruct(args.image, args.output, opts, progress, extras=args.extra)
     for name, path in result.files.items():
         print(f"{name:>8}: {path}")
     print(f"{result.avatar.num_gaussians} Gaussians, {result.timings['total']:.1f} s")

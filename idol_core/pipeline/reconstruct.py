@@ -7,7 +7,7 @@ import json
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Sequence
 
 from ..avatar.avatar import Avatar, save_avatar
 from ..avatar.deform import AvatarDeformer
@@ -56,8 +56,10 @@ class ReconstructResult:
 
 
 def reconstruct(image_path: str | Path, out_dir: str | Path, options: ReconstructOptions = ReconstructOptions(),
-                progress: Progress | None = None) -> ReconstructResult:
-    """Runs the whole job. Nothing is written to out_dir unless every stage succeeds."""
+                progress: Progress | None = None, extras: Sequence[str | Path] = ()) -> ReconstructResult:
+    """Runs the whole job. Nothing is written to out_dir unless every stage succeeds. extras:
+    more photos of the same person (the back, any views; fit/multi.py, avatar/multiview.py): the
+    photo at image_path stays the reference (the avatar's pose and camera)."""
     from ..fit.api import fit_image, save_fit_json
 
     say = progress or (lambda stage, frac: None)
@@ -67,6 +69,10 @@ def reconstruct(image_path: str | Path, out_dir: str | Path, options: Reconstruc
         raise IdolError(f"number of Gaussians must be in [1000, 2000000], got {options.num_gaussians}")
     if options.refine_steps < 0 or options.seed < 0:
         raise IdolError(f"refine steps and seed must be >= 0, got {options.refine_steps} and {options.seed}")
+    from ..limits import MAX_EXTRA_PHOTOS, LimitError
+
+    if len(extras) > MAX_EXTRA_PHOTOS:
+        raise LimitError(f"at most {MAX_EXTRA_PHOTOS} extra photos (MAX_EXTRA_PHOTOS), got {len(extras)}")
     from ..argtypes import check_device
 
     check_device(options.device)
@@ -90,13 +96,31 @@ def reconstruct(image_path: str | Path, out_dir: str | Path, options: Reconstruc
     stage("reading photo", 0.0)
     image = timed("read", read_image, image_path, work_mp=WORK_MEGAPIXELS)
     body = timed("body", load_body, options.body, options.smplx_dir)
-    stage("fitting body to photo", 0.05)
-    fit = timed("fit", fit_image, image, body, clothing=options.clothing)
+    photo_fits = None
+    if extras:
+        from ..fit.multi import fit_images
+
+        stage(f"fitting the body to {1 + len(extras)} photos", 0.05)
+        span = lambda name, frac: say(name, 0.05 + 0.4 * frac)  # noqa: E731
+        photo_fits = timed("fit", fit_images, image, list(extras), body, clothing=options.clothing, progress=span)
+        fit = photo_fits.front
+    else:
+        stage("fitting body to photo", 0.05)
+        fit = timed("fit", fit_image, image, body, clothing=options.clothing)
     stage("placing Gaussians", 0.45)
     samples = timed("sample", sample_surface_by_uv, body, options.num_gaussians, options.seed)
     volume = timed("weight_volume", weight_volume_for, body)
     stage(f"predicting Gaussians ({options.model})", 0.55)
-    if options.model == "baseline":
+    if photo_fits is not None:
+        from ..avatar.multiview import multi_baseline_avatar, multi_network_avatar
+
+        photos = [im.rgb for im in photo_fits.images]
+        if options.model == "baseline":
+            avatar = timed("model", multi_baseline_avatar, body, samples, photo_fits.fits, photos, volume)
+        else:
+            avatar = timed("model", multi_network_avatar, options.model, body, samples, photo_fits.fits, photos,
+                           volume, options.device, complete=options.completion)
+    elif options.model == "baseline":
         avatar = timed("model", baseline_avatar, body, samples, fit, image.rgb, volume)
     else:
         avatar = timed("model", network_avatar, options.model, body, samples, fit, image.rgb, volume, options.device,
@@ -108,8 +132,11 @@ def reconstruct(image_path: str | Path, out_dir: str | Path, options: Reconstruc
 
         stage(f"refining against the photo ({options.refine_steps} steps)", 0.7)
         avatar = timed("refine", refine_avatar, avatar, body, fit, image.rgb, options.refine_steps)
-    avatar.meta.update({"source_image": Path(image_path).name, "num_gaussians": avatar.num_gaussians,
-                        "options": asdict(options)})
+    from ..avatar.sources import photo_record
+
+    sources = [photo_record(image_path, "front")] + [photo_record(x, "extra") for x in extras]
+    avatar.meta.update({"source_image": Path(image_path).name, "source_photos": sources,
+                        "num_gaussians": avatar.num_gaussians, "options": asdict(options)})
     stage("writing files", 0.85)
     out_dir = Path(out_dir)
     with atomic_dir(out_dir, OUTPUT_NAMES.__contains__) as tmp:  # the old result or the new one, never a mix
@@ -125,8 +152,19 @@ def reconstruct(image_path: str | Path, out_dir: str | Path, options: Reconstruc
         timings["total"] = round(sum(v for k, v in timings.items() if k != "completion"), 3)  # completion: inside model
         report = {"model": avatar.meta.get("model"), "body": body.name, "num_gaussians": avatar.num_gaussians,
                   "seconds": timings, "fit": {"warnings": fit.warnings, "metrics": fit.metrics,
-                                              "upper_body_only": fit.upper_body_only}}
+                                              "upper_body_only": fit.upper_body_only},
+                  "source_photos": sources}
+        if photo_fits is not None:  # per photo (front first): its fit, colour share and seconds per stage
+            mv = avatar.meta.get("multiview", {})
+            n = len(photo_fits.fits)
+            shares, colour_s = mv.get("photo_shares", [None] * n), mv.get("colour_seconds", [None] * n)
+            report["photos"] = [{"name": name, "role": "front" if i == 0 else "extra",
+                                 "seconds": {**tm, "colour": colour_s[i]}, "colour_share": shares[i],
+                                 "warnings": f.warnings, "metrics": f.metrics}
+                                for i, (name, tm, f) in enumerate(zip(photo_fits.names, photo_fits.timings, photo_fits.fits))]
+            report["same_person"] = {k: v for k, v in photo_fits.metrics.items() if k.endswith("ratio")}
         (tmp / "report.json").write_text(json.dumps(report, indent=2))
         files = {f.name: str(out_dir / f.name) for f in sorted(tmp.iterdir())}
     stage("done", 1.0)
     return ReconstructResult(avatar=avatar, fit=fit, body=body, files=files, timings=timings)
+

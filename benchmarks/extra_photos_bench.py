@@ -1,0 +1,185 @@
+"""Front-only vs front + back avatars (issue 16) on synthetic held-out subjects, WITH ESTIMATED FITS.
+
+    PYTHONPATH=. .venv/bin/python benchmarks/extra_photos_bench.py [--data DIR] [--subjects 6]
+        [--seed 1616] [--num-gaussians 50000] [--model tiny] [--threads 1] [--json out.json]
+        [--picture docs/images/extra_photos_synthetic.png]
+
+Subjects: rendered by the project's own runner (`python -m idol_blender.runner dataset`, 24 ring
+views, 320 x 448, Workbench) with a seed no training run used (1616); made into DATA when it has
+none (about 20 s a subject). Inputs: view 0 (0 degrees, the front) and view 12 (180 degrees,
+the back), as photos: read, detected and fitted like any photo (fit_image / fit/multi.fit_images;
+the known parameters are NOT used for the avatars). Scored: the 22 other views, PSNR on white,
+front half (azimuth < 90 or > 270) and back half (90 - 270, inclusive), per subject and mean.
+
+The avatars are posed as in the front photo's fit and seen by the dataset's cameras after one
+similarity transform (scale, rotation, translation; Umeyama on all vertices) taking the fitted
+front body onto the true posed body: the same alignment for both avatars (it only undoes the
+fit's depth / scale ambiguity; the colours are each avatar's own). Also timed: seconds of the
+front-only reconstruction core (fit + avatar) and of front + back, on the same machine in the
+same run; the difference is the cost of the extra photo (target <= 5 s).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+
+def ensure_dataset(data: Path, n: int, seed: int) -> None:
+    if (data / "index.json").exists():
+        idx = json.loads((data / "index.json").read_text())
+        if idx.get("num_complete", 0) >= n:
+            return
+    cmd = [sys.executable, "-m", "idol_blender.runner", "dataset", "--out", str(data), "--num-subjects", str(n),
+           "--seed", str(seed), "--resolution", "320x448"]
+    print("rendering the subjects:", " ".join(cmd), flush=True)
+    subprocess.run(cmd, check=True, cwd=ROOT, stdout=subprocess.DEVNULL)
+
+
+def similarity(a, b):
+    """(s, R, t) minimising |s R a + t - b| over points a, b [N, 3] (Umeyama)."""
+    import numpy as np
+
+    ma, mb = a.mean(0), b.mean(0)
+    a0, b0 = a - ma, b - mb
+    u, sv, vt = np.linalg.svd(b0.T @ a0)
+    d = np.sign(np.linalg.det(u @ vt))
+    e = np.diag([1.0, 1.0, d])
+    r = u @ e @ vt
+    s = float((sv * np.diag(e)).sum() / (a0 ** 2).sum())
+    return s, r, mb - s * r @ ma
+
+
+def aligned_cameras(rec, fit, body, views):
+    """The dataset cameras of `views` expressed for the fitted front body (module doc)."""
+    import numpy as np
+    import torch
+
+    from idol_core.body.params import body_vertices
+    from idol_core.render import Camera
+    from idol_core.train.records import params_from_record
+
+    est, _ = body_vertices(body, fit.params)
+    gt, _ = body_vertices(body, params_from_record(rec))
+    s, r, t = similarity(est, gt)
+    cams = []
+    for v in views:
+        c = rec.cameras[v]
+        w2c = c.world_to_camera.double().numpy()
+        m = np.eye(4)
+        m[:3, :3] = w2c[:3, :3] @ r
+        m[:3, 3] = (w2c[:3, :3] @ t + w2c[:3, 3]) / s
+        cams.append(Camera(c.K, torch.as_tensor(m), c.width, c.height, c.near, c.far))
+    return cams
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--data", default="/tmp/idol_extra_photos_bench")
+    ap.add_argument("--subjects", type=int, default=6)
+    ap.add_argument("--seed", type=int, default=1616)
+    ap.add_argument("--num-gaussians", type=int, default=50_000)
+    ap.add_argument("--model", default="tiny", help="tiny | baseline | checkpoint")
+    ap.add_argument("--back-view", type=int, default=12)
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--json", default="")
+    ap.add_argument("--picture", default="", help="PNG: per subject the back view, front-only, front + back")
+    a = ap.parse_args(argv)
+    os.environ.setdefault("OMP_NUM_THREADS", str(a.threads))
+    import numpy as np
+    import torch
+
+    torch.set_num_threads(a.threads)
+    from idol_core.avatar.multiview import multi_baseline_avatar, multi_network_avatar
+    from idol_core.avatar.photo import baseline_avatar, network_avatar
+    from idol_core.body import load_body
+    from idol_core.body.sampling import sample_surface_by_uv
+    from idol_core.fit.api import fit_image
+    from idol_core.fit.multi import fit_images
+    from idol_core.io.images import read_image, write_image
+    from idol_core.skinning import weight_volume_for
+    from idol_core.train.data_adapter import open_folder
+    from idol_core.train.evaluate import render_avatar
+    from idol_core.train.losses import image_metrics
+
+    data = Path(a.data)
+    ensure_dataset(data, a.subjects, a.seed)
+    records = open_folder(data, "all")[: a.subjects]
+    body = load_body("free")
+    samples = sample_surface_by_uv(body, a.num_gaussians, 0)
+    volume = weight_volume_for(body)
+    if a.model != "baseline":
+        from idol_core.model.inference import load_model
+
+        net = load_model(a.model, "cpu")
+    rows, tiles, secs = [], [], {"front_only": [], "front_back": []}
+    for rec in records:
+        front = data / rec.name / "views" / "000.png"
+        back = data / rec.name / "views" / f"{a.back_view:03d}.png"
+        t = time.perf_counter()
+        img = read_image(front)
+        fit1 = fit_image(img, body)
+        av1 = baseline_avatar(body, samples, fit1, img.rgb, volume) if a.model == "baseline" else \
+            network_avatar(net, body, samples, fit1, img.rgb, volume)
+        secs["front_only"].append(time.perf_counter() - t)
+        t = time.perf_counter()
+        pf = fit_images(front, [back], body)
+        photos = [im.rgb for im in pf.images]
+        av2 = multi_baseline_avatar(body, samples, pf.fits, photos, volume) if a.model == "baseline" else \
+            multi_network_avatar(net, body, samples, pf.fits, photos, volume)
+        secs["front_back"].append(time.perf_counter() - t)
+        views = [v for v in range(rec.num_views) if v not in (rec.front_view, a.back_view)]
+        az = np.array([360.0 * v / rec.num_views for v in views])
+        gt = torch.as_tensor(np.stack([rec.view(v) for v in views]))
+        row = {"subject": rec.name}
+        for key, av, fit in (("front_only", av1, fit1), ("front_back", av2, pf.front)):
+            cams = aligned_cameras(rec, fit, body, views + [a.back_view])
+            pred = render_avatar(av, body, fit, cams)
+            psnr = np.array(image_metrics(pred[:-1], gt)["psnr"])
+            back_half = (az >= 90) & (az <= 270)
+            row[key] = {"front_half": float(psnr[~back_half].mean()), "back_half": float(psnr[back_half].mean()),
+                        "all": float(psnr.mean())}
+            row[key + "_back_render"] = pred[-1].numpy()
+        row["stature_ratio"] = pf.metrics["stature_ratio"]
+        rows.append(row)
+        tiles.append([rec.view(a.back_view), row.pop("front_only_back_render"), row.pop("front_back_back_render")])
+        print(f"{rec.name}: front-only front {row['front_only']['front_half']:.2f} back {row['front_only']['back_half']:.2f} | "
+              f"front+back front {row['front_back']['front_half']:.2f} back {row['front_back']['back_half']:.2f} dB; "
+              f"{secs['front_only'][-1]:.1f} s / {secs['front_back'][-1]:.1f} s", flush=True)
+    mean = lambda k, h: float(np.mean([r[k][h] for r in rows]))  # noqa: E731
+    print(f"\nPSNR (dB), {len(rows)} subjects, model {a.model}, estimated fits, scored on {len(views)} views")
+    print("| avatar | front half (<90, >270 deg) | back half (90-270 deg) | all |")
+    print("|---|---|---|---|")
+    for k, name in (("front_only", "front only"), ("front_back", "front + back")):
+        print(f"| {name} | {mean(k, 'front_half'):.2f} | {mean(k, 'back_half'):.2f} | {mean(k, 'all'):.2f} |")
+    d_front = mean("front_back", "front_half") - mean("front_only", "front_half")
+    d_back = mean("front_back", "back_half") - mean("front_only", "back_half")
+    print(f"| difference | {d_front:+.2f} | {d_back:+.2f} | {mean('front_back', 'all') - mean('front_only', 'all'):+.2f} |")
+    print(f"targets: back half >= +3 dB ({'met' if d_back >= 3 else 'MISSED'}), front half no worse "
+          f"({'met' if d_front >= -0.05 else 'MISSED'})")
+    s1, s2 = np.mean(secs["front_only"]), np.mean(secs["front_back"])
+    print(f"seconds (fit + avatar, mean of {len(rows)}): front only {s1:.2f}, front + back {s2:.2f}, "
+          f"the extra photo {s2 - s1:.2f} s (ratio {s2 / s1:.2f}; target <= 5 s)")
+    if a.picture:
+        import cv2
+
+        h = 224
+        def fit_h(x):
+            x = np.asarray(x, np.float32)
+            return cv2.resize(x, (round(x.shape[1] * h / x.shape[0]), h), interpolation=cv2.INTER_AREA)
+        grid = np.concatenate([np.concatenate([fit_h(x) for x in t], 1) for t in tiles[:4]], 0)
+        write_image(a.picture, grid)
+    if a.json:
+        Path(a.json).write_text(json.dumps({"rows": rows, "seconds": secs}, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
