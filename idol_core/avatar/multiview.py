@@ -135,7 +135,9 @@ def multi_photo_prior(body: BodyModelData, samples: SurfaceSamples, fits: list, 
     idx = np.arange(len(canonical))
     facing = np.stack([s.cos for s in sights])[best, idx]
     prior = np.concatenate([colors, seen[:, None]], 1).astype(np.float32)
-    return MultiPrior(ColorPrior(prior, weights, off, confidence=conf[best, idx], facing=facing), share, seconds)
+    ref = np.where(seen, share[0], 1.0)  # unseen: the completion decides
+    return MultiPrior(ColorPrior(prior, weights, off, confidence=conf[best, idx], facing=facing, reference_share=ref),
+                      share, seconds)
 
 
 def _meta(mp: MultiPrior) -> dict:

@@ -72,6 +72,9 @@ class ColorPrior:
     # facing cosine there [N], for the completion (None: the one photo's, computed from the fit)
     confidence: np.ndarray | None = None
     facing: np.ndarray | None = None
+    # [N] the reference (front) photo's share of each colour (None: all of it); where the other
+    # photos give most of it the network's thin discs are thickened as for completed Gaussians
+    reference_share: np.ndarray | None = None
 
 
 def photo_color_prior(body: BodyModelData, samples: SurfaceSamples, fit, photo: np.ndarray, volume) -> ColorPrior:
@@ -144,7 +147,8 @@ def network_avatar(model, body: BodyModelData, samples: SurfaceSamples, fit, pho
 
         t = time.perf_counter()
         colors, blend, info = complete_unseen(body, samples, fit, colors, photo, volume, prior=c)
-        radius, rot = complete_geometry(radius, rot, blend)
+        radius, rot = complete_geometry(radius, rot, blend if c is None or c.reference_share is None
+                                        else np.minimum(blend, c.reference_share))
         meta["completion"] = {**info, "seconds": round(time.perf_counter() - t, 3)}
     return build_avatar(body, samples, colors=colors, betas=np.asarray(fit.params.betas),
                         offsets=attrs.offsets if off is None else attrs.offsets + off, radius=radius,
