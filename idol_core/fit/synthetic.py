@@ -53,7 +53,7 @@ def random_params(body: BodyModelData, rng: np.random.Generator, num_betas: int 
 def make_case(body: BodyModelData, seed: int = 0, width: int = 720, height: int = 960, kp_noise: float = 0.004,
               num_betas: int = 10, world_noise: float = 0.03, with_hands: bool = False,
               vfov_deg: tuple[float, float] | None = None, yaw_deg: float | None = None,
-              lean_deg: float = 0.0, pitch_deg: float = 0.0) -> SyntheticCase:
+              lean_deg: float = 0.0, pitch_deg: float = 0.0, params: BodyParams | None = None) -> SyntheticCase:
     """Render one case. kp_noise is the keypoint noise as a fraction of the person's height
     (mediapipe is ~0.5-1 %), world_noise the metric-landmark noise in metres.
     Camera and orientation (default: 35-80 mm full-frame equivalent, level camera, yaw +-29
@@ -61,9 +61,11 @@ def make_case(body: BodyModelData, seed: int = 0, width: int = 720, height: int 
     body's turn from +-yaw_deg, lean_deg a torso lean at the hips (the legs stay where they
     were) from +-lean_deg, pitch_deg the camera's pitch (looking down or up) from +-pitch_deg.
     The truth (params, joints, camera_r) is in the gravity world (y up); the level fitting
-    camera sees it turned by the pitch."""
+    camera sees it turned by the pitch. params: this body (its transl is replaced) instead of a
+    random one (e.g. one person in two photos)."""
     rng = np.random.default_rng(seed)
-    params = random_params(body, rng, num_betas)
+    drawn = random_params(body, rng, num_betas)
+    params = drawn if params is None else replace(params, transl=np.zeros(3))
     if yaw_deg is not None or lean_deg:
         pose = params.full_pose.copy()
         # (the yaw draw is negated: a symmetric draw, kept so the documented benchmark cases stay)
