@@ -79,3 +79,25 @@ def test_display_buttons_switch_the_avatar_display_in_one_click(addon):
         assert buttons == [(t, key == current) for key, t in (('POINTS', "Points"), ('SPLATS', "Splats"), ('GAUSSIAN', "Gaussian"))]
         assert bpy.ops.idol.display_mode(mode=mode) == {'FINISHED'}
         assert nodes.get_display_mode(sp) == mode
+
+
+def test_extra_photos_list_add_thumbnail_remove(addon):
+    """Extra photos (issue 16): Add makes a slot with its own picker; a picked image shows a
+    thumbnail; the slot's X removes it."""
+    s = bpy.context.scene.idol
+    assert bpy.ops.idol.extra_photo_add() == {'FINISHED'}
+    assert bpy.ops.idol.extra_photo_add() == {'FINISHED'}
+    s.extra_photos[1].image = bpy.data.images.new("back", 32, 48)
+    layout = FakeLayout()
+    panels.draw_main(layout, bpy.context)
+    assert [a[1] for a, _ in layout.calls("template_ID")] == ["image", "image", "image"]
+    assert len(layout.calls("template_icon")) == 1  # the picked extra photo only
+    removes = [a for a, _ in layout.calls("operator") if a[0] == "idol.extra_photo_remove"]
+    assert len(removes) == 2
+    assert bpy.ops.idol.extra_photo_remove(index=0) == {'FINISHED'}
+    assert len(s.extra_photos) == 1 and s.extra_photos[0].image.name == "back"
+    import pytest
+
+    with pytest.raises(RuntimeError, match="no extra photo 6"):  # an ERROR report (bpy.ops raises it)
+        bpy.ops.idol.extra_photo_remove(index=5)
+    assert len(s.extra_photos) == 1

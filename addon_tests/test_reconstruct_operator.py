@@ -53,6 +53,41 @@ def test_reconstruct_builds_rig_and_splats(photo_scene, tmp_path):
     assert "clothing" not in json.loads((tmp_path / "idol_bare" / "smplx.json").read_text())
 
 
+def test_reconstruct_with_an_extra_photo_records_both_photos(photo_scene, tmp_path):
+    """Issue 16: the sidebar's extra photo goes into Reconstruct; the avatar file records the
+    main photo and the extra one (names + sha256) and the panel lists them."""
+    from conftest import FakeLayout
+
+    from idol_blender.ui import panels
+    from idol_core.avatar.avatar import load_avatar
+    from idol_core.avatar.sources import file_sha256, source_photos
+
+    back = ROOT / "examples" / "photos" / "pose2sim_cam03_frame000.jpg"
+    assert bpy.ops.idol.extra_photo_add() == {'FINISHED'}
+    photo_scene.idol.extra_photos[0].image = bpy.data.images.load(str(back))
+    assert bpy.ops.idol.reconstruct() == {'FINISHED'}
+    rig = bpy.data.objects["pose2sim_rig"]
+    sources = source_photos(load_avatar(rig["idol_avatar_file"]).meta)
+    assert [(s.name, s.sha256, s.role) for s in sources] == [
+        (PHOTO.name, file_sha256(PHOTO), "front"), (back.name, file_sha256(back), "extra")]
+    assert list(rig["idol_source_photos"]) == [PHOTO.name, back.name]
+    layout = FakeLayout()
+    panels.draw_sources(layout, bpy.context)
+    assert "Made from 2 photos:" in layout.texts() and f"main: {PHOTO.name}" in layout.texts()
+    assert len(layout.calls("template_icon")) == 2  # both images are in the file: thumbnails
+
+
+def test_an_extra_photo_with_nobody_is_a_report_and_leaves_the_scene(photo_scene):
+    blank = bpy.data.images.new("blank", 320, 480)
+    blank.pixels.foreach_set(np.ones(320 * 480 * 4, np.float32))
+    assert bpy.ops.idol.extra_photo_add() == {'FINISHED'}
+    photo_scene.idol.extra_photos[0].image = blank
+    before = _objects()
+    with pytest.raises(RuntimeError, match="extra photo 1"):
+        bpy.ops.idol.reconstruct()
+    assert _objects() == before
+
+
 def test_the_photo_camera_sees_the_posed_rig_as_the_photo_did(photo_scene, tmp_path):
     """Reconstruct adds '<rig>_photo_camera' (the fit's focal, pitch, roll): through it the rig's
     pelvis lands where the fitted body's pelvis projects in the photo."""

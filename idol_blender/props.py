@@ -5,13 +5,25 @@ settings live in the preferences. Other features add their fields to this group 
 than new loose Scene properties.
 """
 import bpy
-from bpy.props import BoolProperty, PointerProperty, StringProperty
+from bpy.props import BoolProperty, CollectionProperty, IntProperty, PointerProperty, StringProperty
 
 from .anim.settings import IDOL_RetargetSettings
 
 
 def _poll_image(self, image) -> bool:
     return image.type not in {'RENDER_RESULT', 'COMPOSITING'}
+
+
+class IDOL_ExtraPhoto(bpy.types.PropertyGroup):
+    """One extra photo of the same person (the back, a side): `scene.idol.extra_photos`."""
+
+    image: PointerProperty(
+        name="Extra Photo",
+        description="Another photo of the same person (e.g. from behind): fitted together with the main "
+                    "photo, its colours used where it sees the person best. The main photo stays the reference",
+        type=bpy.types.Image,
+        poll=_poll_image,
+    )
 
 
 class IDOL_SceneSettings(bpy.types.PropertyGroup):
@@ -21,6 +33,9 @@ class IDOL_SceneSettings(bpy.types.PropertyGroup):
         type=bpy.types.Image,
         poll=_poll_image,
     )
+    extra_photos: CollectionProperty(type=IDOL_ExtraPhoto, name="Extra Photos",
+                                     description="More photos of the same person (optional; at most 8)")
+    extra_photo_index: IntProperty(name="Active Extra Photo", default=0, min=0)
     avatar_name: StringProperty(
         name="Name",
         description="Base name of the new objects: <name>_rig and <name>_splats",

@@ -15,15 +15,21 @@ from .operators.dependencies import (
 from .anim import settings as retarget_settings
 from .operators import retarget as retarget_ops
 from .operators import display as display_ops, export as export_ops, render as render_ops, shape as shape_ops, texture as texture_ops
-from .operators.reconstruct import IDOL_OT_cancel_reconstruct, IDOL_OT_reconstruct
+from .operators.reconstruct import (
+    IDOL_OT_cancel_reconstruct,
+    IDOL_OT_extra_photo_add,
+    IDOL_OT_extra_photo_remove,
+    IDOL_OT_reconstruct,
+)
 from .preferences import IDOL_AddonPreferences, addon_preferences
-from .props import IDOL_SceneSettings
+from .props import IDOL_ExtraPhoto, IDOL_SceneSettings
 from .ui import retarget_panel
 from .ui import render_panel, shape_panel
 from .ui.panels import IDOL_PT_main
 
 classes = (
     *retarget_settings.classes,
+    IDOL_ExtraPhoto,
     IDOL_SceneSettings,
     IDOL_AddonPreferences,
     IDOL_OT_install_dependencies,
@@ -32,6 +38,8 @@ classes = (
     IDOL_OT_copy_pip_command,
     IDOL_OT_reconstruct,
     IDOL_OT_cancel_reconstruct,
+    IDOL_OT_extra_photo_add,
+    IDOL_OT_extra_photo_remove,
     IDOL_PT_main,
     *display_ops.classes, *render_ops.classes, *export_ops.classes, *shape_ops.classes, *texture_ops.classes,
     *render_panel.classes, *shape_panel.classes,  # sub-panels of IDOL_PT_main: after it

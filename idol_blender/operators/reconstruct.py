@@ -21,6 +21,8 @@ from .base import IDOLOperator
 from .modal import ModalProgress, SceneJobs
 
 _jobs: SceneJobs[BackgroundJob] = SceneJobs()
+PROP_SOURCE_PHOTOS = "idol_source_photos"  # rig custom property: the avatar's photo names, main photo first
+MAX_EXTRA_PHOTOS = 8  # idol_core.limits.MAX_EXTRA_PHOTOS (not imported: idol_core may be missing)
 
 
 @dataclass(frozen=True)
@@ -35,6 +37,7 @@ class ReconstructSettings:
     num_gaussians: int
     pose_to_photo: bool
     clothing_layer: bool = True
+    extra_paths: tuple[str, ...] = ()  # more photos of the same person (idol_core.fit.multi)
 
 
 def photo_path(image) -> str:
@@ -66,6 +69,9 @@ def build_in_scene(context, settings: ReconstructSettings, result) -> tuple:
         smplx_pose_to_pose_bones(rig, result.fit.params.pose_tensor()[0].numpy(), None)
         add_photo_camera(context, rig, result.fit)
     rig[L.PROP_AVATAR_FILE] = result.files.get("avatar.npz", "")
+    from idol_core.avatar.sources import source_photos
+
+    rig[PROP_SOURCE_PHOTOS] = [s.name for s in source_photos(result.avatar.meta)]  # the panel lists them
     for obj in context.view_layer.objects.selected:
         obj.select_set(False)
     rig.select_set(True)
@@ -114,12 +120,17 @@ class IDOL_OT_reconstruct(ModalProgress, IDOLOperator, bpy.types.Operator):
         if s.image is None:
             raise IDOLError("pick a photo first")
         name = s.avatar_name.strip() or "avatar"
+        extras = [e.image for e in s.extra_photos if e.image is not None]
+        if len(extras) > MAX_EXTRA_PHOTOS:
+            raise IDOLError(f"at most {MAX_EXTRA_PHOTOS} extra photos, got {len(extras)}: remove some")
+        if any(e == s.image for e in extras):
+            raise IDOLError("an extra photo is the main photo itself: pick another photo of the person")
         return ReconstructSettings(
             image_path=photo_path(s.image), name=name, output_dir=output_folder(name),
             model=str(prefs.checkpoint) if prefs.checkpoint else "tiny",
             body="smplx" if prefs.smplx_dir else "free", smplx_dir=str(prefs.smplx_dir) if prefs.smplx_dir else None,
             device=prefs.device, num_gaussians=prefs.num_gaussians, pose_to_photo=s.pose_to_photo,
-            clothing_layer=s.clothing_layer,
+            clothing_layer=s.clothing_layer, extra_paths=tuple(photo_path(e) for e in extras),
         )
 
     def _start(self, settings: ReconstructSettings, scene) -> BackgroundJob:
@@ -128,7 +139,8 @@ class IDOL_OT_reconstruct(ModalProgress, IDOLOperator, bpy.types.Operator):
         opts = ReconstructOptions(model=settings.model, body=settings.body, smplx_dir=settings.smplx_dir,
                                   device=settings.device, num_gaussians=settings.num_gaussians,
                                   clothing=settings.clothing_layer)
-        job = BackgroundJob(lambda progress: reconstruct(settings.image_path, settings.output_dir, opts, progress))
+        job = BackgroundJob(lambda progress: reconstruct(settings.image_path, settings.output_dir, opts, progress,
+                                                         extras=settings.extra_paths))
         _jobs.start(scene, job)
         return job.start()
 
@@ -201,4 +213,48 @@ class IDOL_OT_cancel_reconstruct(bpy.types.Operator):
         job = job_for(context.scene)
         if job is not None:
             job.cancel()
+        return {'FINISHED'}
+
+
+class IDOL_OT_extra_photo_add(bpy.types.Operator):
+    """Add a slot for another photo of the same person (e.g. from behind)"""
+
+    bl_idname = "idol.extra_photo_add"
+    bl_label = "Add Extra Photo"
+    bl_options = {'REGISTER', 'UNDO'}
+
+    @classmethod
+    def poll(cls, context):
+        s = getattr(context.scene, "idol", None)
+        return s is not None and len(s.extra_photos) < MAX_EXTRA_PHOTOS and job_for(context.scene) is None
+
+    def execute(self, context):
+        s = context.scene.idol
+        s.extra_photos.add()
+        s.extra_photo_index = len(s.extra_photos) - 1
+        return {'FINISHED'}
+
+
+class IDOL_OT_extra_photo_remove(bpy.types.Operator):
+    """Remove this extra photo from the list (the image stays in the file)"""
+
+    bl_idname = "idol.extra_photo_remove"
+    bl_label = "Remove Extra Photo"
+    bl_options = {'REGISTER', 'UNDO'}
+
+    index: bpy.props.IntProperty(name="Index", default=-1, min=-1)
+
+    @classmethod
+    def poll(cls, context):
+        s = getattr(context.scene, "idol", None)
+        return s is not None and len(s.extra_photos) > 0 and job_for(context.scene) is None
+
+    def execute(self, context):
+        s = context.scene.idol
+        i = self.index if self.index >= 0 else s.extra_photo_index
+        if not 0 <= i < len(s.extra_photos):
+            self.report({'ERROR'}, f"no extra photo {i + 1} (the list has {len(s.extra_photos)})")
+            return {'CANCELLED'}
+        s.extra_photos.remove(i)
+        s.extra_photo_index = max(0, min(s.extra_photo_index, len(s.extra_photos) - 1))
         return {'FINISHED'}

@@ -35,9 +35,11 @@ def draw_main(layout, context) -> None:
 
     settings = context.scene.idol
     draw_photo(layout, settings)
+    draw_extra_photos(layout, settings)
     draw_options(layout, settings)
     draw_reconstruct_section(layout, context)
     draw_display(layout, context)
+    draw_sources(layout, context)
 
 
 def draw_display(layout, context) -> None:
@@ -71,6 +73,44 @@ def draw_photo(layout, settings) -> None:
         w, h = image.size[:]
         if w and h:
             col.label(text=f"{w} x {h} px")
+
+
+def draw_extra_photos(layout, settings) -> None:
+    """The optional extra photos of the same person: one slot each (picker, thumbnail, remove), Add."""
+    col = layout.column(align=True)
+    col.label(text="Extra Photos (optional: the back, a side)", icon='IMAGE_REFERENCE')
+    for i, item in enumerate(settings.extra_photos):
+        box = col.box()
+        row = box.row(align=True)
+        row.template_ID(item, "image", open="image.open")
+        row.operator("idol.extra_photo_remove", text="", icon='X').index = i
+        if item.image is not None:
+            box.template_icon(icon_value=layout.icon(item.image), scale=4.0)
+    col.operator("idol.extra_photo_add", icon='ADD')
+
+
+def draw_sources(layout, context) -> None:
+    """The active avatar's source photos (rig property written by Reconstruct), thumbnails where
+    the image is in the file."""
+    from ..operators.reconstruct import PROP_SOURCE_PHOTOS
+
+    obj = context.active_object
+    rig = obj if obj is not None and PROP_SOURCE_PHOTOS in obj else getattr(obj, "parent", None)
+    if rig is None or PROP_SOURCE_PHOTOS not in rig:
+        return
+    names = [str(n) for n in rig[PROP_SOURCE_PHOTOS]]
+    if not names:
+        return
+    col = layout.column(align=True)
+    col.label(text=f"Made from {len(names)} photo{'s' if len(names) > 1 else ''}:", icon='FILE_IMAGE')
+    by_file = {bpy.path.basename(im.filepath): im for im in bpy.data.images if im.filepath}
+    grid = col.grid_flow(columns=min(len(names), 3), even_columns=True, align=True)
+    for i, name in enumerate(names):
+        cell = grid.column(align=True)
+        image = by_file.get(name)
+        if image is not None:
+            cell.template_icon(icon_value=layout.icon(image), scale=3.0)
+        cell.label(text=("main: " if i == 0 else "") + name)
 
 
 def draw_options(layout, settings) -> None:
