@@ -196,6 +196,9 @@ class IDOL_OT_reconstruct(ModalProgress, IDOLOperator, bpy.types.Operator):
 
         for w in attention_warnings(st.result.fit):  # e.g. an implausible fit: say so, not a silent success
             self.report({'WARNING'}, w)
+        for name, f in zip(getattr(st.result, "extra_names", []), getattr(st.result, "extra_fits", [])):
+            for w in attention_warnings(f):
+                self.report({'WARNING'}, f"extra photo {name}: {w}")
         return {'FINISHED'}
 
 

@@ -175,12 +175,17 @@ def fit_image(image, body: BodyModelData, config: FitConfig | None = None, *, fo
         t = time.perf_counter()
         res.metrics = evaluate_fit(res, body)
         timings["evaluate"] = time.perf_counter() - t
-        iou = res.metrics.get("mask_iou_clothed", res.metrics.get("mask_iou"))
-        if iou is not None and not iou >= MIN_PLAUSIBLE_IOU:
-            res.warnings.insert(0, f"implausible fit: the fitted body covers the person mask poorly (IoU {iou:.2f} < "
-                                   f"{MIN_PLAUSIBLE_IOU}); use a photo of one whole person, upright")
+        add_plausibility_warning(res)
     timings["total"] = time.perf_counter() - t0
     return res
+
+
+def add_plausibility_warning(res: FitResult) -> None:
+    """The "implausible fit" warning (first) when the evaluated fit covers the mask poorly."""
+    iou = res.metrics.get("mask_iou_clothed", res.metrics.get("mask_iou"))
+    if iou is not None and not iou >= MIN_PLAUSIBLE_IOU:
+        res.warnings.insert(0, f"implausible fit: the fitted body covers the person mask poorly (IoU {iou:.2f} < "
+                               f"{MIN_PLAUSIBLE_IOU}); use a photo of one whole person, upright")
 
 
 def evaluate_fit(res: FitResult, body: BodyModelData) -> dict[str, float]:

@@ -27,15 +27,18 @@ from ..body.params import BodyParams, body_vertices
 from ..errors import IdolError
 from ..io.images import LoadedImage, read_image
 from ..limits import MAX_EXTRA_PHOTOS, LimitError
-from .api import FitResult, evaluate_fit, fit_image
+from .api import FitResult, add_plausibility_warning, evaluate_fit, fit_image
 from .clothing import ClothingConfig, fit_clothing_views
 from .gravity import rotate_world
 from .smplify import CAM_R, FitBody, FitConfig, Observation, fit_smplify_joint
 
 # The people of two photos are "not the same" when their fitted (single-photo) shapes differ by
-# more than this: the stature ratio, or any limb's length as a fraction of the stature. Measured
-# (benchmarks/extra_photos_bench.py, front vs back views of the same synthetic subject, shapes
-# U[-2, 2] sd): stature ratio up to 1.05, proportions up to 1.07; docs/FIT.md.
+# more than this: the stature ratio, or any limb's length as a fraction of the stature. Measured on
+# 6 synthetic subjects (benchmarks/extra_photos_bench.py data, true statures 1.50-1.86 m): the front
+# and back fits of one person differ by stature ratios 1.001-1.018 and proportion ratios up to
+# 1.094; fits of DIFFERENT people by stature ratios up to only 1.028 (one photo cannot tell height:
+# the fitted statures are all 1.75-1.79 m) and proportions up to 1.153 (median 1.078). So the check
+# catches gross mismatches (a child and an adult, a failed fit), not two adults of similar build.
 MAX_STATURE_RATIO = 1.15
 MAX_PROPORTION_RATIO = 1.2
 JOINT_ITERS = 30  # Adam steps of the joint refinement
@@ -113,15 +116,6 @@ def _gravity(res: FitResult) -> np.ndarray:
     return np.asarray(res.camera["R"]).T @ CAM_R
 
 
-def _load(image, role: str) -> LoadedImage:
-    if isinstance(image, LoadedImage):
-        return image
-    try:
-        return read_image(image)
-    except IdolError as e:
-        raise type(e)(f"{role}: {e}") from None
-
-
 def fit_images(front, extras: Sequence, body: BodyModelData, config: FitConfig | None = None, *,
                clothing: bool | ClothingConfig = True, joint_iters: int = JOINT_ITERS,
                progress: Callable[[str, float], None] | None = None) -> PhotoFits:
@@ -138,13 +132,13 @@ def fit_images(front, extras: Sequence, body: BodyModelData, config: FitConfig |
     for i, src in enumerate([front, *extras]):
         role = "front photo" if i == 0 else f"extra photo {i}"
         t = time.perf_counter()
-        if isinstance(src, (str, Path)):
+        if isinstance(src, LoadedImage):
+            img = src
+        else:
             try:
                 img = read_image(src, work_mp=WORK_MEGAPIXELS)
             except IdolError as e:
                 raise type(e)(f"{role} ({Path(src).name}): {e}") from None
-        else:
-            img = _load(src, role)
         name = Path(img.path).name or f"photo{i}"
         say(f"fitting the body to {name} ({i + 1}/{n})", i / (n + 1))
         read_s = time.perf_counter() - t
@@ -188,5 +182,6 @@ def fit_images(front, extras: Sequence, body: BodyModelData, config: FitConfig |
     for f, tm in zip(fits, timings):
         t = time.perf_counter()
         f.metrics = evaluate_fit(f, body)
+        add_plausibility_warning(f)
         tm["evaluate"] = round(time.perf_counter() - t, 3)
     return PhotoFits(front=fits[0], extras=fits[1:], images=images, names=names, timings=timings, metrics=metrics)

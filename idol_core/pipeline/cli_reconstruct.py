@@ -50,4 +50,7 @@ def run(args: argparse.Namespace) -> int:
 
     for w in attention_warnings(result.fit):  # an implausible result is not a silent success
         print(f"warning: {w}", file=sys.stderr)
+    for name, f in zip(result.extra_names, result.extra_fits):
+        for w in attention_warnings(f):
+            print(f"warning: extra photo {name}: {w}", file=sys.stderr)
     return 0

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import json
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Sequence
 
@@ -53,6 +53,8 @@ class ReconstructResult:
     body: BodyModelData  # the body the avatar was made for (callers need not load it again)
     files: dict[str, str]
     timings: dict[str, float]
+    extra_fits: list = field(default_factory=list)  # FitResult per extra photo (fit/multi.py), in order
+    extra_names: list[str] = field(default_factory=list)
 
 
 def reconstruct(image_path: str | Path, out_dir: str | Path, options: ReconstructOptions = ReconstructOptions(),
@@ -166,5 +168,7 @@ def reconstruct(image_path: str | Path, out_dir: str | Path, options: Reconstruc
         (tmp / "report.json").write_text(json.dumps(report, indent=2))
         files = {f.name: str(out_dir / f.name) for f in sorted(tmp.iterdir())}
     stage("done", 1.0)
-    return ReconstructResult(avatar=avatar, fit=fit, body=body, files=files, timings=timings)
+    return ReconstructResult(avatar=avatar, fit=fit, body=body, files=files, timings=timings,
+                             extra_fits=list(photo_fits.extras) if photo_fits else [],
+                             extra_names=list(photo_fits.names[1:]) if photo_fits else [])
 
