@@ -7,16 +7,18 @@ samples on the body posed as in photo i), with the single-photo rules of avatar/
 (photo_depth: facing, z-buffer, person mask) and avatar/complete.py (seen_confidence: the
 grazing ramp, the occluder and frame margins). Its blend weight at a Gaussian is
 
-    w_i = (FLOOR x ramp_i x visible_i + (1 - FLOOR) x confidence_i) x cos_i ^ FACING_POWER x (res_i / max_j res_j) x interior_i
+    w_i = (FLOOR x ramp_i x visible_i + (1 - FLOOR) x confidence_i)
+          x cos_i ^ FACING_POWER x (res_i / max_j res_j) x interior_i
 
 with ramp_i the smoothstep of the facing cosine over complete.GRAZING_COS (0 at the visibility
 limit, so w_i falls to 0 continuously towards each photo's silhouette: no step at the seams),
 res_i = focal_i / depth_i the photo's pixels per metre there (a sharper or closer photo
 counts more) and interior_i ramping from 0 at the person mask's edge to 1 EDGE_MARGIN inside
-(mask_interior: the soft edge mixes in the background). Colour = sum_i w_i c_i / sum_i w_i, c_i the photo's colour (bilinear) where the
-Gaussian projects. A Gaussian no photo sees (all w_i = 0) takes the baseline's fill (nearest
-seen Gaussian of its part in the canonical x-y plane); the network path then completes those
-(complete_colors with the best photo's confidence), as for one photo.
+(mask_interior: the soft edge mixes in the background). Colour = sum_i w_i c_i / sum_i w_i,
+c_i the photo's colour (bilinear) where the Gaussian projects. A Gaussian no photo sees (all
+w_i = 0) takes the baseline's fill (nearest seen Gaussian of its part in the canonical x-y
+plane); the network path then completes those (complete_colors with the best photo's
+confidence), as for one photo.
 
 `multi_photo_prior` gives the network's colour prior [N, 4]: the blended RGB + seen (0/1, by any
 photo); docs/MODEL.md "Extra photos".

@@ -41,9 +41,7 @@ from .smplify import CAM_R, FitBody, FitConfig, Observation, fit_smplify_joint
 # catches gross mismatches (a child and an adult, a failed fit), not two adults of similar build.
 MAX_STATURE_RATIO = 1.15
 MAX_PROPORTION_RATIO = 1.2
-JOINT_ITERS = 30  # Adam steps of the joint refinement
-# the extra photos' own fits are shorter than fit_image's (30, 60, 80): the joint refinement goes on from them
-EXTRA_ITERS = (30, 40, 40)
+JOINT_ITERS = 40  # Adam steps of the joint refinement
 _LIMBS = {"upper arm": ("left_shoulder", "left_elbow"), "forearm": ("left_elbow", "left_wrist"),
           "thigh": ("left_hip", "left_knee"), "shin": ("left_knee", "left_ankle"),
           "shoulder width": ("left_shoulder", "right_shoulder"), "torso": ("pelvis", "neck")}
@@ -143,8 +141,7 @@ def fit_images(front, extras: Sequence, body: BodyModelData, config: FitConfig |
         say(f"fitting the body to {name} ({i + 1}/{n})", i / (n + 1))
         read_s = time.perf_counter() - t
         try:
-            res = fit_image(img, body, cfg if i == 0 else replace(cfg, iters=EXTRA_ITERS), make_crop=i == 0,
-                            evaluate=False, fit_body=fb, clothing=False)
+            res = fit_image(img, body, cfg, make_crop=i == 0, evaluate=False, fit_body=fb, clothing=False)
         except IdolError as e:
             raise type(e)(f"{role} ({name}): {e}") from None
         timings.append({"read": round(read_s, 3), "detect": round(res.timings["detect"], 3),
