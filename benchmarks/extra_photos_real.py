@@ -5,13 +5,14 @@ camera.
 
     PYTHONPATH=. .venv/bin/python benchmarks/extra_photos_real.py [--front examples/photos/pose2sim_cam01_frame000.jpg]
         [--back examples/photos/pose2sim_cam03_frame000.jpg] [--model tiny] [--num-gaussians 50000]
-        [--picture docs/images/extra_photos_pose2sim.png]
+        [--picture docs/images/extra_photos_pose2sim.png] [--turn docs/images/extra_photos_pose2sim_turn.png]
 
 "Seen from the back camera": each avatar posed as in the BACK photo's fit (its pose and
 translation; each avatar keeps its own shape) and rendered with that fit's camera, on white, so it
 lies over the back photo. Scored: PSNR and mean absolute colour error inside the back photo's
 person mask where the avatar covers it (the colours; both avatars share the back fit's
-geometry). Picture: the back photo | front-only | front + back, cropped to the person.
+geometry). Picture: the back photo | front-only | front + back, cropped to the person. --turn:
+the front + back avatar posed as in the front photo, seen from the front, left, back and right.
 """
 from __future__ import annotations
 
@@ -35,6 +36,7 @@ def main(argv=None) -> int:
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--picture", default="")
     ap.add_argument("--height", type=int, default=300, help="picture tile height (px)")
+    ap.add_argument("--turn", default="", help="PNG: the front + back avatar from 4 sides")
     a = ap.parse_args(argv)
     os.environ.setdefault("OMP_NUM_THREADS", str(a.threads))
     import cv2
@@ -45,7 +47,7 @@ def main(argv=None) -> int:
     from idol_core.avatar.deform import AvatarDeformer
     from idol_core.avatar.multiview import multi_baseline_avatar, multi_network_avatar
     from idol_core.avatar.photo import baseline_avatar, network_avatar, posed_to_photo
-    from idol_core.avatar.preview import gaussians_from_arrays
+    from idol_core.avatar.preview import gaussians_from_arrays, render_views
     from idol_core.body import BodyModel, load_body
     from idol_core.body.sampling import sample_surface_by_uv
     from idol_core.fit.api import fit_image
@@ -110,6 +112,11 @@ def main(argv=None) -> int:
             cv2.putText(row, text, (x, 16), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 1, cv2.LINE_AA)
         write_image(a.picture, row)
         print(f"picture: {a.picture}")
+    if a.turn:
+        p = posed_to_photo(av2, AvatarDeformer(av2, BodyModel(body)), pf.front)
+        g = gaussians_from_arrays(p.means, p.quats, p.scales, p.opacities, p.colors)
+        write_image(a.turn, np.concatenate(render_views(g, ("front", "left", "back", "right"), size=(240, 336)), 1))
+        print(f"picture: {a.turn}")
     return 0
 
 
