@@ -127,8 +127,8 @@ def reconstruct(image_path: str | Path, out_dir: str | Path, options: Reconstruc
     else:
         avatar = timed("model", network_avatar, options.model, body, samples, fit, image.rgb, volume, options.device,
                        complete=options.completion)
-        if "completion" in avatar.meta:
-            timings["completion"] = avatar.meta["completion"]["seconds"]  # part of "model"
+    if "completion" in avatar.meta:
+        timings["completion"] = avatar.meta["completion"]["seconds"]  # part of "model"
     if options.refine_steps > 0:
         from ..avatar.refine import refine_avatar
 
