@@ -174,6 +174,10 @@ def test_reconstruct_with_an_extra_photo(tmp_path):
     assert {"read", "detect", "fit", "joint_fit", "clothing", "colour"} <= set(back["seconds"])
     assert back["colour_share"] > 0.2  # the back photo colours a good part of the avatar
     assert report["same_person"]["stature_ratio"] < 1.15
+    from idol_core.io.images import read_image
+
+    h, w = read_image(out / "preview.png").rgb.shape[:2]  # crop + 3 renders (w ~ 2.9 h), then the back photo's crop
+    assert h == 896 and w > 3.4 * h
 
 
 @pytest.mark.parametrize("case", ["no_person", "unreadable", "too_many"])

@@ -150,7 +150,12 @@ def reconstruct(image_path: str | Path, out_dir: str | Path, options: Reconstruc
         posed = posed_to_photo(avatar, deformer, fit)
         g = gaussians_from_arrays(posed.means, posed.quats, posed.scales, posed.opacities, posed.colors)
         views = timed("preview", render_views, g, ("front", "left", "back"))
-        write_image(tmp / "preview.png", sheet([fit.crop.image, *views]))
+        extra_crops = []  # the extra photos, framed as the front's crop, after the renders
+        if photo_fits is not None:
+            from ..fit.framing import frame_person
+
+            extra_crops = [frame_person(im.rgb, f.mask).image for im, f in zip(photo_fits.images[1:], photo_fits.extras)]
+        write_image(tmp / "preview.png", sheet([fit.crop.image, *views, *extra_crops]))
         timings["total"] = round(sum(v for k, v in timings.items() if k != "completion"), 3)  # completion: inside model
         report = {"model": avatar.meta.get("model"), "body": body.name, "num_gaussians": avatar.num_gaussians,
                   "seconds": timings, "fit": {"warnings": fit.warnings, "metrics": fit.metrics,
