@@ -60,6 +60,7 @@ class FitResult:
     timings: dict[str, float] = field(default_factory=dict)
     metrics: dict[str, float] = field(default_factory=dict)  # reprojection px, mask IoU (body, body + clothing)
     focal_source: str = "estimated"  # camera.FocalChoice.source: given, user, exif:<tag> or estimated
+    world: np.ndarray | None = None  # [33, 3] the detection's metric landmarks (fit/multi.py refits with them)
 
     @property
     def clothing(self) -> np.ndarray | None:
@@ -155,7 +156,7 @@ def fit_image(image, body: BodyModelData, config: FitConfig | None = None, *, fo
     res = FitResult(params=params, camera=camera, body_model={"name": body.name, "num_betas": int(len(out.betas))},
                     image_size=(w, h), mask=det.mask, keypoints=det.keypoints, hands=det.hands, crop=None,
                     upper_body_only=det.upper_body_only, warnings=list(det.warnings), timings=timings,
-                    focal_source=focal.source)
+                    focal_source=focal.source, world=det.world)
     if isinstance(image, LoadedImage) and image.meta.get("downscaled_from"):
         res.warnings.insert(0, "photo downscaled from {}x{} to {}x{} for the fit (image_size)".format(
             *image.meta["downscaled_from"], w, h))
@@ -174,12 +175,17 @@ def fit_image(image, body: BodyModelData, config: FitConfig | None = None, *, fo
         t = time.perf_counter()
         res.metrics = evaluate_fit(res, body)
         timings["evaluate"] = time.perf_counter() - t
-        iou = res.metrics.get("mask_iou_clothed", res.metrics.get("mask_iou"))
-        if iou is not None and not iou >= MIN_PLAUSIBLE_IOU:
-            res.warnings.insert(0, f"implausible fit: the fitted body covers the person mask poorly (IoU {iou:.2f} < "
-                                   f"{MIN_PLAUSIBLE_IOU}); use a photo of one whole person, upright")
+        add_plausibility_warning(res)
     timings["total"] = time.perf_counter() - t0
     return res
+
+
+def add_plausibility_warning(res: FitResult) -> None:
+    """The "implausible fit" warning (first) when the evaluated fit covers the mask poorly."""
+    iou = res.metrics.get("mask_iou_clothed", res.metrics.get("mask_iou"))
+    if iou is not None and not iou >= MIN_PLAUSIBLE_IOU:
+        res.warnings.insert(0, f"implausible fit: the fitted body covers the person mask poorly (IoU {iou:.2f} < "
+                               f"{MIN_PLAUSIBLE_IOU}); use a photo of one whole person, upright")
 
 
 def evaluate_fit(res: FitResult, body: BodyModelData) -> dict[str, float]:
