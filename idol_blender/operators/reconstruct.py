@@ -210,7 +210,7 @@ class IDOL_OT_reconstruct(ModalProgress, IDOLOperator, bpy.types.Operator):
         warnings = attention_warnings(st.result.fit)
         for w in warnings:  # e.g. an implausible fit: say so, not a silent success
             self.report({'WARNING'}, w)
-        for name, f in zip(getattr(st.result, "extra_names", []), getattr(st.result, "extra_fits", [])):
+        for name, f in zip(st.result.extra_names, st.result.extra_fits):
             for w in attention_warnings(f):
                 self.report({'WARNING'}, f"extra photo {name}: {w}")
         self._outcome = f"IDOL: {done}" + (f" - warning: {warnings[0]}" if warnings else "")
