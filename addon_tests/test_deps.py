@@ -16,7 +16,7 @@ from packaging.requirements import Requirement
 import build_addon
 from conftest import ROOT, blender_env
 from idol_blender import deps
-from idol_blender.errors import IDOLError
+from idol_blender.errors import AddonError
 
 RUNTIME = {"torch", "safetensors", "scipy", "openimageio", "opencv-python-headless", "tqdm"}  # + numpy
 
@@ -65,7 +65,7 @@ def test_missing_modules_are_named_in_one_line():
 def test_require_raises_the_missing_line(monkeypatch):
     fake = deps.detect((("torch", "torch"), ("idol_nope_cv", "opencv-python-headless")))
     monkeypatch.setattr(deps, "report", lambda refresh=False: fake)
-    with pytest.raises(IDOLError) as info:
+    with pytest.raises(AddonError) as info:
         deps.require()
     msg = str(info.value)
     assert msg.startswith("Missing Python modules: idol_nope_cv (opencv-python-headless) (Edit > Preferences")
@@ -401,7 +401,7 @@ def test_pip_command_construction(tmp_path):
     assert deps.names_an_index(offline) and deps.names_an_index(["--index-url=https://m/simple"])
     assert not deps.names_an_index(["--proxy", "http://p:3128"])
 
-    with pytest.raises(IDOLError):
+    with pytest.raises(AddonError):
         deps.split_args("--find-links 'unclosed")
 
 

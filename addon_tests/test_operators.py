@@ -7,7 +7,7 @@ import bpy
 import pytest
 
 from idol_blender import deps
-from idol_blender.errors import IDOLError, one_line
+from idol_blender.errors import AddonError, one_line
 from idol_blender.operators.base import IDOLOperator
 from test_deps import FAKE_PIP
 
@@ -37,7 +37,7 @@ class IDOL_OT_test_probe(IDOLOperator, bpy.types.Operator):
     def run(self, context, settings):
         seen.append(settings)
         if settings.mode == 'EXPECTED':
-            raise IDOLError("The photo has no person in it.\nsecond line never shown")
+            raise AddonError("The photo has no person in it.\n(an IdolError: always one line)")
         if settings.mode == 'CORE':
             from idol_core.errors import DetectionError
             raise DetectionError("no usable person")
@@ -66,7 +66,7 @@ def test_to_settings_makes_a_frozen_plain_dataclass(probe):
 def test_expected_error_is_one_line_report_and_cancel(probe):
     with pytest.raises(RuntimeError) as info:
         bpy.ops.idol.test_probe(mode='EXPECTED')
-    assert str(info.value).strip() == "Error: The photo has no person in it."
+    assert str(info.value).strip() == "Error: The photo has no person in it. (an IdolError: always one line)"
 
 
 def test_idol_core_errors_are_expected_too(probe):
@@ -203,3 +203,10 @@ def test_modal_escape_cancels(addon):
     assert harness.step(bpy.context, 'ESC', 'PRESS') == {'CANCELLED'}
     assert harness.reports == [({'WARNING'}, "Dependency install cancelled")]
     assert deps.current_job() is None and not job.poll().running
+
+
+def test_one_error_hierarchy(probe):
+    """The add-on's error is idol_core's: one except clause, one report path for both."""
+    from idol_core.errors import IdolError
+
+    assert issubclass(AddonError, IdolError) and AddonError("a\n  b").args == ("a b",)

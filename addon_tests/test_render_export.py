@@ -14,12 +14,12 @@ import torch
 from conftest import FakeLayout
 from idol_core import conventions as C
 from idol_core.avatar.avatar import save_avatar
-from idol_core.avatar.deform import AvatarDeformer
+from idol_core.avatar.deform import AvatarDeformer, shaped_rest
 from idol_core.body import BodyModel, joints as J
 from idol_core.io.images import linear_to_srgb, read_image
 from idol_core.io.ply import read_ply
-from idol_core.render import Camera, GaussianSet, render
-from idol_blender.scene import build_avatar_objects, pose_bones_to_smplx, shaped_rest, smplx_pose_to_pose_bones
+from idol_core.render import Camera, render
+from idol_blender.scene import build_avatar_objects, pose_bones_to_smplx, smplx_pose_to_pose_bones
 from idol_blender.scene import layout as L
 from idol_blender.scene import splats as S
 from test_scene_build import TEST_TRANSL, evaluated_instances, quat_angle_deg, synthetic_avatar, synthetic_body, test_pose
@@ -58,8 +58,7 @@ def posed(avatar, body, pose, transl, betas=None):
 
 def idol_core_render(avatar, body, pose, transl, cam: Camera, background=(1.0, 1.0, 1.0)):
     out = posed(avatar, body, pose, transl)
-    f = lambda t: torch.as_tensor(np.asarray(t), dtype=torch.float32)  # noqa: E731
-    g = GaussianSet(f(out.means[0]), f(out.quats[0]), f(avatar.scales), f(avatar.opacities), f(avatar.colors))
+    g = out.frame(0).to(dtype=torch.float32)
     with torch.no_grad():
         r = render(g, cam.to(dtype=torch.float32), background=background)
     return r.image.clamp(0, 1).numpy(), r.alpha.numpy()
@@ -126,7 +125,7 @@ def test_camera_intrinsics_follow_blender(built):
     from bpy_extras.object_utils import world_to_camera_view
     from mathutils import Vector
 
-    from idol_blender.operators.splat_data import scene_camera
+    from idol_blender.scene.readback import scene_camera
 
     scene = bpy.context.scene
     cam = place_blender_camera(opencv_camera())
@@ -173,7 +172,7 @@ def test_render_range_transparent_and_restores_frame(built, avatar, body, tmp_pa
 
 
 def test_world_background(built):
-    from idol_blender.operators.splat_data import world_color_srgb
+    from idol_blender.scene.readback import world_color_srgb
 
     scene = bpy.context.scene
     assert world_color_srgb(scene) == (0.0, 0.0, 0.0)  # no world: Blender renders black
@@ -446,7 +445,7 @@ def test_render_loop_worker_thread_progress_and_cancel(built, tmp_path):
     assert [p.name for p in (tmp_path / "cancel").iterdir()] == ["c_0001.png"]
 
 
-def test_numpy_matrix_to_quat_is_idol_cores():  # the read-back (operators/splat_data.py) uses idol_core.quat's
+def test_numpy_matrix_to_quat_is_idol_cores():  # the read-back (scene/readback.py) uses idol_core.quat's
     from idol_core.quat import from_matrix as matrix_to_quat
     from idol_core.rotations import axis_angle_to_matrix, matrix_to_quat as core
 

@@ -20,12 +20,12 @@ from conftest import ROOT, blender_env
 from idol_core import conventions as C
 from idol_core import quat as Q
 from idol_core.avatar.build import build_avatar
-from idol_core.avatar.deform import AvatarDeformer
+from idol_core.avatar.deform import AvatarDeformer, shaped_rest
 from idol_core.body import BodyModel, joints as J
 from idol_core.body.model import BodyModelData
 from idol_core.body.sampling import sample_surface_by_uv
 from idol_core.rotations import matrix_to_quat
-from idol_blender.scene import build_avatar_objects, pose_bones_to_smplx, shaped_rest, smplx_pose_to_pose_bones
+from idol_blender.scene import build_avatar_objects, pose_bones_to_smplx, smplx_pose_to_pose_bones
 from idol_blender.scene import layout as L
 from idol_blender.scene import nodes, splats as S
 

@@ -48,11 +48,12 @@ def main(argv=None) -> int:
     torch.set_num_threads(a.threads)
     from idol_core.avatar.deform import AvatarDeformer
     from idol_core.avatar.photo import baseline_avatar, network_avatar, posed_to_photo
-    from idol_core.avatar.preview import fit_height, gaussians_from_arrays, render_views
+    from idol_core.avatar.preview import fit_height, render_views
     from idol_core.body import BodyModel, load_body
     from idol_core.body.sampling import sample_surface_by_uv
     from idol_core.fit.api import fit_image
     from idol_core.io.images import read_image, write_image
+    from idol_core.render import GaussianSet
     from idol_core.skinning import weight_volume_for
 
     body = load_body("free")
@@ -76,7 +77,7 @@ def main(argv=None) -> int:
         rows = []
         for name, av in (("baseline", base), ("tiny before", raw), ("tiny + completion", done)):
             p = posed_to_photo(av, AvatarDeformer(av, BodyModel(body)), fit)
-            g = gaussians_from_arrays(p.means, p.quats, p.scales, p.opacities, p.colors)
+            g = GaussianSet.from_arrays(p)
             views = render_views(g, ("front", "left", "back", "right"), size=(160, 224))
             tiles = [fit_height(v, a.tile) for v in [fit.crop.image, *views]]
             tiles[0] = label(tiles[0], name)

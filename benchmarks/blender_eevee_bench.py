@@ -80,7 +80,7 @@ def main() -> None:
     dg.update()
 
     # A camera framing the posed avatar (Blender -y = the character's front), rotated by --yaw.
-    from idol_blender.operators.splat_data import gaussian_arrays
+    from idol_blender.scene.readback import gaussian_arrays
     g = gaussian_arrays(dg, sp, posed=True, frame="BLENDER")
     lo, hi = np.percentile(g.means, 0.5, 0), np.percentile(g.means, 99.5, 0)
     centre, height = (lo + hi) / 2, float(hi[2] - lo[2])

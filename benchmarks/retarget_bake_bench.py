@@ -168,7 +168,7 @@ def picture(path: Path, rig, scene, avatar, body, anim, res, frames: int = 4, si
     from idol_core.avatar.preview import orbit_camera
     from idol_core.body import BodyModel, joints as J
     from idol_core.motion import resample, with_identity_rest
-    from idol_core.render import GaussianSet, render
+    from idol_core.render import render
 
     from idol_blender.scene import pose_bones_to_smplx
 
@@ -192,7 +192,7 @@ def picture(path: Path, rig, scene, avatar, body, anim, res, frames: int = 4, si
         heads = C.points_blender_to_smplx(np.array([rig.pose.bones[n].head for n in J.JOINT_NAMES]))
         with torch.no_grad():
             out = deformer(torch.as_tensor(pose, dtype=torch.float32)[None], torch.as_tensor(transl, dtype=torch.float32)[None])
-        g = GaussianSet(means=out.means[0], quats=out.quats[0], scales=out.scales, opacities=out.opacities, colors=out.colors)
+        g = out.frame(0)
         centre = np.array([heads[0, 0], 0.9, heads[0, 2]])
         cam = orbit_camera(centre, 2.0, az, *size)
         r = render(g, cam)

@@ -211,11 +211,11 @@ def invalidate() -> None:
 
 
 def require() -> None:
-    """Raise IDOLError with the one-line list of what is missing (operators call this first)."""
+    """Raise AddonError with the one-line list of what is missing (operators call this first)."""
     rep = report(refresh=True)
     if rep.missing:
-        from .errors import IDOLError
-        raise IDOLError(rep.missing_line() + " (Edit > Preferences > Add-ons > IDOL Avatars > "
+        from .errors import AddonError
+        raise AddonError(rep.missing_line() + " (Edit > Preferences > Add-ons > IDOL Avatars > "
                         "Install Dependencies)")
 
 
@@ -507,8 +507,8 @@ def split_args(text: str) -> list[str]:
     try:
         return shlex.split(text or "")
     except ValueError as ex:  # unbalanced quotes
-        from .errors import IDOLError
-        raise IDOLError(f"Cannot parse the extra pip arguments: {ex}") from None
+        from .errors import AddonError
+        raise AddonError(f"Cannot parse the extra pip arguments: {ex}") from None
 
 
 def pip_command(target: Path, *, python: str | None = None,
@@ -529,8 +529,8 @@ def pip_command(target: Path, *, python: str | None = None,
     """
     requirements = REQUIREMENTS_FILE if requirements is None else requirements
     if requirements is None:
-        from .errors import IDOLError
-        raise IDOLError(lock_choice().problem or "No pinned dependency set for this Python")
+        from .errors import AddonError
+        raise AddonError(lock_choice().problem or "No pinned dependency set for this Python")
     cmd = [python or sys.executable, "-m", "pip", "install",
            "--target", str(target), "--upgrade", "--no-deps", "--only-binary=:all:",
            "--disable-pip-version-check", "--no-input", "--no-warn-script-location",
@@ -667,8 +667,8 @@ last_result: str = ""   # one line about the last finished install, shown in the
 def start_job(cmd: Sequence[str], *, expected: int) -> PipJob:
     global _job
     if current_job() is not None:
-        from .errors import IDOLError
-        raise IDOLError("A dependency install is already running")
+        from .errors import AddonError
+        raise AddonError("A dependency install is already running")
     job = PipJob(cmd, expected=expected)
     job.start()
     _job = job

@@ -1,17 +1,19 @@
-"""The add-on's expected, user-facing failure type (bpy-free).
+"""The add-on's expected, user-facing failure type (bpy-free): one error hierarchy with idol_core.
 
-Raise `IDOLError("one line a user can act on")` for anything the user can fix (missing
-file, missing dependency, bad setting). Operators built on `operators.base.IDOLOperator`
-report it, and idol_core's own `idol_core.errors.IdolError`, as one line and cancel;
-anything else is treated as a bug (traceback to the console, one line to the user).
+`AddonError` is an `idol_core.errors.IdolError` (one line, whitespace folded), raised by add-on
+code for anything the user can fix (missing file, missing dependency, bad setting); idol_core
+raises its own IdolError subclasses. Operators built on `operators.base.IDOLOperator` report
+every IdolError as one line and cancel; anything else is treated as a bug (traceback to the
+console, one line to the user). idol_core.errors needs only the standard library; register()
+and the runner put idol_core on sys.path (paths.activate_idol_core) before this is imported.
 """
 from __future__ import annotations
 
-import importlib
+from idol_core.errors import IdolError
 
 
-class IDOLError(Exception):
-    """An expected failure whose message is shown to the user as is."""
+class AddonError(IdolError):
+    """An expected failure found by the add-on, whose message is shown to the user as is."""
 
 
 def one_line(exc: BaseException, limit: int = 240) -> str:
@@ -19,14 +21,3 @@ def one_line(exc: BaseException, limit: int = 240) -> str:
     text = next((ln.strip() for ln in str(exc).splitlines() if ln.strip()), "")
     text = text or type(exc).__name__
     return text if len(text) <= limit else text[: limit - 3] + "..."
-
-
-def expected_error_types() -> tuple[type[BaseException], ...]:
-    """IDOLError plus idol_core's IdolError when idol_core is importable (looked up when an
-    error happens, so this module never needs idol_core or its path at import time)."""
-    try:
-        core = importlib.import_module("idol_core.errors")
-    except ImportError:
-        return (IDOLError,)
-    core_error = getattr(core, "IdolError", None)
-    return (IDOLError, core_error) if isinstance(core_error, type) else (IDOLError,)

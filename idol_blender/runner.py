@@ -194,9 +194,9 @@ def cmd_retarget(args: argparse.Namespace) -> int:
     try:
         import bpy
     except ImportError:
-        from .errors import IDOLError
+        from .errors import AddonError
 
-        raise IDOLError("retarget needs Blender (run it with Blender's Python or the bpy module)") from None
+        raise AddonError("retarget needs Blender (run it with Blender's Python or the bpy module)") from None
     from pathlib import Path
 
     from .anim.retarget import RetargetRequest, run_request
@@ -249,9 +249,9 @@ def cmd_build_scene(args: argparse.Namespace) -> int:
     try:
         import bpy
     except ImportError:
-        from .errors import IDOLError
+        from .errors import AddonError
 
-        raise IDOLError("build-scene needs Blender (run it with Blender's Python or the bpy module)") from None
+        raise AddonError("build-scene needs Blender (run it with Blender's Python or the bpy module)") from None
     from pathlib import Path
 
     import numpy as np

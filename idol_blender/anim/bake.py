@@ -70,9 +70,9 @@ def iter_bake(rig, result, name: str, frame_start: float = 1.0, frame_step: floa
     J = joints()
     missing = missing_bones(rig) if rig is not None and rig.type == 'ARMATURE' else ["(not an armature)"]
     if missing:
-        from ..errors import IDOLError
+        from ..errors import AddonError
 
-        raise IDOLError(f"{getattr(rig, 'name', rig)} is not an IDOL avatar rig: missing bones {', '.join(missing[:5])}")
+        raise AddonError(f"{getattr(rig, 'name', rig)} is not an IDOL avatar rig: missing bones {', '.join(missing[:5])}")
     quats, loc = bake_channels(rig, result)
     t = quats.shape[0]
     frames = (float(frame_start) + np.arange(t) * float(frame_step)).astype(np.float32)

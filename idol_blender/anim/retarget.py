@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Generator
 
-from ..errors import IDOLError
+from ..errors import AddonError
 from . import source as S
 from .bake import iter_bake
 
@@ -45,7 +45,7 @@ def read_motion_cached(path: str):
 
     p = os.path.abspath(path)
     if not os.path.isfile(p):
-        raise IDOLError(f"motion file not found: {path}")
+        raise AddonError(f"motion file not found: {path}")
     st = os.stat(p)
     key = (p, st.st_mtime_ns, st.st_size)
     if key not in _cache:
@@ -75,15 +75,15 @@ def source_key(request: RetargetRequest) -> str:
 def _armature(scene, name: str | None):
     obj = scene.objects.get(name or "")
     if obj is None or obj.type != 'ARMATURE':
-        raise IDOLError(f"no armature named {name!r} in the scene to retarget from")
+        raise AddonError(f"no armature named {name!r} in the scene to retarget from")
     if S.is_idol_rig(obj):
-        raise IDOLError(f"{obj.name} is an avatar rig; pick the mocap armature as the source")
+        raise AddonError(f"{obj.name} is an avatar rig; pick the mocap armature as the source")
     return obj
 
 
 def _check_request(request: RetargetRequest) -> None:
     if bool(request.motion_path) == bool(request.armature_name):
-        raise IDOLError("retarget from either a motion file or a scene armature")
+        raise AddonError("retarget from either a motion file or a scene armature")
 
 
 def source_rest(scene, request: RetargetRequest):
@@ -114,7 +114,7 @@ def detect_map(scene, request: RetargetRequest):
 def get_rig(scene, name: str):
     rig = scene.objects.get(name or "")
     if not S.is_idol_rig(rig):
-        raise IDOLError(f"{name!r} is not an IDOL avatar rig (<name>_rig with the 55 SMPL-X bones)")
+        raise AddonError(f"{name!r} is not an IDOL avatar rig (<name>_rig with the 55 SMPL-X bones)")
     return rig
 
 

@@ -53,9 +53,9 @@ def armature_skeleton_layout(obj):
     """Names, parents, bones and the leaf-tip list of an armature, in Skeleton order."""
     bones, parents, dropped = _tree(obj.data)
     if not bones:
-        from ..errors import IDOLError
+        from ..errors import AddonError
 
-        raise IDOLError(f"{obj.name} has no bones")
+        raise AddonError(f"{obj.name} has no bones")
     names = [b.name for b in bones]
     leaves = [j for j, b in enumerate(bones) if not b.children]
     names += [f"{names[j]}{_END}" for j in leaves]
@@ -96,9 +96,9 @@ def armature_frames(obj, scene, fps: float | None = None) -> tuple[np.ndarray, f
     elif ad is not None and len(ad.nla_tracks):
         start, end = float(scene.frame_start), float(scene.frame_end)
     else:
-        from ..errors import IDOLError
+        from ..errors import AddonError
 
-        raise IDOLError(f"{obj.name} has no animation (no action) to retarget")
+        raise AddonError(f"{obj.name} has no animation (no action) to retarget")
     src_fps = scene_fps(scene)
     step = 1
     if fps is not None and fps > 0:
@@ -135,9 +135,9 @@ def iter_armature_samples(obj, scene=None, fps: float | None = None, units: str 
 
     scene = scene or bpy.context.scene
     if obj is None or obj.type != 'ARMATURE':
-        from ..errors import IDOLError
+        from ..errors import AddonError
 
-        raise IDOLError("pick an armature to retarget from")
+        raise AddonError("pick an armature to retarget from")
     names, parents, bones, leaves, dropped = armature_skeleton_layout(obj)
     frames, sample_fps = armature_frames(obj, scene, fps)
     nb = len(bones)

@@ -18,9 +18,9 @@ Pattern (one frozen dataclass per operator, made at the top of execute()):
             ...                       # plain Python from here on: no self.<prop> reads
             return {'FINISHED'}
 
-`execute()` calls `settings = self.to_settings(context)` and then `run()`. An `IDOLError`,
-an `idol_core.errors.IdolError` (or a type listed in `expected_errors`) becomes one
-`self.report({'ERROR'}, line)`
+`execute()` calls `settings = self.to_settings(context)` and then `run()`. An
+`idol_core.errors.IdolError` (the add-on's own `errors.AddonError` is one), or a type listed in
+`expected_errors`, becomes one `self.report({'ERROR'}, line)`
 and {'CANCELLED'}; any other exception is a bug: its traceback goes to the console/log,
 the user sees one line. Never a traceback dump in a report.
 
@@ -33,7 +33,9 @@ import dataclasses
 import logging
 from typing import Any, ClassVar
 
-from ..errors import expected_error_types, one_line
+from idol_core.errors import IdolError
+
+from ..errors import one_line
 
 log = logging.getLogger(__name__)
 
@@ -67,7 +69,7 @@ class IDOLOperator:
     # properties unless to_settings() is overridden.
     settings_type: ClassVar[type | None] = None
     # Extra exception types reported as a one-line error instead of treated as bugs
-    # (IDOLError and idol_core.errors.IdolError always are).
+    # (idol_core.errors.IdolError, AddonError included, always is).
     expected_errors: ClassVar[tuple[type[BaseException], ...]] = ()
 
     def to_settings(self, context: Any) -> Any:
@@ -99,7 +101,7 @@ class IDOLOperator:
         try:
             return fn()
         except Exception as ex:
-            if isinstance(ex, (*expected_error_types(), *self.expected_errors)):
+            if isinstance(ex, (IdolError, *self.expected_errors)):
                 self.report({'ERROR'}, one_line(ex))  # type: ignore[attr-defined]
                 return {'CANCELLED'}
             # a bug: keep the traceback for the console, not the report

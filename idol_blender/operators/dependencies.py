@@ -19,7 +19,7 @@ from pathlib import Path
 import bpy
 
 from .. import deps
-from ..errors import IDOLError
+from ..errors import AddonError
 from ..preferences import addon_settings
 from .base import IDOLOperator
 
@@ -36,14 +36,14 @@ class InstallSettings:
 
 
 def install_settings(context) -> InstallSettings:
-    """The pip command for this Blender; IDOLError (one line) where there is no pinned set."""
+    """The pip command for this Blender; AddonError (one line) where there is no pinned set."""
     prefs = addon_settings(context)
     choice = deps.lock_choice()
     if not choice.ok:
-        raise IDOLError(choice.problem)
+        raise AddonError(choice.problem)
     if (deps.needs_cpu_index(choice.lines) and not prefs.use_pytorch_cpu_index
             and not deps.names_an_index(prefs.pip_extra_args)):
-        raise IDOLError(f"The {choice.platform.label} set pins the CPU build of torch (+cpu), which only "
+        raise AddonError(f"The {choice.platform.label} set pins the CPU build of torch (+cpu), which only "
                         f"{deps.PYTORCH_CPU_INDEX} has: turn 'CPU-only torch' on, or give --find-links/--index-url")
     target = deps.private_site_dir(create=False)
     lines, _ = deps.install_lines(choice, target)   # less what this Blender has (OpenImageIO 4.5+)
@@ -85,12 +85,12 @@ class IDOL_OT_install_dependencies(IDOLOperator, bpy.types.Operator):
 
     def run(self, context, settings: InstallSettings) -> set[str]:
         if not settings.requirements.is_file():
-            raise IDOLError(f"Missing {settings.requirements.name}: the add-on is incomplete, reinstall it")
+            raise AddonError(f"Missing {settings.requirements.name}: the add-on is incomplete, reinstall it")
         if deps.needs_network(settings.command) and not settings.online_access:
-            raise IDOLError("Online access is off (Preferences > System > Network): allow it, "
+            raise AddonError("Online access is off (Preferences > System > Network): allow it, "
                             "or add '--no-index --find-links <wheel folder>' to the pip arguments")
         if not deps.pip_available(settings.command[0]):
-            raise IDOLError(f"pip is missing in Blender's Python; run '{settings.command[0]} -m ensurepip' "
+            raise AddonError(f"pip is missing in Blender's Python; run '{settings.command[0]} -m ensurepip' "
                             "once, or point 'External Python site-packages' at a ready folder")
         settings.target.mkdir(parents=True, exist_ok=True)
         for p in deps.remove_shadowing(settings.target):  # would shadow Blender's own numpy & co
@@ -139,7 +139,7 @@ class IDOL_OT_install_dependencies(IDOLOperator, bpy.types.Operator):
             errors = [ln for ln in status.tail if ln.strip().startswith("ERROR")]
             line = (errors or [ln for ln in status.tail if ln.strip()] or [f"exit code {status.returncode}"])[-1]
             deps.finish_job(f"pip failed: {line.strip()}")
-            raise IDOLError(f"pip failed (exit {status.returncode}): {line.strip()} - full log in the system console")
+            raise AddonError(f"pip failed (exit {status.returncode}): {line.strip()} - full log in the system console")
         deps.activate_private_site_dir(self._target)
         report = deps.report(refresh=True)
         if report.missing:

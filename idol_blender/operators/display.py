@@ -34,17 +34,17 @@ class IDOL_OT_display_mode(IDOLOperator, bpy.types.Operator):
         return next(d for k, _, d in MODE_ITEMS if k == properties.mode)
 
     def run(self, context, settings: DisplaySettings) -> set:
-        from ..errors import IDOLError
+        from ..errors import AddonError
         from ..scene import nodes
-        from .splat_data import active_avatar
+        from ..scene.readback import active_avatar
 
         _, splats = active_avatar(context)
         if "IDOL Splats" not in splats.modifiers:
-            raise IDOLError(f"{splats.name} has no 'IDOL Splats' display modifier")
+            raise AddonError(f"{splats.name} has no 'IDOL Splats' display modifier")
         try:
             nodes.set_display_mode(splats, settings.mode)
         except ValueError as ex:
-            raise IDOLError(str(ex)) from None
+            raise AddonError(str(ex)) from None
         return {'FINISHED'}
 
 

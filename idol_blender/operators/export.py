@@ -4,7 +4,7 @@
 What: the current posed frame, the scene's frame range (one file per frame:
 <name>_0001.ply, ...), or the canonical Gaussians (the shaped rest pose stored in the mesh).
 Frame: SMPL-X (y up, what idol_core and most splat viewers expect; default) or Blender (z up).
-Posed Gaussians are read as Render Splats reads them (splat_data.gaussian_arrays).
+Posed Gaussians are read as Render Splats reads them (scene.readback.gaussian_arrays).
 Also in File > Export as "IDOL Gaussians (.ply)".
 """
 import os
@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import bpy
 from bpy_extras.io_utils import ExportHelper
 
-from ..errors import IDOLError
+from ..errors import AddonError
 from .base import IDOLOperator
 
 
@@ -31,12 +31,6 @@ def range_path(filepath: str, frame: int) -> str:
     """name.ply -> name_0001.ply"""
     stem, ext = os.path.splitext(filepath)
     return f"{stem}_{frame:04d}{ext or '.ply'}"
-
-
-def write_gaussians(path: str, g) -> None:
-    from idol_core.io.ply import PlyGaussians, write_ply
-
-    write_ply(path, PlyGaussians(means=g.means, quats=g.quats, scales=g.scales, opacities=g.opacities, colors=g.colors))
 
 
 class IDOL_OT_export_ply(IDOLOperator, bpy.types.Operator, ExportHelper):
@@ -59,18 +53,18 @@ class IDOL_OT_export_ply(IDOLOperator, bpy.types.Operator, ExportHelper):
         default='SMPLX')
 
     def to_settings(self, context) -> ExportSettings:
-        from .splat_data import active_avatar
+        from ..scene.readback import active_avatar
 
         _, splats = active_avatar(context)
         path = bpy.path.abspath(self.filepath)
         if not path or os.path.isdir(path):
-            raise IDOLError("choose a .ply file name")
+            raise AddonError("choose a .ply file name")
         if not path.lower().endswith(".ply"):
             path += ".ply"
         scene = context.scene
         if self.what == 'RANGE':
             if scene.frame_end < scene.frame_start:
-                raise IDOLError("the frame range is empty (End < Start)")
+                raise AddonError("the frame range is empty (End < Start)")
             frames = tuple(range(scene.frame_start, scene.frame_end + 1, max(1, scene.frame_step)))
         else:
             frames = (scene.frame_current,)
@@ -79,10 +73,10 @@ class IDOL_OT_export_ply(IDOLOperator, bpy.types.Operator, ExportHelper):
     def invoke(self, context, event):
         if not self.filepath:
             try:
-                from .splat_data import active_avatar
+                from ..scene.readback import active_avatar
 
                 name = active_avatar(context)[1].get("idol_avatar", "avatar")
-            except IDOLError:
+            except AddonError:
                 name = "avatar"
             base = os.path.dirname(bpy.data.filepath) if bpy.data.filepath else ""
             self.filepath = os.path.join(base, bpy.path.clean_name(str(name)) + ".ply")
@@ -95,13 +89,15 @@ class IDOL_OT_export_ply(IDOLOperator, bpy.types.Operator, ExportHelper):
         col.prop(self, "frame_space")
 
     def run(self, context, settings: ExportSettings) -> set:
-        from .splat_data import gaussian_arrays
+        from idol_core.io.ply import write_ply
+
+        from ..scene.readback import gaussian_arrays
 
         splats = bpy.data.objects[settings.splats]
         scene, wm = context.scene, context.window_manager
         if settings.what == 'CANONICAL':
             g = gaussian_arrays(None, splats, posed=False, frame=settings.frame_space)
-            write_gaussians(settings.filepath, g)
+            write_ply(settings.filepath, g)
             self.report({'INFO'}, f"{len(g)} canonical Gaussians -> {settings.filepath}")
             return {'FINISHED'}
         written = []
@@ -112,7 +108,7 @@ class IDOL_OT_export_ply(IDOLOperator, bpy.types.Operator, ExportHelper):
                     scene.frame_set(frame)
                 g = gaussian_arrays(context.evaluated_depsgraph_get(), splats, posed=True, frame=settings.frame_space)
                 path = range_path(settings.filepath, frame) if settings.what == 'RANGE' else settings.filepath
-                write_gaussians(path, g)
+                write_ply(path, g)
                 written.append(path)
                 wm.progress_update(i + 1)
         finally:

@@ -15,7 +15,7 @@ import numpy as np
 from mathutils import Matrix
 
 from ..background import BackgroundJob
-from ..errors import IDOLError
+from ..errors import AddonError
 from ..scene import layout as L
 from .base import IDOLOperator
 from .modal import ModalProgress, SceneJobs
@@ -112,7 +112,7 @@ class IDOL_OT_reconstruct(ModalProgress, IDOLOperator, bpy.types.Operator):
         deps.require()  # one line naming what is missing, before anything imports it
         s, prefs = context.scene.idol, addon_settings(context)
         if s.image is None:
-            raise IDOLError("pick a photo first")
+            raise AddonError("pick a photo first")
         name = s.avatar_name.strip() or "avatar"
         return ReconstructSettings(
             image_path=photo_path(s.image), name=name, output_dir=output_folder(name),

@@ -2,7 +2,7 @@
 scene's active camera, for the current frame or the scene's frame range.
 
 Per frame, on the main thread: frame_set, read every render-visible splat object posed
-(splat_data.gaussian_arrays: depsgraph positions, idol_core rotations, sRGB colours) and the
+(scene.readback.gaussian_arrays: depsgraph positions, idol_core rotations, sRGB colours) and the
 camera (OpenCV K from lens/sensor/shift/resolution/pixel aspect, world-to-camera via
 conventions.blender_camera_world_to_opencv). In a worker thread (background.BackgroundJob):
 rasterise (idol_core.render, SMPL-X world) and write the PNG (atomic). With a window the
@@ -19,7 +19,7 @@ import bpy
 import numpy as np
 
 from ..background import BackgroundJob
-from ..errors import IDOLError
+from ..errors import AddonError
 from .base import IDOLOperator
 from .modal import ModalProgress, SceneJobs
 
@@ -42,12 +42,8 @@ class RenderSettings:
 @dataclass(frozen=True)
 class FrameInput:
     frame: int
-    means: np.ndarray
-    quats: np.ndarray
-    scales: np.ndarray
-    opacities: np.ndarray
-    colors: np.ndarray
-    camera: object  # splat_data.CameraData
+    gaussians: object  # idol_core.io.ply.PlyGaussians, SMPL-X frame, sRGB (scene.readback.gaussian_arrays)
+    camera: object  # scene.readback.CameraData
     background: tuple[float, float, float]
     transparent: bool
     path: str | None  # PNG to write, or None
@@ -73,20 +69,22 @@ def frame_path(directory: str, prefix: str, frame: int) -> str:
 
 def prepare_frame(context, settings: RenderSettings, frame: int) -> FrameInput:
     """Main thread: the posed Gaussians of all render-visible avatars and the camera, now."""
-    from .splat_data import SplatArrays, gaussian_arrays, render_objects, scene_camera, world_color_srgb
+    from idol_core.io.ply import PlyGaussians
+
+    from ..scene.readback import gaussian_arrays, render_objects, scene_camera, world_color_srgb
 
     scene = context.scene
     dg = context.evaluated_depsgraph_get()
     objs = render_objects(context)
     if not objs:
-        raise IDOLError("no visible IDOL splat object to render")
-    g = SplatArrays.cat([gaussian_arrays(dg, o, posed=True, frame="SMPLX") for o in objs])
+        raise AddonError("no visible IDOL splat object to render")
+    g = PlyGaussians.cat([gaussian_arrays(dg, o, posed=True, frame="SMPLX") for o in objs])
     cam = scene_camera(scene, dg)
     bg = {"WHITE": (1.0, 1.0, 1.0), "TRANSPARENT": (0.0, 0.0, 0.0)}.get(settings.background)
     if bg is None:
         bg = world_color_srgb(scene)
     path = frame_path(settings.directory, settings.file_prefix, frame) if settings.to_files else None
-    return FrameInput(frame, g.means, g.quats, g.scales, g.opacities, g.colors, cam, bg,
+    return FrameInput(frame, g, cam, bg,
                       settings.background == "TRANSPARENT", path)
 
 
@@ -98,9 +96,8 @@ def rasterize(inp: FrameInput, progress=None) -> FrameResult:
     from idol_core.render import Camera, GaussianSet, render
 
     if progress is not None:
-        progress(f"frame {inp.frame}: rasterising {len(inp.means)} Gaussians", 0.0)
-    f = lambda a: torch.as_tensor(np.ascontiguousarray(a), dtype=torch.float32)  # noqa: E731
-    g = GaussianSet(f(inp.means), f(inp.quats), f(inp.scales), f(inp.opacities), f(inp.colors))
+        progress(f"frame {inp.frame}: rasterising {len(inp.gaussians)} Gaussians", 0.0)
+    g = GaussianSet.from_arrays(inp.gaussians)
     c = inp.camera
     cam = Camera(torch.as_tensor(c.K, dtype=torch.float32), torch.as_tensor(c.world_to_camera, dtype=torch.float32),
                  c.width, c.height, near=c.near, far=c.far)
@@ -263,7 +260,7 @@ class IDOL_OT_render_splats(ModalProgress, IDOLOperator, bpy.types.Operator):
     def to_settings(self, context) -> RenderSettings:
         scene = context.scene
         if not (self.to_image or self.to_files):
-            raise IDOLError("choose To Image and/or To Files")
+            raise AddonError("choose To Image and/or To Files")
         directory = self.directory or default_directory()
         if directory.startswith("//") and not bpy.data.filepath:
             directory = default_directory() if directory == "//idol_render/" else \
@@ -271,7 +268,7 @@ class IDOL_OT_render_splats(ModalProgress, IDOLOperator, bpy.types.Operator):
         directory = bpy.path.abspath(directory)
         if self.frames == 'RANGE':
             if scene.frame_end < scene.frame_start:
-                raise IDOLError("the frame range is empty (End < Start)")
+                raise AddonError("the frame range is empty (End < Start)")
             frames = tuple(range(scene.frame_start, scene.frame_end + 1, max(1, scene.frame_step)))
             restore = scene.frame_current
         else:

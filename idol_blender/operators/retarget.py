@@ -9,7 +9,7 @@ from dataclasses import dataclass
 
 import bpy
 
-from ..errors import IDOLError
+from ..errors import AddonError
 from .base import IDOLOperator
 from .modal import ModalProgress, SceneJobs
 
@@ -30,7 +30,7 @@ def target_rig(context, rs):
         if rig is None and obj is not None and is_idol_rig(obj.parent):  # the splats are parented to the rig
             rig = obj.parent
     if rig is None:
-        raise IDOLError("select the avatar's <name>_rig (or set Avatar Rig in the Retarget panel)")
+        raise AddonError("select the avatar's <name>_rig (or set Avatar Rig in the Retarget panel)")
     return rig
 
 
@@ -51,11 +51,11 @@ def build_request(context, with_map: bool = True):
     if rs.source_type == 'FILE':
         path = bpy.path.abspath(rs.filepath) if rs.filepath else ""
         if not path:
-            raise IDOLError("pick a motion file (BVH, .npz, .npy, .json)")
+            raise AddonError("pick a motion file (BVH, .npz, .npy, .json)")
         src = dict(motion_path=path)
     else:
         if rs.armature is None:
-            raise IDOLError("pick the animated source armature")
+            raise AddonError("pick the animated source armature")
         src = dict(armature_name=rs.armature.name)
     req = RetargetRequest(
         rig_name=target_rig(context, rs).name, fps=None if rs.use_scene_fps else float(rs.fps),

@@ -1,7 +1,7 @@
 """Body shape: the avatar's betas as sliders (rig["idol_betas"]) and IDOL_OT_apply_shape, which
 re-binds the splats to the new shape.
 
-Re-binding recomputes the shaped canonical rest with idol_core (scene.build.shaped_rest: the
+Re-binding recomputes the shaped canonical rest with idol_core (avatar.deform.shaped_rest: the
 avatar file's Gaussians + the body's per-face shape offsets at zero pose, and the shaped rest
 joints) and writes it into the scene:
 - the rig's edit bones: heads at the new rest joints, bone lengths from the new layout, bone
@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import bpy
 import numpy as np
 
-from ..errors import IDOLError
+from ..errors import AddonError
 from ..scene import layout as L
 from .base import IDOLOperator
 
@@ -33,11 +33,11 @@ SLIDERS_SHOWN = 10  # the panel shows the first ten, the rest under "More"
 def avatar_file(rig) -> str:
     path = str(rig.get(PROP_AVATAR_FILE, "") or "") if rig is not None else ""
     if not path:
-        raise IDOLError(f"{getattr(rig, 'name', 'the rig')} has no avatar file (idol_avatar_file): "
+        raise AddonError(f"{getattr(rig, 'name', 'the rig')} has no avatar file (idol_avatar_file): "
                         "reconstruct it with the add-on")
     path = bpy.path.abspath(path)
     if not os.path.isfile(path):
-        raise IDOLError(f"avatar file not found: {path}")
+        raise AddonError(f"avatar file not found: {path}")
     return path
 
 
@@ -50,10 +50,10 @@ def load_body_for(body_name: str, context):
     try:
         kind, _ = body_kind_of(body_name)
     except ValueError as e:
-        raise IDOLError(str(e)) from None
+        raise AddonError(str(e)) from None
     smplx_dir = addon_settings(context).smplx_dir if kind == "smplx" else None
     if kind == "smplx" and smplx_dir is None:
-        raise IDOLError("this avatar uses SMPL-X: set the SMPL-X model folder in the add-on preferences")
+        raise AddonError("this avatar uses SMPL-X: set the SMPL-X model folder in the add-on preferences")
     return load_body_named(body_name, smplx_dir)
 
 
@@ -79,11 +79,11 @@ def shape_dirty(rig) -> bool:
 
 
 def _avatar_objects(context):
-    from .splat_data import active_avatar
+    from ..scene.readback import active_avatar
 
     rig, splats = active_avatar(context)
     if rig is None:
-        raise IDOLError(f"{splats.name} has no rig (Armature modifier object)")
+        raise AddonError(f"{splats.name} has no rig (Armature modifier object)")
     return rig, splats
 
 
@@ -123,25 +123,25 @@ class IDOL_OT_apply_shape(IDOLOperator, bpy.types.Operator):
     def to_settings(self, context) -> ShapeSettings:
         rig, splats = _avatar_objects(context)
         if not has_betas(rig):
-            raise IDOLError(f"{rig.name} has no shape sliders yet (Edit Shape)")
+            raise AddonError(f"{rig.name} has no shape sliders yet (Edit Shape)")
         return ShapeSettings(rig.name, splats.name, avatar_file(rig),
                              tuple(float(b) for b in rig[PROP_BETAS]))
 
     def run(self, context, settings: ShapeSettings) -> set:
         from idol_core import conventions as C
         from idol_core.avatar.avatar import load_avatar
+        from idol_core.avatar.deform import shaped_rest
 
-        from ..scene.build import shaped_rest
         from ..scene.splats import num_gaussians
 
         rig, splats = bpy.data.objects[settings.rig], bpy.data.objects[settings.splats]
         avatar = load_avatar(settings.avatar_file)
         n = num_gaussians(splats)
         if n != avatar.num_gaussians:
-            raise IDOLError(f"{splats.name} has {n} Gaussians, its avatar file {avatar.num_gaussians}: "
+            raise AddonError(f"{splats.name} has {n} Gaussians, its avatar file {avatar.num_gaussians}: "
                             "re-binding needs the avatar's Gaussians unchanged (none deleted)")
         if len(settings.betas) != len(avatar.betas):
-            raise IDOLError(f"{len(settings.betas)} shape values for a body with {len(avatar.betas)} components")
+            raise AddonError(f"{len(settings.betas)} shape values for a body with {len(avatar.betas)} components")
         betas = np.asarray(settings.betas, dtype=np.float64)
         body = load_body_for(avatar.body_name, context)
         rest = shaped_rest(dataclasses.replace(avatar, betas=betas), body)  # computed before anything changes
@@ -167,11 +167,11 @@ def rebind(context, rig, splats, heads: np.ndarray, centres: np.ndarray) -> None
     J = L.joints()
     mesh = splats.data
     if splats.mode == 'EDIT':
-        raise IDOLError(f"leave Edit Mode on {splats.name} first")
+        raise AddonError(f"leave Edit Mode on {splats.name} first")
     n, r = len(centres), num_records(mesh)
     verts = np.concatenate([np.asarray(centres, dtype=np.float64), read_positions(mesh)[n:n + r], L.probe_vertices(heads)])
     if len(verts) != len(mesh.vertices):
-        raise IDOLError(f"{splats.name}: {len(mesh.vertices)} vertices, expected {len(verts)} (Gaussians + records + probes)")
+        raise AddonError(f"{splats.name}: {len(mesh.vertices)} vertices, expected {len(verts)} (Gaussians + records + probes)")
     lengths = np.linalg.norm(L.bone_tails(heads) - heads, axis=1)
     prev_active = context.view_layer.objects.active
     prev_mode = prev_active.mode if prev_active is not None else 'OBJECT'

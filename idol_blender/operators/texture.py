@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import bpy
 import numpy as np
 
-from ..errors import IDOLError
+from ..errors import AddonError
 from .base import IDOLOperator
 
 ATTR_UV = "idol_uv"  # FLOAT2 point attribute: each Gaussian's UV (probes: 0)
@@ -49,12 +49,12 @@ def read_uv(splats, avatar_path: str | None) -> np.ndarray:
         attr.data.foreach_get("vector", out)
         return out.reshape(-1, 2)[:n].astype(np.float64)
     if not avatar_path:
-        raise IDOLError(f"{splats.name} has no UVs ({ATTR_UV}) and its rig no avatar file")
+        raise AddonError(f"{splats.name} has no UVs ({ATTR_UV}) and its rig no avatar file")
     from idol_core.avatar.avatar import load_avatar
 
     avatar = load_avatar(avatar_path)
     if avatar.num_gaussians != n:
-        raise IDOLError(f"{splats.name} has {n} Gaussians, its avatar file {avatar.num_gaussians}: "
+        raise AddonError(f"{splats.name} has {n} Gaussians, its avatar file {avatar.num_gaussians}: "
                         "cannot match their UVs")
     return np.asarray(avatar.uv, dtype=np.float64)
 
@@ -101,7 +101,7 @@ class IDOL_OT_export_texture(IDOLOperator, bpy.types.Operator):
     size: bpy.props.IntProperty(name="Size", default=1024, min=64, max=8192, description="Width and height in pixels")
 
     def to_settings(self, context) -> ExportTextureSettings:
-        from .splat_data import active_avatar
+        from ..scene.readback import active_avatar
 
         rig, splats = active_avatar(context)
         path = bpy.path.abspath(self.filepath) if self.filepath else default_texture_path(splats)
@@ -158,17 +158,17 @@ class IDOL_OT_apply_texture(IDOLOperator, bpy.types.Operator):
                                     description="Image to read (empty: the one Export Texture made for this avatar)")
 
     def to_settings(self, context) -> ApplyTextureSettings:
-        from .splat_data import active_avatar
+        from ..scene.readback import active_avatar
 
         rig, splats = active_avatar(context)
         name = self.image
         if not name:
             image = splats.get(PROP_TEXTURE)
             if image is None or not isinstance(image, bpy.types.Image):
-                raise IDOLError(f"{splats.name} has no exported texture: Export Texture first (or name an Image)")
+                raise AddonError(f"{splats.name} has no exported texture: Export Texture first (or name an Image)")
             name = image.name
         if name not in bpy.data.images:
-            raise IDOLError(f"no Image named '{name}'")
+            raise AddonError(f"no Image named '{name}'")
         return ApplyTextureSettings(splats.name, name, _avatar_path_or_none(rig))
 
     def run(self, context, settings: ApplyTextureSettings) -> set:
@@ -180,7 +180,7 @@ class IDOL_OT_apply_texture(IDOLOperator, bpy.types.Operator):
         splats, image = bpy.data.objects[settings.splats], bpy.data.images[settings.image]
         w, h = image.size[:]
         if w < 1 or h < 1 or len(image.pixels) != w * h * image.channels:
-            raise IDOLError(f"Image '{image.name}' has no pixels (file missing?)")
+            raise AddonError(f"Image '{image.name}' has no pixels (file missing?)")
         uv = read_uv(splats, settings.avatar_file)
         px = np.empty(w * h * image.channels, dtype=np.float32)
         image.pixels.foreach_get(px)

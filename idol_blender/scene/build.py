@@ -1,13 +1,12 @@
 """build_avatar_objects(): an idol_core Avatar -> `<name>_rig` + `<name>_splats` in the scene.
 
-The rest pose of both is the person's SHAPED canonical T-pose: the avatar's betas are baked
-into the splat centres (AvatarDeformer's per-point shape offsets at zero pose) and into the
-rig's rest joints (BodyModel.rest_shape). Pose-corrective offsets (SMPL-X posedirs) are not
+The rest pose of both is the person's SHAPED canonical T-pose (idol_core.avatar.deform.shaped_rest):
+the avatar's betas are baked into the splat centres (AvatarDeformer's per-point shape offsets at
+zero pose) and into the rig's rest joints (BodyModel.rest_shape). Pose-corrective offsets (SMPL-X posedirs) are not
 reproduced in Blender (the free body has none).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import bpy
@@ -20,37 +19,6 @@ from .splats import build_splat_object
 
 if TYPE_CHECKING:
     from idol_core.avatar.avatar import Avatar
-
-
-@dataclass(frozen=True)
-class ShapedRest:
-    """The avatar's shaped canonical T-pose, SMPL-X frame."""
-
-    means: np.ndarray  # [N, 3]
-    joints: np.ndarray  # [J, 3]
-
-
-def shaped_rest(avatar: Avatar, body=None) -> ShapedRest:
-    """Zero-pose positions with the avatar's shape. body: the avatar's BodyModelData; needed
-    when the avatar has a non-zero shape (loaded with idol_core.body.load_body for the free body
-    if not given)."""
-    if not np.any(np.asarray(avatar.betas)):
-        return ShapedRest(np.asarray(avatar.means, dtype=np.float64), np.asarray(avatar.rest_joints, dtype=np.float64))
-    import torch
-
-    from idol_core.avatar.deform import AvatarDeformer
-    from idol_core.body import BodyModel, load_body
-
-    J = L.joints()
-
-    if body is None:
-        if avatar.body_name != "free":
-            raise ValueError(f"avatar '{avatar.body_name}' has a shape: pass its body model (BodyModelData)")
-        body = load_body("free")
-    deformer = AvatarDeformer(avatar, BodyModel(body, torch.float64), torch.float64)
-    with torch.no_grad():
-        out = deformer(torch.zeros(1, J.NUM_JOINTS, 3, dtype=torch.float64))
-    return ShapedRest(out.means[0].numpy(), out.joints[0].numpy())
 
 
 def _unique_name(base: str, collection) -> str:
@@ -68,9 +36,10 @@ def build_avatar_objects(avatar: Avatar, name: str, collection=None, body=None,
     (one vertex per Gaussian + joint frame probes, attributes, vertex groups, Armature modifier,
     "IDOL Splats" display) in `collection` (default: the scene's active collection).
 
-    body: the avatar's BodyModelData (see shaped_rest). points_mode: start the display in the
-    fast points mode (default: on above 300K Gaussians). Returns (rig, splats). Names get a
+    body: the avatar's BodyModelData (see idol_core.avatar.deform.shaped_rest). points_mode: start
+    the display in the fast points mode (default: on above 300K Gaussians). Returns (rig, splats). Names get a
     .001 suffix when taken. Leaves the scene untouched if it raises."""
+    from idol_core.avatar.deform import shaped_rest
     from idol_core.io.images import srgb_to_linear
 
     C = L.conventions()

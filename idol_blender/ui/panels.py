@@ -42,14 +42,14 @@ def draw_main(layout, context) -> None:
 
 def draw_display(layout, context) -> None:
     """The active avatar's splat display: three buttons, the current mode pressed."""
-    from ..errors import IDOLError
+    from ..errors import AddonError
     from ..operators.display import MODE_ITEMS
-    from ..operators.splat_data import active_avatar
+    from ..scene.readback import active_avatar
     from ..scene import nodes
 
     try:
         _, splats = active_avatar(context)
-    except IDOLError:
+    except AddonError:
         return
     if "IDOL Splats" not in splats.modifiers or splats.modifiers["IDOL Splats"].node_group is None:
         return

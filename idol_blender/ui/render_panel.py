@@ -11,12 +11,12 @@ def _ready(context) -> bool:
 
 
 def _avatar(context):
-    from ..errors import IDOLError
-    from ..operators.splat_data import active_avatar
+    from ..errors import AddonError
+    from ..scene.readback import active_avatar
 
     try:
         return active_avatar(context)
-    except IDOLError:
+    except AddonError:
         return None, None
 
 

@@ -15,13 +15,20 @@ from torch import Tensor
 
 from ..body import joints as J
 from ..body.lbs import skin_points, transform_chain
-from ..body.model import BodyModel, hands_mean_pose
+from ..body.model import BodyModel, BodyModelData, hands_mean_pose
+from ..io.ply import PlyGaussians
+from ..render.types import GaussianSet
 from ..rotations import axis_angle_to_matrix, matrix_to_quat, quat_multiply
 from .avatar import Avatar
 
 
 @dataclass
 class PosedGaussians:
+    """An avatar in B poses: per-pose positions and orientations, one shared appearance, and the
+    posed skeleton (which GaussianSet has no room for). `frame(i)` / `arrays(i)` give pose i as
+    the renderer's GaussianSet / the numpy PlyGaussians (.ply files): the one place each
+    conversion is written."""
+
     means: Tensor  # [B, N, 3]
     quats: Tensor  # [B, N, 4] wxyz
     scales: Tensor  # [N, 3]
@@ -29,6 +36,21 @@ class PosedGaussians:
     colors: Tensor  # [N, 3]
     joints: Tensor  # [B, J, 3] posed joints
     transforms: Tensor  # [B, J, 4, 4] skinning transforms
+
+    def frame(self, i: int = 0) -> GaussianSet:
+        """Pose i as the renderer's GaussianSet (the tensors themselves, gradients kept)."""
+        return GaussianSet(means=self.means[i], quats=self.quats[i], scales=self.scales, opacities=self.opacities,
+                           colors=self.colors)
+
+    def arrays(self, i: int = 0, appearance: Avatar | None = None) -> PlyGaussians:
+        """Pose i as numpy PlyGaussians (what write_ply takes). appearance: take scales / opacities /
+        colours from this avatar's own (float64) arrays instead of the deformer's float32 copies."""
+        n = lambda t: t.detach().cpu().numpy()  # noqa: E731
+        a = appearance
+        return PlyGaussians(means=n(self.means[i]), quats=n(self.quats[i]),
+                            scales=n(self.scales) if a is None else a.scales,
+                            opacities=n(self.opacities) if a is None else a.opacities,
+                            colors=n(self.colors) if a is None else a.colors)
 
 
 class AvatarDeformer(torch.nn.Module):
@@ -89,3 +111,59 @@ class AvatarDeformer(torch.nn.Module):
             means=posed, quats=q / q.norm(dim=-1, keepdim=True), scales=self.scales, opacities=self.opacities,
             colors=self.colors, joints=joint_frames[..., :3, 3], transforms=transforms,
         )
+
+
+@dataclass(frozen=True)
+class ShapedRest:
+    """An avatar's shaped canonical T-pose (zero pose, its own betas), SMPL-X frame, float64."""
+
+    means: np.ndarray  # [N, 3]
+    joints: np.ndarray  # [J, 3]
+
+
+def shaped_rest(avatar: Avatar, body: BodyModelData | None = None) -> ShapedRest:
+    """Zero-pose positions and joints with the avatar's shape (AvatarDeformer at zero pose, float64;
+    the Blender scene's rest pose). body: the avatar's BodyModelData, needed when the avatar has a
+    non-zero shape (the free body is loaded when not given)."""
+    if not np.any(np.asarray(avatar.betas)):
+        return ShapedRest(np.asarray(avatar.means, dtype=np.float64), np.asarray(avatar.rest_joints, dtype=np.float64))
+    if body is None:
+        if avatar.body_name != "free":
+            raise ValueError(f"avatar '{avatar.body_name}' has a shape: pass its body model (BodyModelData)")
+        from ..body import load_body
+
+        body = load_body("free")
+    deformer = AvatarDeformer(avatar, BodyModel(body, torch.float64), torch.float64)
+    with torch.no_grad():
+        out = deformer(torch.zeros(1, J.NUM_JOINTS, 3, dtype=torch.float64))
+    return ShapedRest(out.means[0].numpy(), out.joints[0].numpy())
+
+
+# ---- the same rule in numpy, on top-K weights (the add-on's read-back of a posed scene) ----------
+
+def sparse_blend_quats(rotations: np.ndarray, weight_idx: np.ndarray, weight_val: np.ndarray,
+                       quats: np.ndarray) -> np.ndarray:
+    """AvatarDeformer's orientation rule, numpy: per Gaussian rot(sum_k w_k R_{j_k}) * q (Shepperd's
+    extraction of the blended matrix, idol_core.quat.from_matrix), unit wxyz.
+    rotations [J, 3, 3] per-joint rotations; weight_idx / weight_val [N, K]; quats [N, 4] -> [N, 4].
+    The blend runs in float32 (8 gathers of 55 matrices), the product in float64."""
+    from .. import quat as Q
+
+    rot = rotations.astype(np.float32)
+    val = weight_val.astype(np.float32)
+    lin = np.zeros((len(weight_idx), 3, 3), dtype=np.float32)
+    for k in range(weight_idx.shape[1]):
+        lin += val[:, k, None, None] * rot[weight_idx[:, k]]
+    q = Q.mul(Q.from_matrix(lin).astype(np.float64), quats)
+    return q / np.maximum(np.linalg.norm(q, axis=1, keepdims=True), 1e-12)
+
+
+def sparse_skin_points(points: np.ndarray, transforms: np.ndarray, weight_idx: np.ndarray,
+                       weight_val: np.ndarray) -> np.ndarray:
+    """Linear blend skinning, numpy, top-K weights: sum_k w_k (A_{j_k} p).
+    points [N, 3]; transforms [J, 4, 4]; weight_idx / weight_val [N, K] -> [N, 3] float64."""
+    out = np.zeros((len(points), 3))
+    for k in range(weight_idx.shape[1]):
+        tk = transforms[weight_idx[:, k]]
+        out += weight_val[:, k, None] * (np.einsum("nab,nb->na", tk[:, :3, :3], points) + tk[:, :3, 3])
+    return out

@@ -146,20 +146,15 @@ def network_avatar(model, body: BodyModelData, samples: SurfaceSamples, fit, pho
                         meta=meta)
 
 
-def _ply(avatar: Avatar, out) -> PlyGaussians:
-    return PlyGaussians(means=out.means[0].numpy(), quats=out.quats[0].numpy(), scales=avatar.scales,
-                        opacities=avatar.opacities, colors=avatar.colors)
-
-
 def posed_to_photo(avatar: Avatar, deformer: AvatarDeformer, fit) -> PlyGaussians:
     """The avatar in the photo's pose (world frame of the photo camera). deformer: the avatar's."""
     with torch.no_grad():
         out = deformer(fit.params.pose_tensor(), transl=fit.params.transl_tensor())
-    return _ply(avatar, out)
+    return out.arrays(0, appearance=avatar)
 
 
 def canonical_shaped(avatar: Avatar, deformer: AvatarDeformer) -> PlyGaussians:
     """The avatar in its own shape, T-pose (the .ply users import). deformer: the avatar's."""
     with torch.no_grad():
         out = deformer(torch.zeros(1, 55, 3))
-    return _ply(avatar, out)
+    return out.arrays(0, appearance=avatar)

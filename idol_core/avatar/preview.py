@@ -31,11 +31,6 @@ def framing(points: np.ndarray, margin: float = 0.4) -> tuple[np.ndarray, float]
     return (lo + hi) / 2, float(max(hi[1] - lo[1] + margin, hi[0] - lo[0], hi[2] - lo[2], 1.0))
 
 
-def gaussians_from_arrays(means, quats, scales, opacities, colors) -> GaussianSet:
-    t = lambda a: torch.as_tensor(np.asarray(a) if not torch.is_tensor(a) else a, dtype=torch.float32)  # noqa: E731
-    return GaussianSet(means=t(means), quats=t(quats), scales=t(scales), opacities=t(opacities), colors=t(colors))
-
-
 def render_views(g: GaussianSet, views=("front", "left", "back"), size: tuple[int, int] = (320, 448)) -> list[np.ndarray]:
     """Renders [H, W, 3] float images of `g` from named orbit views around its bounding box."""
     with torch.no_grad():

@@ -8,6 +8,8 @@ background), with L2 penalties on the offsets and on the colour change. Only wha
 sees (avatar.baseline's visibility rule) changes; hidden points keep their colours."""
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import torch
 
@@ -15,7 +17,7 @@ from .avatar import Avatar
 from .deform import AvatarDeformer
 from ..body import BodyModel
 from ..body.model import BodyModelData
-from ..render import Camera, GaussianSet, render
+from ..render import Camera, render
 
 OFFSET_WEIGHT = 10.0
 # L2 pull of the seen colours to their start: Adam moves every colour at the same pace, so
@@ -76,8 +78,7 @@ def refine_avatar(avatar: Avatar, body: BodyModelData, fit, photo: np.ndarray, s
     for _ in range(steps):
         d.means = base + offset
         out = d(pose, transl=transl)
-        g = GaussianSet(means=out.means[0], quats=out.quats[0], scales=out.scales, opacities=out.opacities,
-                        colors=torch.where(seen, torch.sigmoid(logit), c0))
+        g = dataclasses.replace(out.frame(0), colors=torch.where(seen, torch.sigmoid(logit), c0))
         img = render(g, cam).image
         anchor = (torch.sigmoid(logit) - c0).square().sum(1)[seen[:, 0]].sum() / len(c0)
         loss = ((img - target) ** 2 * matte).sum() / matte_sum + OFFSET_WEIGHT * offset.square().sum(1).mean() \

@@ -16,12 +16,30 @@ SH_C0 = 0.28209479177387814  # Y_0^0: colour = SH_C0 * f_dc + 0.5
 
 @dataclass
 class PlyGaussians:
+    """N Gaussians as numpy arrays: what a .ply holds, and the torch-free form of
+    render.GaussianSet (the add-on's read-back from Blender is one too). io/ never imports
+    torch, hence its own type; GaussianSet.from_arrays turns it into the renderer's."""
+
     means: np.ndarray  # [N, 3]
     quats: np.ndarray  # [N, 4] wxyz, unit
     scales: np.ndarray  # [N, 3] linear
     opacities: np.ndarray  # [N] in (0, 1)
     colors: np.ndarray  # [N, 3] RGB in [0, 1] (degree-0 SH)
     sh_rest: np.ndarray | None = None  # [N, K, 3] higher-order SH coefficients, if any
+
+    def __len__(self) -> int:
+        return len(self.means)
+
+    @staticmethod
+    def cat(parts: list["PlyGaussians"]) -> "PlyGaussians":
+        """The sets one after another (all with higher-order SH or none)."""
+        if not parts:
+            raise ValueError("nothing to concatenate")
+        if len({p.sh_rest is None for p in parts}) != 1:
+            raise ValueError("PlyGaussians.cat: either all sets have sh_rest or none")
+        f = lambda k: np.concatenate([getattr(p, k) for p in parts])  # noqa: E731
+        rest = None if parts[0].sh_rest is None else f("sh_rest")
+        return PlyGaussians(f("means"), f("quats"), f("scales"), f("opacities"), f("colors"), rest)
 
 
 def _fields(n_rest: int) -> list[str]:

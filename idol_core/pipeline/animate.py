@@ -16,10 +16,10 @@ from ..body import BodyModel, joints as J, load_body_named
 from ..errors import IdolError
 from ..io.atomic import atomic_dir, check_output_dir
 from ..io.images import write_image
-from ..io.ply import PlyGaussians, write_ply
+from ..io.ply import write_ply
 from ..progress import Progress
 from ..limits import MAX_FRAMES, check_fps, check_frames, check_image_size
-from ..render import GaussianSet, render
+from ..render import render
 
 # What an output folder may hold to be replaced by a new result (this command's files).
 _OUTPUT_NAME = re.compile(r"frame_\d+\.(png|ply)|animation\.mp4")
@@ -124,12 +124,9 @@ def animate(avatar_path: str | Path, out_dir: str | Path, motion: str | None = N
                 p = deformer(clip.full_pose[i:i + 1], clip.transl[i:i + 1])
                 az = 360.0 * i / n if (camera == "orbit" and clip.name != "turntable") else 0.0
                 cam = orbit_camera(center, height, az, *size)
-                g = GaussianSet(means=p.means[0], quats=p.quats[0], scales=p.scales, opacities=p.opacities, colors=p.colors)
-                write_image(tmp / f"frame_{i:05d}.png", render(g, cam).image.clamp(0, 1).numpy())
+                write_image(tmp / f"frame_{i:05d}.png", render(p.frame(0), cam).image.clamp(0, 1).numpy())
             if write_plys:
-                write_ply(tmp / f"frame_{i:05d}.ply", PlyGaussians(means=p.means[0].numpy(), quats=p.quats[0].numpy(),
-                                                                  scales=avatar.scales, opacities=avatar.opacities,
-                                                                  colors=avatar.colors))
+                write_ply(tmp / f"frame_{i:05d}.ply", p.arrays(0, appearance=avatar))
         video = _encode_mp4(tmp, tmp / "animation.mp4", clip.fps)
     say("done", 1.0)
     return {"frames": n, "fps": clip.fps, "motion": clip.name, "mp4": str(out_dir / "animation.mp4") if video else None}

@@ -20,7 +20,7 @@ from ..io.atomic import check_output_file
 from ..io.images import write_image
 from ..io.safe_files import load_json
 from ..limits import LimitError, check_image_size
-from ..render import Camera, GaussianSet, render
+from ..render import Camera, render
 
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".exr", ".tif", ".tiff", ".webp")
@@ -82,8 +82,7 @@ def run(args: argparse.Namespace) -> int:
     body = load_body_named(avatar.body_name, args.smplx_dir)
     with torch.no_grad():
         p = AvatarDeformer(avatar, BodyModel(body))(pose, transl=transl)
-        g = GaussianSet(means=p.means[0], quats=p.quats[0], scales=p.scales, opacities=p.opacities, colors=p.colors)
-        out = render(g, cam.to(dtype=torch.float32), background=tuple(args.background))
+        out = render(p.frame(0), cam.to(dtype=torch.float32), background=tuple(args.background))
     write_image(args.output, out.image.clamp(0, 1).numpy(), alpha=out.alpha.numpy())
     print(f"{args.output}: {cam.width}x{cam.height}, pose from {pose_file or 'T-pose'}")
     return 0

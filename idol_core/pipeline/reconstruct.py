@@ -12,7 +12,7 @@ from typing import TYPE_CHECKING
 from ..avatar.avatar import Avatar, save_avatar
 from ..avatar.deform import AvatarDeformer
 from ..avatar.photo import baseline_avatar, canonical_shaped, network_avatar, posed_to_photo
-from ..avatar.preview import gaussians_from_arrays, render_views, sheet
+from ..avatar.preview import render_views, sheet
 from ..body import BodyModel, load_body
 from ..body.model import BodyModelData
 from ..body.sampling import sample_surface_by_uv
@@ -21,6 +21,7 @@ from ..io.atomic import atomic_dir, check_output_dir
 from ..io.images import WORK_MEGAPIXELS, read_image, write_image
 from ..io.ply import write_ply
 from ..progress import Progress
+from ..render import GaussianSet
 from ..skinning import weight_volume_for
 
 if TYPE_CHECKING:
@@ -119,8 +120,7 @@ def reconstruct(image_path: str | Path, out_dir: str | Path, options: Reconstruc
         save_fit_json(fit, tmp / "smplx.json")
         write_image(tmp / "crop.png", fit.crop.image)
         posed = posed_to_photo(avatar, deformer, fit)
-        g = gaussians_from_arrays(posed.means, posed.quats, posed.scales, posed.opacities, posed.colors)
-        views = timed("preview", render_views, g, ("front", "left", "back"))
+        views = timed("preview", render_views, GaussianSet.from_arrays(posed), ("front", "left", "back"))
         write_image(tmp / "preview.png", sheet([fit.crop.image, *views]))
         timings["total"] = round(sum(v for k, v in timings.items() if k != "completion"), 3)  # completion: inside model
         report = {"model": avatar.meta.get("model"), "body": body.name, "num_gaussians": avatar.num_gaussians,

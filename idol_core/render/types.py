@@ -9,6 +9,7 @@ import math
 from dataclasses import dataclass, fields
 from typing import Optional, Sequence
 
+import numpy as np
 import torch
 from torch import Tensor
 
@@ -20,6 +21,12 @@ def _shape_error(name: str, t: Tensor, want: str) -> ValueError:
 @dataclass
 class GaussianSet:
     """N 3D Gaussians. All tensors share one floating dtype and one device.
+
+    The renderer's input, kept apart from its relatives for a reason each: io.ply.PlyGaussians
+    is the same five fields in numpy (files and the Blender read-back, no torch), avatar.deform's
+    PosedGaussians a batch of B poses sharing one appearance (plus joints and transforms),
+    avatar.Avatar the saved canonical set with its body binding. `from_arrays` and
+    PosedGaussians.frame are the conversions into this type.
 
     colors are linear RGB in [0, 1] (graphdeco SH degree 0 after its +0.5 shift). When `sh`
     is given the renderer evaluates it per view (graphdeco convention, result + 0.5, clamped
@@ -109,6 +116,17 @@ class GaussianSet:
         return GaussianSet(**{f.name: None if getattr(sets[0], f.name) is None
                               else torch.cat([getattr(s, f.name) for s in sets], 0)
                               for f in fields(GaussianSet)})
+
+    @staticmethod
+    def from_arrays(g, dtype: torch.dtype = torch.float32, device=None) -> "GaussianSet":
+        """From any object with means / quats / scales / opacities / colors [N, *] as numpy arrays or
+        tensors (io.ply.PlyGaussians, avatar.Avatar), in one dtype (no copy where already so)."""
+        def t(a) -> Tensor:
+            a = a if torch.is_tensor(a) else np.ascontiguousarray(a)
+            return torch.as_tensor(a, dtype=dtype, device=device)
+
+        return GaussianSet(means=t(g.means), quats=t(g.quats), scales=t(g.scales), opacities=t(g.opacities),
+                           colors=t(g.colors))
 
     @staticmethod
     def empty(dtype: torch.dtype = torch.float32, device=None) -> "GaussianSet":

@@ -27,11 +27,10 @@ from ..avatar.avatar import Avatar
 from ..avatar.build import build_avatar
 from ..avatar.deform import AvatarDeformer
 from ..avatar.photo import baseline_avatar, network_avatar, posed_to_photo
-from ..avatar.preview import gaussians_from_arrays
 from ..body.model import BodyModel, BodyModelData
 from ..body.sampling import sample_surface_by_uv
 from ..io.atomic import write_text_atomic
-from ..render import Camera, render
+from ..render import Camera, GaussianSet, render
 from .losses import image_metrics, mean
 from .plots import grid_image, label_grid
 from .records import KnownFit, SubjectRecord, known_fit, params_from_record, person_mask  # noqa: F401 (re-exported)
@@ -64,7 +63,7 @@ def make_avatar(spec, body: BodyModelData, samples, volume, fit: KnownFit, devic
 def render_avatar(avatar: Avatar, body: BodyModelData, fit: KnownFit, cameras: Sequence[Camera]) -> torch.Tensor:
     """The avatar in the subject's pose, seen by `cameras` -> [V, H, W, 3] (white background)."""
     p = posed_to_photo(avatar, AvatarDeformer(avatar, BodyModel(body)), fit)
-    g = gaussians_from_arrays(p.means, p.quats, p.scales, p.opacities, p.colors)
+    g = GaussianSet.from_arrays(p)
     with torch.no_grad():
         return render(g, list(cameras), antialias=True).image.clamp(0, 1)
 

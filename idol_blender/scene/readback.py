@@ -1,5 +1,6 @@
 """Reading an avatar's Gaussians and the scene camera back out of Blender, for Render Splats,
-Export, Shape and Texture (bpy + numpy; idol_core imported on first use).
+Export, Shape and Texture (bpy + numpy; idol_core imported on first use). The posing maths is
+idol_core's (avatar.deform.sparse_blend_quats / sparse_skin_points); this module only reads.
 
 Posed Gaussians (`gaussian_arrays(..., posed=True)`):
 - positions: the EVALUATED splat object (depsgraph): the display's instances (splats mode) or
@@ -9,8 +10,8 @@ Posed Gaussians (`gaussian_arrays(..., posed=True)`):
   skinning is computed here from the evaluated pose bones and the rotation weights.
 - rotations: recomputed from the evaluated pose bones: per Gaussian the blended skinning
   matrix sum_k w_k A_{j_k} (weights = the mesh's idol_j*/idol_w* attributes), its rotation by
-  idol_core's own extraction (idol_core.quat.from_matrix, numpy, in the SMPL-X frame), times the
-  canonical orientation. This is idol_core's AvatarDeformer rule, so it matches idol_core to
+  idol_core's own extraction (avatar.deform.sparse_blend_quats, numpy, in the SMPL-X frame),
+  times the canonical orientation. This is idol_core's AvatarDeformer rule, so it matches idol_core to
   float precision (the display's Gram-Schmidt blend differs by up to a few degrees on strongly
   blended Gaussians, see docs/BLENDER_SCENE.md), works in every display mode, and needs
   neither the avatar file nor the Gaussians to be the avatar's original set.
@@ -20,38 +21,18 @@ Posed Gaussians (`gaussian_arrays(..., posed=True)`):
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..errors import IDOLError
-from ..scene import layout as L
-from ..scene.splats import num_gaussians, read_attribute, read_positions
+from ..errors import AddonError
+from . import layout as L
+from .splats import num_gaussians, read_attribute, read_positions
+
+if TYPE_CHECKING:
+    from idol_core.io.ply import PlyGaussians
 
 FRAMES = ("SMPLX", "BLENDER")
-
-
-@dataclass(frozen=True)
-class SplatArrays:
-    """Gaussians read from the scene. frame: 'SMPLX' (idol_core, splat viewers) or 'BLENDER'."""
-
-    means: np.ndarray  # [N, 3] metres
-    quats: np.ndarray  # [N, 4] wxyz orientation (local axes -> world)
-    scales: np.ndarray  # [N, 3] standard deviations, metres
-    opacities: np.ndarray  # [N]
-    colors: np.ndarray  # [N, 3] sRGB in [0, 1]
-    frame: str = "SMPLX"
-
-    def __len__(self) -> int:
-        return len(self.means)
-
-    @staticmethod
-    def cat(parts: list["SplatArrays"]) -> "SplatArrays":
-        if not parts:
-            raise ValueError("nothing to concatenate")
-        if len({p.frame for p in parts}) != 1:
-            raise ValueError("SplatArrays of different frames")
-        f = lambda k: np.concatenate([getattr(p, k) for p in parts])  # noqa: E731
-        return SplatArrays(f("means"), f("quats"), f("scales"), f("opacities"), f("colors"), parts[0].frame)
 
 
 # ----------------------------------------------------------------------------- finding avatars
@@ -94,7 +75,7 @@ def active_avatar(context):
     found = [o for o in context.view_layer.objects if is_splat_object(o)]
     if len(found) == 1:
         return rig_of(found[0]), found[0]
-    raise IDOLError("select an IDOL avatar (its _rig or _splats object)" if found
+    raise AddonError("select an IDOL avatar (its _rig or _splats object)" if found
                     else "no IDOL avatar in the scene (Reconstruct one first)")
 
 
@@ -135,7 +116,7 @@ def joint_transforms(depsgraph, splats, rig) -> np.ndarray:
     for j, name in enumerate(J.JOINT_NAMES):
         pb = rig_eval.pose.bones.get(name)
         if pb is None:
-            raise IDOLError(f"{rig.name} has no bone {name}: not an IDOL rig")
+            raise AddonError(f"{rig.name} has no bone {name}: not an IDOL rig")
         a[j] = np.array(pb.matrix) @ np.linalg.inv(np.array(pb.bone.matrix_local))
     return rig_mw @ a @ np.linalg.inv(rig_mw) @ obj_mw
 
@@ -160,49 +141,43 @@ def _evaluated_positions(depsgraph, splats, n: int) -> np.ndarray | None:
 
 
 def gaussian_arrays(depsgraph, splats, posed: bool = True, frame: str = "SMPLX",
-                    use_display_positions: bool = True) -> SplatArrays:
-    """The splat object's Gaussians. posed=False: the canonical (shaped rest) Gaussians as stored
-    in the mesh, object transforms ignored; posed=True: posed in the world as evaluated by
-    `depsgraph` (see the module docstring). frame: 'SMPLX' or 'BLENDER'."""
+                    use_display_positions: bool = True) -> PlyGaussians:
+    """The splat object's Gaussians (colours sRGB, quats wxyz local axes -> world) in `frame`:
+    'SMPLX' (idol_core, splat viewers) or 'BLENDER'. posed=False: the canonical (shaped rest)
+    Gaussians as stored in the mesh, object transforms ignored; posed=True: posed in the world as
+    evaluated by `depsgraph` (see the module docstring)."""
     from idol_core import conventions as C
-    from idol_core import quat as Q
+    from idol_core.avatar.deform import sparse_blend_quats, sparse_skin_points
+    from idol_core.io.ply import PlyGaussians
 
     if frame not in FRAMES:
         raise ValueError(f"frame must be one of {FRAMES}")
     mesh = splats.data
     n = num_gaussians(splats)
     if n <= 0:
-        raise IDOLError(f"{splats.name} has no Gaussians")
+        raise AddonError(f"{splats.name} has no Gaussians")
     quats_b, scales, opac, colors = _read_static(mesh, n)
     co = read_positions(mesh)[:n]
     if not posed:
-        means_b, orient_s = co, C.orientation_quat_blender_to_smplx(quats_b)
+        orient_s = C.orientation_quat_blender_to_smplx(quats_b)
+        means_b, orient_s = co, orient_s / np.maximum(np.linalg.norm(orient_s, axis=1, keepdims=True), 1e-12)
     else:
         t = joint_transforms(depsgraph, splats, rig_of(splats))
         s = float(np.cbrt(np.abs(np.linalg.det(t[:, :3, :3]))).mean())  # the objects' uniform scale
         # Blend in the SMPL-X frame (C^T A C per joint, 55 small products), float32: 8 gathers.
         rot_s = (C.BLENDER_TO_SMPLX @ (t[:, :3, :3] / max(s, 1e-12)) @ C.SMPLX_TO_BLENDER).astype(np.float32)
         idx, val = _rotation_weights(mesh, n)
-        val32 = val.astype(np.float32)
-        lin = np.zeros((n, 3, 3), dtype=np.float32)
-        for k in range(idx.shape[1]):
-            lin += val32[:, k, None, None] * rot_s[idx[:, k]]
+        orient_s = sparse_blend_quats(rot_s, idx, val, C.orientation_quat_blender_to_smplx(quats_b))
         pos = _evaluated_positions(depsgraph, splats, n) if use_display_positions else None
         if pos is not None:
             mw = np.array(splats.evaluated_get(depsgraph).matrix_world)
             means_b = pos @ mw[:3, :3].T + mw[:3, 3]
         else:  # the same linear blend skinning, from the rotation weights
-            means_b = np.zeros((n, 3))
-            for k in range(idx.shape[1]):
-                tk = t[idx[:, k]]
-                means_b += val[:, k, None] * (np.einsum("nab,nb->na", tk[:, :3, :3], co) + tk[:, :3, 3])
-        q_rot = Q.from_matrix(lin).astype(np.float64)
-        orient_s = Q.mul(q_rot, C.orientation_quat_blender_to_smplx(quats_b))
+            means_b = sparse_skin_points(co, t, idx, val)
         scales = scales * s
-    orient_s /= np.maximum(np.linalg.norm(orient_s, axis=1, keepdims=True), 1e-12)
     if frame == "SMPLX":
-        return SplatArrays(C.points_blender_to_smplx(means_b), orient_s, scales, opac, colors, "SMPLX")
-    return SplatArrays(means_b, C.orientation_quat_smplx_to_blender(orient_s), scales, opac, colors, "BLENDER")
+        return PlyGaussians(C.points_blender_to_smplx(means_b), orient_s, scales, opac, colors)
+    return PlyGaussians(means_b, C.orientation_quat_smplx_to_blender(orient_s), scales, opac, colors)
 
 
 # ----------------------------------------------------------------------------- camera
@@ -230,15 +205,15 @@ def scene_camera(scene, depsgraph=None) -> CameraData:
 
     cam = scene.camera
     if cam is None or cam.type != 'CAMERA':
-        raise IDOLError("the scene has no active camera (add one and make it active)")
+        raise AddonError("the scene has no active camera (add one and make it active)")
     if depsgraph is not None:
         cam = cam.evaluated_get(depsgraph)
     d = cam.data
     if d.type != 'PERSP':
-        raise IDOLError(f"camera {cam.name} is {d.type.lower()}: only perspective cameras are supported")
+        raise AddonError(f"camera {cam.name} is {d.type.lower()}: only perspective cameras are supported")
     w, h = render_size(scene)
     if w < 1 or h < 1:
-        raise IDOLError("render resolution is zero")
+        raise AddonError("render resolution is zero")
     r = scene.render
     k = C.opencv_intrinsics_from_blender(d.lens, d.sensor_width, d.sensor_height, d.sensor_fit, d.shift_x, d.shift_y,
                                          w, h, r.pixel_aspect_x, r.pixel_aspect_y)
