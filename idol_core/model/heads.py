@@ -47,7 +47,8 @@ class AttributeMaps:
 @dataclass
 class GaussianAttributes:
     """Attributes of N Gaussians sampled from the maps (no positions, no scales: the Avatar adds
-    offsets to its points and computes scale = (radius + 1) * knn distance, see postprocess)."""
+    offsets to its points and computes scale = (radius + 1) * knn distance, see postprocess).
+    The network's raw output, before any template: hence not one of the Gaussian sets."""
 
     offsets: Tensor  # [B, N, 3]
     colors: Tensor  # [B, N, 3] RGB

@@ -87,6 +87,10 @@ class SubjectBatch:
 
 @dataclass
 class CanonicalGaussians:
+    """A batch's canonical Gaussians inside the differentiable training chain. Not a GaussianSet:
+    batched [B, N], no scales or opacities yet (scales come from knn on the POSED points), and it
+    keeps the radius and the raw offsets the regulariser needs."""
+
     means: Tensor  # [B, N, 3] canonical (T-pose, zero shape) positions, offsets clamped
     quats: Tensor  # [B, N, 4] wxyz canonical orientation
     colors: Tensor  # [B, N, 3]
