@@ -24,7 +24,7 @@ from idol_core.motion.skeleton import Z_UP_TO_Y_UP, Animation, fk
 from idol_core.motion.smplx_rig import TEMPLATE_JOINTS, smplx_skeleton
 
 ROOT = Path(__file__).resolve().parents[1]
-CMU = next((p for p in (ROOT / "examples/motion/cmu_01_01.bvh", ROOT.parent / "shared/assets/motion/cmu_01_01.bvh") if p.is_file()), None)
+CMU = ROOT / "examples/motion/cmu_01_01.bvh"  # in the repository (examples/motion/README.md)
 LIMBS = [f"{s}_{n}" for s in ("left", "right") for n in ("hip", "knee", "ankle", "shoulder", "elbow", "wrist", "collar")]
 
 
@@ -128,10 +128,7 @@ def bone_directions(skel: Skeleton, anim_pos: np.ndarray, a: str, b: str) -> np.
 
 
 def cmu_like_skeleton() -> Skeleton:
-    text = CMU.read_text() if CMU else None
-    if text is None:
-        pytest.skip("CMU clip not available")
-    return parse_bvh(text, "cmu").skeleton
+    return parse_bvh(CMU.read_text(), "cmu").skeleton
 
 
 def _one_line(e: Exception) -> bool:
@@ -242,7 +239,6 @@ def test_bvh_units_and_z_up_detected():
         convert_bvh(parse_bvh(write_bvh(anim), "m"), units="furlong")
 
 
-@pytest.mark.skipif(CMU is None, reason="CMU clip not available")
 def test_cmu_clip_reads_and_is_detected():
     anim = read_motion(CMU)
     assert anim.num_frames == 2752 and anim.fps == 120.0 and anim.meta["units"] == "cmu"
@@ -391,7 +387,6 @@ def _with_random_rest(anim: Animation, seed: int) -> Animation:
     return out
 
 
-@pytest.mark.skipif(CMU is None, reason="CMU clip not available")
 @pytest.mark.parametrize("target", ["template", "free"])
 def test_cmu_clip_retargets_without_nan_and_follows_bone_directions(target):
     anim = read_motion(CMU)
@@ -608,7 +603,6 @@ def test_read_motion_dispatch_errors(tmp_path):
 
 # ---------------------------------------------------------------- feet
 
-@pytest.mark.skipif(CMU is None, reason="CMU clip not available")
 def test_foot_cleanup_reduces_sliding():
     anim = read_motion(CMU)
     res = retarget(anim, None, fps=30, foot_cleanup=True)
