@@ -26,7 +26,9 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from idol_core.argtypes import apply_threads  # noqa: E402
 from idol_core.body import load_body  # noqa: E402
+from idol_core.fit.cli_fit import DEFAULT_THREADS  # noqa: E402
 from idol_core.fit import render  # noqa: E402
 from idol_core.body.params import body_vertices  # noqa: E402
 from idol_core.fit.api import fit_image, preview_image  # noqa: E402
@@ -154,7 +156,9 @@ def main(argv=None) -> int:
     ap.add_argument("--hands", action="store_true", help="synthetic cases include hand keypoints")
     ap.add_argument("--previews", type=Path, help="write fit_<photo>.png previews here")
     ap.add_argument("--skip-photos", action="store_true")
+    ap.add_argument("--threads", type=int, default=DEFAULT_THREADS, help="torch threads (default: idol fit's, 1)")
     args = ap.parse_args(argv)
+    apply_threads(args.threads)
     body = load_body(args.body, args.smplx_dir)
     cfg = FitConfig()
     print(f"body: {body.name} ({body.num_vertices} vertices, {body.num_betas} shape components, {cfg.num_betas} fitted)")

@@ -57,6 +57,23 @@ def _span(lo, hi, lo_open: bool = False) -> str:
 
 
 SEED = int_range(0, 2 ** 32 - 1)
+THREADS = int_range(0, 4096)
+
+
+def add_threads_argument(parser: argparse.ArgumentParser, **kwargs) -> None:
+    """`--threads N`: torch's intra-op threads for the whole run (0: the command's default)."""
+    parser.add_argument("--threads", type=THREADS, default=0, **kwargs,
+                        help="torch intra-op threads for this run (0: the command's default)")
+
+
+def apply_threads(n: int) -> None:
+    """Set torch's intra-op threads (n > 0) for the process. Only an entry point calls this, once,
+    at start-up: library code (the fit, the renderer) never changes process-wide thread settings,
+    so a host such as Blender keeps its own."""
+    if n > 0:
+        import torch
+
+        torch.set_num_threads(n)
 
 
 def check_device(device: str) -> str:

@@ -2,14 +2,16 @@
 only wires them and turns every error into one line on stderr + a non-zero exit: 2 for a
 user-facing problem (IdolError, a bad argument), 1 for anything else (an OSError such as a full
 disk, a malformed input that slipped past the checks, out of memory), 130 when interrupted.
-`--debug` (or IDOL_DEBUG=1) prints the traceback too."""
+`--debug` (or IDOL_DEBUG=1) prints the traceback too. `--threads N` sets torch's intra-op threads
+once, here, before the command runs (0: the command module's DEFAULT_THREADS, else torch's own);
+library code never changes them."""
 from __future__ import annotations
 
 import argparse
 import importlib
 import sys
 
-from .argtypes import OneLineParser
+from .argtypes import OneLineParser, add_threads_argument, apply_threads
 from .errors import debug_enabled, one_line_warnings, report_exception
 
 # subcommand -> module with add_parser(subparsers) and run(args)
@@ -28,16 +30,18 @@ SUBCOMMANDS: dict[str, str] = {
 def build_parser() -> argparse.ArgumentParser:
     parser = OneLineParser(prog="idol", description="One photo -> animatable 3D Gaussian avatar (IDOL).")
     parser.add_argument("--debug", action="store_true", help="on an error, print the traceback too (or set IDOL_DEBUG=1)")
+    add_threads_argument(parser)
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND", parser_class=OneLineParser)
     for module in SUBCOMMANDS.values():
         mod = importlib.import_module(module)
         p = mod.add_parser(sub)
-        p.set_defaults(_run=mod.run)
+        p.set_defaults(_run=mod.run, _threads=getattr(mod, "DEFAULT_THREADS", 0))
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    apply_threads(args.threads or args._threads)
     with one_line_warnings():
         try:
             result = args._run(args)

@@ -9,8 +9,12 @@ import argparse
 import sys
 from pathlib import Path
 
-from ..argtypes import OneLineParser, float_range
+from ..argtypes import OneLineParser, add_threads_argument, apply_threads, float_range
 from ..errors import IdolError, debug_enabled, one_line_warnings, report_exception
+
+# The fit's tensors are tiny: more threads only add overhead and contention (idol_core/cli.py
+# sets this at start-up unless --threads says otherwise).
+DEFAULT_THREADS = 1
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -97,7 +101,9 @@ def main(argv: list[str] | None = None) -> int:
     parser = OneLineParser(prog="idol fit", description=__doc__.splitlines()[0])
     _arguments(parser)
     parser.add_argument("--debug", action="store_true", help="on an error, print the traceback too (or IDOL_DEBUG=1)")
+    add_threads_argument(parser)
     args = parser.parse_args(argv)
+    apply_threads(args.threads or DEFAULT_THREADS)
     with one_line_warnings():
         try:
             return run(args)

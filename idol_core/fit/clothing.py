@@ -144,12 +144,7 @@ def fit_clothing(body: BodyModelData, verts: np.ndarray, k: np.ndarray, r: np.nd
     """Offsets [V] (metres, >= 0, along the normals of `verts`) for the posed body verts [V, 3]
     (world) seen by the camera (K [3, 3], world-to-camera R [3, 3], t [3]) against the person
     mask [H, W]. Returns (offsets, info: losses and seconds)."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    try:
-        return _fit(body, verts, k, r, t, mask, config or ClothingConfig())
-    finally:
-        torch.set_num_threads(threads)
+    return _fit(body, verts, k, r, t, mask, config or ClothingConfig())
 
 
 def _fit(body, verts, k, r, t, mask, cfg: ClothingConfig) -> tuple[np.ndarray, dict]:

@@ -287,13 +287,10 @@ def _initial_trans(fb: FitBody, obs: Observation, f: float, cx: float, cy: float
 
 def fit_smplify(body: BodyModelData | FitBody, obs: Observation, config: FitConfig | None = None,
                 focal_px: float | None = None) -> SmplifyOutput:
-    """Fit `body` to `obs`. focal_px fixes the focal (pixels); otherwise config decides."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)  # these tensors are tiny: threads only add overhead and contention
-    try:
-        return _fit(body, obs, config or FitConfig(), focal_px)
-    finally:
-        torch.set_num_threads(threads)
+    """Fit `body` to `obs`. focal_px fixes the focal (pixels); otherwise config decides.
+    Runs on torch's current threads, never changing them (its tensors are tiny: `idol fit` runs
+    on 1, fit/cli_fit.DEFAULT_THREADS)."""
+    return _fit(body, obs, config or FitConfig(), focal_px)
 
 
 @dataclass(frozen=True)

@@ -8,7 +8,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from ..argtypes import OneLineParser
+from ..argtypes import OneLineParser, add_threads_argument, apply_threads
 from ..errors import debug_enabled, one_line_warnings, report_exception
 
 
@@ -16,23 +16,19 @@ def build_parser() -> argparse.ArgumentParser:
     from . import cli_eval, cli_finetune, cli_train
 
     p = OneLineParser(prog="python -m idol_core.train", description="IDOL training / evaluation")
-    p.add_argument("--threads", dest="threads_top", type=int, default=0, help="torch intra-op threads (0: torch's default)")
+    add_threads_argument(p, dest="threads_top")
     p.add_argument("--debug", action="store_true", help="on an error, print the traceback too (or IDOL_DEBUG=1)")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND", parser_class=OneLineParser)
     for mod in (cli_train, cli_finetune, cli_eval):
         sp = mod.add_parser(sub)
-        sp.add_argument("--threads", type=int, default=0, help="torch intra-op threads (0: torch's default)")
+        add_threads_argument(sp)
         sp.set_defaults(_run=mod.run)
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    threads = args.threads or args.threads_top
-    if threads > 0:
-        import torch
-
-        torch.set_num_threads(threads)
+    apply_threads(args.threads or args.threads_top)
     with one_line_warnings():
         try:
             return int(args._run(args) or 0)
