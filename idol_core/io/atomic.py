@@ -261,10 +261,12 @@ def _usual_dir_mode(parent: Path) -> int:
 
 
 @contextlib.contextmanager
-def atomic_dir(out: str | Path, owned: Callable[[str], bool], what: str = "output folder") -> Iterator[Path]:
+def atomic_dir(out: str | Path, owned: Callable[[str], bool], what: str = "output folder",
+               durable: bool = False) -> Iterator[Path]:
     """Yields an empty staging folder beside `out`; when the block succeeds, the staging folder
     becomes `out` in one rename (the previous `out`, if any, is removed afterwards). On an error
-    or a kill nothing of the new result is visible in `out`."""
+    or a kill nothing of the new result is visible in `out`. durable=True also fsyncs the staged
+    files and folder before the rename and the parent folder after it (training checkpoints)."""
     out = Path(out)
     check_output_dir(out, owned, what=what)  # again: the folder may have changed during the work
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -273,6 +275,11 @@ def atomic_dir(out: str | Path, owned: Callable[[str], bool], what: str = "outpu
         mode = (os.stat(out).st_mode & 0o7777) if out.is_dir() else _usual_dir_mode(out.parent)
         os.chmod(stage, mode)  # mkdtemp makes 0700: keep the old folder's, or the usual, permissions
         yield stage
+        if durable:
+            for p in stage.rglob("*"):
+                if p.is_file() and not p.is_symlink():
+                    _fsync_file(p)
+            fsync_dir(stage)
         _fault("staged")
         if out.is_dir():
             if _exchange(stage, out):  # stage now holds the old result
@@ -285,9 +292,13 @@ def atomic_dir(out: str | Path, owned: Callable[[str], bool], what: str = "outpu
                 os.rename(stage, out)
                 stage = aside
                 _fault("swapped")
+            if durable:
+                fsync_dir(out.parent)
             _remove_tree(stage)
         else:
             os.rename(stage, out)
+            if durable:
+                fsync_dir(out.parent)
     finally:
         if os.path.lexists(stage):
             shutil.rmtree(stage, ignore_errors=True)

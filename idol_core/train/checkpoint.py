@@ -7,7 +7,7 @@
         state.json          step, lr, the TrainConfig, Adam hyper-parameters, numpy/python RNG
     OUT/checkpoints/latest.json  {"step": 500, "dir": "step_000500"}
 
-A checkpoint folder is written under a temporary name, every file fsynced, then renamed; the
+A checkpoint folder is written by io.atomic.atomic_dir(durable=True) (staged, every file fsynced, renamed); the
 `latest.json` pointer is replaced last, so a kill at any moment leaves the previous checkpoint
 usable. The sampler draws batch k from an RNG seeded by (seed, rank, k), so a resumed run sees
 the same data as an uninterrupted one.
@@ -15,10 +15,8 @@ the same data as an uninterrupted one.
 from __future__ import annotations
 
 import json
-import os
 import random
 import shutil
-import uuid
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Optional, Union
@@ -28,7 +26,7 @@ import torch
 import torch.nn as nn
 
 from ..errors import IdolError
-from ..io.atomic import fsync_dir, write_text_atomic
+from ..io.atomic import atomic_dir, write_text_atomic
 from ..model.checkpoint import load_checkpoint, save_checkpoint
 from ..model.network import IdolNet
 from .config import TrainConfig
@@ -70,6 +68,9 @@ class TrainState:
     extra: dict
 
 
+CHECKPOINT_FILES = ("model.safetensors", "optim.safetensors", "rng.safetensors", "state.json")  # one step's folder
+
+
 def save_train_checkpoint(out_dir: Union[str, Path], step: int, model: IdolNet, opt: torch.optim.Optimizer,
                           config: TrainConfig, extra: Optional[dict] = None, keep: int = 3) -> Path:
     from safetensors.torch import save_file
@@ -77,9 +78,7 @@ def save_train_checkpoint(out_dir: Union[str, Path], step: int, model: IdolNet, 
     root = Path(out_dir) / "checkpoints"
     root.mkdir(parents=True, exist_ok=True)
     final = root / f"step_{step:06d}"
-    tmp = root / f".{final.name}.{uuid.uuid4().hex[:8]}.tmp"
-    tmp.mkdir()
-    try:
+    with atomic_dir(final, CHECKPOINT_FILES.__contains__, what="checkpoint folder", durable=True) as tmp:
         save_checkpoint(model, tmp / "model.safetensors", metadata={"step": str(step), "train_config": config.name})
         names = _param_index_names(model, opt)
         tensors, groups = optimizer_tensors(opt, names)
@@ -95,17 +94,6 @@ def save_train_checkpoint(out_dir: Union[str, Path], step: int, model: IdolNet, 
                  "python_rng": [py_state[0], list(py_state[1]), py_state[2]], "extra": extra or {}}
         with open(tmp / "state.json", "w") as f:
             json.dump(state, f)
-        for p in tmp.iterdir():
-            with open(p, "rb") as f:
-                os.fsync(f.fileno())
-        fsync_dir(tmp)
-        if final.exists():
-            shutil.rmtree(final)
-        os.replace(tmp, final)
-        fsync_dir(root)
-    finally:
-        if tmp.exists():
-            shutil.rmtree(tmp, ignore_errors=True)
     write_text_atomic(root / "latest.json", json.dumps({"step": step, "dir": final.name}, indent=2, sort_keys=True),
                       durable=True)
     old = sorted(p for p in root.glob("step_*") if p.is_dir() and p != final)
