@@ -19,6 +19,7 @@ import numpy as np
 import torch
 
 from ..body.model import BodyModelData
+from ..body.params import BodyFit
 from ..body.sampling import SurfaceSamples
 from ..io.ply import PlyGaussians
 from ..skinning import compute_skinning_weights
@@ -33,7 +34,7 @@ from .deform import AvatarDeformer
 CLOTHING_MARGIN = 0.02  # metres
 
 
-def clothing_offsets(body: BodyModelData, samples: SurfaceSamples, fit) -> np.ndarray | None:
+def clothing_offsets(body: BodyModelData, samples: SurfaceSamples, fit: BodyFit) -> np.ndarray | None:
     """[N, 3] canonical offsets putting the samples on the fit's clothing layer: the per-vertex
     offsets less CLOTHING_MARGIN, interpolated at each sample's host face / barycentrics, along the
     template's (interpolated, unit) vertex normals. None when the fit has no layer."""
@@ -50,7 +51,7 @@ def clothing_offsets(body: BodyModelData, samples: SurfaceSamples, fit) -> np.nd
     return samples.interpolate(d[:, None], body.faces) * n
 
 
-def posed_surface(body: BodyModelData, samples: SurfaceSamples, fit) -> tuple[np.ndarray, np.ndarray]:
+def posed_surface(body: BodyModelData, samples: SurfaceSamples, fit: BodyFit) -> tuple[np.ndarray, np.ndarray]:
     """Sample points and their face normals [N, 3] on the body posed as in the photo (world)."""
     from ..body.params import body_vertices
 
@@ -70,7 +71,7 @@ class ColorPrior:
     offsets: np.ndarray | None  # [N, 3] clothing_offsets (None: the fit has no layer)
 
 
-def photo_color_prior(body: BodyModelData, samples: SurfaceSamples, fit, photo: np.ndarray, volume) -> ColorPrior:
+def photo_color_prior(body: BodyModelData, samples: SurfaceSamples, fit: BodyFit, photo: np.ndarray, volume) -> ColorPrior:
     """The baseline's rule (avatar.baseline) for the N samples. The network's colour prior, too.
     The colours are projected from the body without the clothing layer (its rim would pick up
     the mask's blended edge pixels); the skinning weights are taken on the layer."""
@@ -84,7 +85,7 @@ def photo_color_prior(body: BodyModelData, samples: SurfaceSamples, fit, photo: 
     return ColorPrior(np.concatenate([colors, vis[:, None]], 1).astype(np.float32), weights, off)
 
 
-def baseline_avatar(body: BodyModelData, samples: SurfaceSamples, fit, photo: np.ndarray, volume) -> Avatar:
+def baseline_avatar(body: BodyModelData, samples: SurfaceSamples, fit: BodyFit, photo: np.ndarray, volume) -> Avatar:
     """Gaussians on the fitted body (on its clothing layer) coloured by the photo's colour prior."""
     c = photo_color_prior(body, samples, fit, photo, volume)
     return build_avatar(body, samples, colors=c.prior[:, :3].astype(np.float64), betas=np.asarray(fit.params.betas),
@@ -92,7 +93,7 @@ def baseline_avatar(body: BodyModelData, samples: SurfaceSamples, fit, photo: np
                         meta={"model": "baseline", "visible_fraction": float(c.prior[:, 3].mean())})
 
 
-def complete_unseen(body: BodyModelData, samples: SurfaceSamples, fit, colors: np.ndarray, photo: np.ndarray, volume,
+def complete_unseen(body: BodyModelData, samples: SurfaceSamples, fit: BodyFit, colors: np.ndarray, photo: np.ndarray, volume,
                     prior: ColorPrior | None = None) -> tuple[np.ndarray, np.ndarray, dict]:
     """avatar/complete.py's completion of the colours [N, 3] of the Gaussians the photo does not
     see (or only at grazing angles / next to an occluder) -> (colours [N, 3], blend weight [N]
@@ -114,7 +115,7 @@ def complete_unseen(body: BodyModelData, samples: SurfaceSamples, fit, colors: n
                            fit.world_to_camera, fit.mask, source_colors=prior.prior[:, :3])
 
 
-def network_avatar(model, body: BodyModelData, samples: SurfaceSamples, fit, photo: np.ndarray, volume,
+def network_avatar(model, body: BodyModelData, samples: SurfaceSamples, fit: BodyFit, photo: np.ndarray, volume,
                    device: str = "cpu", complete: bool = True) -> Avatar:
     """The network path: model spec or IdolNet + the fit's crop (+ the colour prior from the
     photo when the network reads one) -> Avatar. complete: the network's colours of what the
@@ -146,7 +147,7 @@ def network_avatar(model, body: BodyModelData, samples: SurfaceSamples, fit, pho
                         meta=meta)
 
 
-def posed_to_photo(avatar: Avatar, deformer: AvatarDeformer, fit) -> PlyGaussians:
+def posed_to_photo(avatar: Avatar, deformer: AvatarDeformer, fit: BodyFit) -> PlyGaussians:
     """The avatar in the photo's pose (world frame of the photo camera). deformer: the avatar's."""
     with torch.no_grad():
         out = deformer(fit.params.pose_tensor(), transl=fit.params.transl_tensor())

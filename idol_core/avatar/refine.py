@@ -17,6 +17,7 @@ from .avatar import Avatar
 from .deform import AvatarDeformer
 from ..body import BodyModel
 from ..body.model import BodyModelData
+from ..body.params import BodyFit
 from ..render import Camera, render
 
 OFFSET_WEIGHT = 10.0
@@ -26,12 +27,12 @@ COLOR_ANCHOR = 10.0
 MAX_HEIGHT = 448  # render the crop at most this tall (half of IDOL's 896)
 
 
-def render_factor(fit) -> int:
+def render_factor(fit: BodyFit) -> int:
     """Integer downsampling of the crop for the refine renders."""
     return max(1, round(fit.crop.image.shape[0] / MAX_HEIGHT))
 
 
-def crop_camera(fit, scale: float = 0.5) -> Camera:
+def crop_camera(fit: BodyFit, scale: float = 0.5) -> Camera:
     from ..fit.framing import crop_intrinsics
 
     k = crop_intrinsics(fit.intrinsics, fit.crop.affine)
@@ -58,7 +59,7 @@ def _seen_by_camera(d: AvatarDeformer, pose, transl, cam: Camera, mask: np.ndarr
     return vis
 
 
-def refine_avatar(avatar: Avatar, body: BodyModelData, fit, photo: np.ndarray, steps: int, lr: float = 0.02) -> Avatar:
+def refine_avatar(avatar: Avatar, body: BodyModelData, fit: BodyFit, photo: np.ndarray, steps: int, lr: float = 0.02) -> Avatar:
     f = render_factor(fit)
     cam = crop_camera(fit, 1.0 / f)
     target = torch.as_tensor(_downsample(fit.crop.image, f), dtype=torch.float32)[: cam.height, : cam.width]
