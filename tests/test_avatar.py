@@ -107,3 +107,20 @@ def test_uv_color_map_roundtrip_and_recolour(avatar):
     top = avatar.uv[:, 1] > 0.51
     assert np.allclose(red.colors[top], (1, 0, 0), atol=1e-6)
     assert np.allclose(red.colors[avatar.uv[:, 1] < 0.49], back.colors[avatar.uv[:, 1] < 0.49], atol=1e-6)
+
+
+def test_numpy_sparse_posing_is_the_deformers(body, avatar):
+    """avatar.deform's numpy rule on top-K weights (the add-on's read-back of a posed scene) poses
+    the shaped rest like AvatarDeformer: positions to float precision, orientations within 1e-5."""
+    from idol_core.avatar.deform import shaped_rest, sparse_blend_quats, sparse_skin_points
+
+    d = AvatarDeformer(avatar, BodyModel(body, torch.float64), torch.float64)
+    pose = torch.randn(1, J.NUM_JOINTS, 3, generator=torch.Generator().manual_seed(3), dtype=torch.float64) * 0.3
+    out = d(pose, transl=torch.tensor([[0.2, -0.1, 2.0]], dtype=torch.float64))
+    a = out.transforms[0].numpy()  # [J, 4, 4] shaped rest -> posed
+    rest = shaped_rest(avatar, body)
+    idx, val = avatar.weight_idx.astype(np.int64), avatar.weight_val
+    np.testing.assert_allclose(sparse_skin_points(rest.means, a, idx, val), out.means[0].numpy(), atol=1e-6)
+    q = sparse_blend_quats(a[:, :3, :3], idx, val, avatar.quats)
+    assert np.abs(np.abs((q * out.quats[0].numpy()).sum(1)) - 1).max() < 1e-5
+    np.testing.assert_allclose(np.linalg.norm(q, axis=1), 1, atol=1e-12)
