@@ -51,7 +51,7 @@ def main(argv=None) -> int:
     from idol_core.avatar.preview import fit_height, render_views
     from idol_core.body import BodyModel, load_body
     from idol_core.body.sampling import sample_surface_by_uv
-    from idol_core.fit.api import fit_image
+    from idol_core.fit.api import FIT_THREADS, fit_image
     from idol_core.io.images import read_image, write_image
     from idol_core.render import GaussianSet
     from idol_core.skinning import weight_volume_for
@@ -65,7 +65,7 @@ def main(argv=None) -> int:
     results = {}
     for photo in photos:
         img = read_image(photo)
-        fit = fit_image(img, body)
+        fit = fit_image(img, body, threads=FIT_THREADS)
         base = baseline_avatar(body, samples, fit, img.rgb, volume)
         raw = network_avatar("tiny", body, samples, fit, img.rgb, volume, complete=False)
         t = time.perf_counter()

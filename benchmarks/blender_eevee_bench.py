@@ -66,11 +66,13 @@ def main() -> None:
     from idol_blender.operators import render as R
     from idol_blender.scene import build_avatar_objects, nodes, smplx_pose_to_pose_bones
     from idol_core.io.images import write_image
+    from idol_core.fit.api import FIT_THREADS
     from idol_core.pipeline.reconstruct import ReconstructOptions, reconstruct
 
     bpy.ops.wm.read_factory_settings(use_empty=True)
     with tempfile.TemporaryDirectory() as tmp:
-        res = reconstruct(args.photo, Path(tmp) / "run", ReconstructOptions(model="tiny", num_gaussians=args.gaussians))
+        opts = ReconstructOptions(model="tiny", num_gaussians=args.gaussians, fit_threads=FIT_THREADS)
+        res = reconstruct(args.photo, Path(tmp) / "run", opts)
     rig, sp = build_avatar_objects(res.avatar, "avatar", bpy.context.collection, body=res.body, points_mode=False)
     smplx_pose_to_pose_bones(rig, res.fit.params.pose_tensor()[0].numpy(), None)
     mat = nodes.ensure_gaussian_material()

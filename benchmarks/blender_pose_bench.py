@@ -133,14 +133,15 @@ def _reconstruct_to_scene(photo: Path, model: str) -> dict:
     from idol_blender.preferences import DEFAULTS
     from idol_blender.scene import build_avatar_objects, smplx_pose_to_pose_bones
     from idol_core.body import load_body
+    from idol_core.fit.api import FIT_THREADS
     from idol_core.pipeline.reconstruct import ReconstructOptions, reconstruct
 
     n = DEFAULTS.num_gaussians
     bpy.ops.wm.read_factory_settings(use_empty=True)
     with tempfile.TemporaryDirectory() as tmp:
-        reconstruct(photo, Path(tmp) / "warm", ReconstructOptions(model=model, num_gaussians=n))  # imports, graphs
+        reconstruct(photo, Path(tmp) / "warm", ReconstructOptions(model=model, num_gaussians=n, fit_threads=FIT_THREADS))  # imports, graphs
         t0 = time.perf_counter()
-        res = reconstruct(photo, Path(tmp) / "run", ReconstructOptions(model=model, num_gaussians=n))
+        res = reconstruct(photo, Path(tmp) / "run", ReconstructOptions(model=model, num_gaussians=n, fit_threads=FIT_THREADS))
         t1 = time.perf_counter()
         rig, _ = build_avatar_objects(res.avatar, "photo", bpy.context.collection, body=load_body("free"))
         smplx_pose_to_pose_bones(rig, res.fit.params.pose_tensor()[0].numpy(), None)

@@ -26,12 +26,10 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from idol_core.argtypes import apply_threads  # noqa: E402
 from idol_core.body import load_body  # noqa: E402
-from idol_core.fit.cli_fit import DEFAULT_THREADS  # noqa: E402
 from idol_core.fit import render  # noqa: E402
 from idol_core.body.params import body_vertices  # noqa: E402
-from idol_core.fit.api import fit_image, preview_image  # noqa: E402
+from idol_core.fit.api import FIT_THREADS, fit_image, preview_image  # noqa: E402
 from idol_core.fit.clothing import clothed_vertices  # noqa: E402
 from idol_core.fit.smplify import FitBody, FitConfig  # noqa: E402
 from idol_core.fit.synthetic import loose_clothes, make_case, mpjpe_mm, shape_fullness  # noqa: E402
@@ -48,7 +46,8 @@ def synthetic(body, cfg: FitConfig, n: int, with_hands: bool) -> list[dict]:
     for seed in range(n):
         case = make_case(body, seed=100 + seed, with_hands=with_hands)
         t, c = time.perf_counter(), time.process_time()
-        res = fit_image(case.image, body, cfg, detection=case.detection, make_crop=False, evaluate=False, fit_body=fb)
+        res = fit_image(case.image, body, cfg, detection=case.detection, make_crop=False, evaluate=False, fit_body=fb,
+                        threads=FIT_THREADS)
         wall, cpu = time.perf_counter() - t, time.process_time() - c
         verts, _ = body_vertices(body, res.params)
         w, h = res.image_size
@@ -59,12 +58,13 @@ def synthetic(body, cfg: FitConfig, n: int, with_hands: bool) -> list[dict]:
 
         # the same person in loose clothes (mask dilated by 2 % of the height): the body must not fill them
         loose = loose_clothes(case)
-        res_l = fit_image(loose.image, body, cfg, detection=loose.detection, make_crop=False, evaluate=False, fit_body=fb)
+        res_l = fit_image(loose.image, body, cfg, detection=loose.detection, make_crop=False, evaluate=False, fit_body=fb,
+                          threads=FIT_THREADS)
         verts_l, _ = body_vertices(body, res_l.params)
         full = shape_fullness(body, case.params)
         # the body without the layer is the same body: no clothing stage
         res_n = fit_image(case.image, body, cfg, detection=case.detection, make_crop=False, evaluate=False, fit_body=fb,
-                          clothing=False)
+                          threads=FIT_THREADS, clothing=False)
         rows.append({"mpjpe": mpjpe_mm(body, res.params, case.joints),
                      "pa_mpjpe": mpjpe_mm(body, res.params, case.joints, procrustes=True),
                      "iou": render.iou(sil(verts, res), case.mask),
@@ -89,9 +89,9 @@ def photos(body, cfg: FitConfig, previews: Path | None) -> list[dict]:
         if p.suffix.lower() not in (".jpg", ".png"):
             continue
         im = read_image(p)
-        fit_image(im, body, cfg, fit_body=fb, make_crop=False, evaluate=False)  # warm-up (first-call costs)
+        fit_image(im, body, cfg, fit_body=fb, threads=FIT_THREADS, make_crop=False, evaluate=False)  # warm-up (first-call costs)
         t, c = time.perf_counter(), time.process_time()
-        res = fit_image(im, body, cfg, fit_body=fb, make_crop=True, evaluate=False)
+        res = fit_image(im, body, cfg, fit_body=fb, threads=FIT_THREADS, make_crop=True, evaluate=False)
         wall, cpu = time.perf_counter() - t, time.process_time() - c
         from idol_core.fit.api import evaluate_fit
 
@@ -156,9 +156,7 @@ def main(argv=None) -> int:
     ap.add_argument("--hands", action="store_true", help="synthetic cases include hand keypoints")
     ap.add_argument("--previews", type=Path, help="write fit_<photo>.png previews here")
     ap.add_argument("--skip-photos", action="store_true")
-    ap.add_argument("--threads", type=int, default=DEFAULT_THREADS, help="torch threads (default: idol fit's, 1)")
     args = ap.parse_args(argv)
-    apply_threads(args.threads)
     body = load_body(args.body, args.smplx_dir)
     cfg = FitConfig()
     print(f"body: {body.name} ({body.num_vertices} vertices, {body.num_betas} shape components, {cfg.num_betas} fitted)")

@@ -25,11 +25,9 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from idol_core.argtypes import apply_threads  # noqa: E402
 from idol_core.body import load_body  # noqa: E402
-from idol_core.fit.cli_fit import DEFAULT_THREADS  # noqa: E402
 from idol_core.body.params import body_vertices  # noqa: E402
-from idol_core.fit.api import fit_image  # noqa: E402
+from idol_core.fit.api import FIT_THREADS, fit_image  # noqa: E402
 from idol_core.fit.gravity import tilt_angles_deg  # noqa: E402
 from idol_core.fit.smplify import FitBody, FitConfig  # noqa: E402
 from idol_core.fit.synthetic import make_case, mpjpe_mm, root_angle_deg  # noqa: E402
@@ -48,7 +46,7 @@ def run(cases: int, seed: int, pitch: float) -> list[dict]:
         for gravity in (False, True):
             t = time.perf_counter()
             res = fit_image(case.image, body, cfg, detection=case.detection, make_crop=False, evaluate=False,
-                            fit_body=fb, clothing=False, gravity=gravity)
+                            fit_body=fb, clothing=False, gravity=gravity, threads=FIT_THREADS)
             _, joints = body_vertices(body, res.params)
             key = "g_" if gravity else ""
             depth = np.dot(joints[0], res.camera["R"][2])  # along the camera axis (camera at the origin)
@@ -67,9 +65,7 @@ def main() -> None:
     ap.add_argument("--cases", type=int, default=12)
     ap.add_argument("--seed", type=int, default=500)
     ap.add_argument("--pitch", type=float, default=25.0, help="camera pitch range (+- degrees)")
-    ap.add_argument("--threads", type=int, default=DEFAULT_THREADS, help="torch threads (default: idol fit's, 1)")
     args = ap.parse_args()
-    apply_threads(args.threads)
     rows = run(args.cases, args.seed, args.pitch)
     print(f"{'case':>5s} {'vfov':>5s} {'pitch':>6s} | level camera: {'MPJPE':>6s} {'root':>5s} {'pitch':>5s} | "
           f"gravity step: {'MPJPE':>6s} {'root':>5s} {'pitch':>5s} {'focal%':>6s} {'depth%':>6s}")

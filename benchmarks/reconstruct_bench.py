@@ -37,6 +37,7 @@ def main(argv=None) -> int:
 
     torch.set_num_threads(a.threads)
     from idol_core.io.images import read_image, write_image
+    from idol_core.fit.api import FIT_THREADS
     from idol_core.pipeline.reconstruct import ReconstructOptions, reconstruct
     from idol_core.avatar.preview import fit_height
 
@@ -45,7 +46,7 @@ def main(argv=None) -> int:
     out, images = Path(a.out), Path(a.images or a.out)
     images.mkdir(parents=True, exist_ok=True)
     t = time.perf_counter()
-    reconstruct(photos[0], out / "_warmup", ReconstructOptions(model=models[0]))
+    reconstruct(photos[0], out / "_warmup", ReconstructOptions(model=models[0], fit_threads=FIT_THREADS))
     print(f"warm-up (imports, mediapipe graphs, renderer kernel): {time.perf_counter() - t:.1f} s")
     results = {}
     for photo in photos:
@@ -53,7 +54,7 @@ def main(argv=None) -> int:
         for m in models:
             d = out / f"{photo.stem}_{m}"
             t, c = time.perf_counter(), time.process_time()
-            reconstruct(photo, d, ReconstructOptions(model=m))
+            reconstruct(photo, d, ReconstructOptions(model=m, fit_threads=FIT_THREADS))
             wall, cpu = time.perf_counter() - t, time.process_time() - c
             rep = json.loads((d / "report.json").read_text())
             results[f"{photo.stem}/{m}"] = {"wall_s": round(wall, 2), "cpu_s": round(cpu, 2), "seconds": rep["seconds"],

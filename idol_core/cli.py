@@ -3,8 +3,8 @@ only wires them and turns every error into one line on stderr + a non-zero exit:
 user-facing problem (IdolError, a bad argument), 1 for anything else (an OSError such as a full
 disk, a malformed input that slipped past the checks, out of memory), 130 when interrupted.
 `--debug` (or IDOL_DEBUG=1) prints the traceback too. `--threads N` sets torch's intra-op threads
-once, here, before the command runs (0: the command module's DEFAULT_THREADS, else torch's own);
-library code never changes them."""
+once, here, before the command runs (0: torch's own; the fit's steps then run on
+fit.api.FIT_THREADS); library code changes them only when a caller asks (fit_image's threads)."""
 from __future__ import annotations
 
 import argparse
@@ -35,13 +35,13 @@ def build_parser() -> argparse.ArgumentParser:
     for module in SUBCOMMANDS.values():
         mod = importlib.import_module(module)
         p = mod.add_parser(sub)
-        p.set_defaults(_run=mod.run, _threads=getattr(mod, "DEFAULT_THREADS", 0))
+        p.set_defaults(_run=mod.run)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    apply_threads(args.threads or args._threads)
+    apply_threads(args.threads)
     with one_line_warnings():
         try:
             result = args._run(args)

@@ -29,9 +29,12 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 
 
 def run(args: argparse.Namespace) -> int:
+    from .fit.api import entry_fit_threads
+
     out = Path(args.output)
     with tqdm_progress("reconstruct") as progress:
-        result = reconstruct(args.photo, out, ReconstructOptions(model=args.model), progress)
+        opts = ReconstructOptions(model=args.model, fit_threads=entry_fit_threads(args))
+        result = reconstruct(args.photo, out, opts, progress)
     have_motion = DEMO_MOTION.is_file()
     motion = str(DEMO_MOTION) if have_motion else "turntable"
     with tqdm_progress("animate") as progress:

@@ -325,3 +325,22 @@ def test_detection_person_cut_by_the_frame():
     beyond = det.keypoints[:, 1] > 1000 + 0.01 * 1080 * 1.0 + 10
     assert beyond.any() and (det.keypoints[beyond, 2] == 0.0).all()  # out of frame: not used by the fit
     assert det.keypoints[MP_POSE_INDEX["left_knee"], 2] > 0.5
+
+
+def test_the_fit_leaves_torch_threads_alone_unless_asked(free_body, monkeypatch):
+    """torch's thread count is process-wide: the fit never sets it (from Blender's worker thread
+    neither), except on request (fit_image's threads), for its optimisation steps only, restored."""
+    import torch
+
+    from idol_core.fit import FitConfig, fit_image
+    from idol_core.fit.synthetic import make_case
+
+    case = make_case(free_body, seed=0, width=120, height=160)
+    calls, real = [], torch.set_num_threads
+    monkeypatch.setattr(torch, "set_num_threads", lambda n: (calls.append(n), real(n))[1])
+    before = torch.get_num_threads()
+    kw = dict(detection=case.detection, make_crop=False, evaluate=False)
+    fit_image(case.image, free_body, FitConfig(iters=(5, 5, 5)), **kw)
+    assert calls == []
+    fit_image(case.image, free_body, FitConfig(iters=(5, 5, 5)), threads=1, **kw)
+    assert calls == [1, before, 1, before] and torch.get_num_threads() == before  # body fit, clothing layer

@@ -285,14 +285,14 @@ def _fit_front_view(scene: RenderScene, ring, s: ScanSettings, body, model, tmp:
                     scan_points: np.ndarray) -> tuple[dict, dict]:
     """Render the front view, fit the free body to it (`idol fit`, focal fixed to the ring's),
     move the fit into the ring's world, and scale it about the camera to the scan's depth."""
-    from idol_core.fit.api import fit_image, save_fit_json
+    from idol_core.fit.api import FIT_THREADS, fit_image, save_fit_json
 
     front = tmp / ".front.png"
     scene.render_view(ring.front_view, front)  # at the render resolution (supersampled): more pixels to fit
     rgb, alpha = H.composite_on_white(_read_rgba(front), 1)
     front.unlink()
     k = scene.ring.intrinsics[ring.front_view]
-    res = fit_image(np.concatenate([rgb, alpha[..., None]], -1), body, focal_px=float(k[0]))
+    res = fit_image(np.concatenate([rgb, alpha[..., None]], -1), body, focal_px=float(k[0]), threads=FIT_THREADS)
     save_fit_json(res, tmp / "fit.json")
     params = SC.params_from_fit_json(res.params.to_idol_json())
     j0 = _rest_pelvis(model, params["betas"])

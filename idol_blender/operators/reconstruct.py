@@ -123,11 +123,14 @@ class IDOL_OT_reconstruct(ModalProgress, IDOLOperator, bpy.types.Operator):
         )
 
     def _start(self, settings: ReconstructSettings, scene) -> BackgroundJob:
+        from idol_core.fit.api import FIT_THREADS
         from idol_core.pipeline.reconstruct import ReconstructOptions, reconstruct
 
+        # fit_threads: the operator's explicit choice (torch's setting is process-wide; only this
+        # add-on runs torch in Blender, and only for the fit's few seconds: 4x faster on a busy CPU)
         opts = ReconstructOptions(model=settings.model, body=settings.body, smplx_dir=settings.smplx_dir,
                                   device=settings.device, num_gaussians=settings.num_gaussians,
-                                  clothing=settings.clothing_layer)
+                                  clothing=settings.clothing_layer, fit_threads=FIT_THREADS)
         job = BackgroundJob(lambda progress: reconstruct(settings.image_path, settings.output_dir, opts, progress))
         _jobs.start(scene, job)
         return job.start()

@@ -84,8 +84,7 @@ def prepare_frame(context, settings: RenderSettings, frame: int) -> FrameInput:
     if bg is None:
         bg = world_color_srgb(scene)
     path = frame_path(settings.directory, settings.file_prefix, frame) if settings.to_files else None
-    return FrameInput(frame, g, cam, bg,
-                      settings.background == "TRANSPARENT", path)
+    return FrameInput(frame, g, cam, bg, settings.background == "TRANSPARENT", path)
 
 
 def rasterize(inp: FrameInput, progress=None) -> FrameResult:

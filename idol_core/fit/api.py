@@ -11,6 +11,7 @@ vertex normals, num_vertices, body_model, cap}: the clothing / hair layer (cloth
 """
 from __future__ import annotations
 
+import contextlib
 import json
 import re
 import time
@@ -109,17 +110,47 @@ def _to_image(image) -> tuple[np.ndarray, np.ndarray | None, str, dict[str, floa
     return as_rgb(a), None, "image", {}
 
 
+# torch intra-op threads for the fit's optimisation steps (its tensors are tiny: more threads only
+# add overhead, and on a busy CPU much contention: 2 threads took 4x the time of 1 at load 9 on 2
+# cores). What the entry points (idol fit / reconstruct / demo, the add-on) pass as `threads`.
+FIT_THREADS = 1
+
+
+def entry_fit_threads(args) -> int | None:
+    """What an entry point passes as fit_image's threads: FIT_THREADS, unless `--threads N`
+    (args.threads) chose the whole process's."""
+    return None if getattr(args, "threads", 0) else FIT_THREADS
+
+
+@contextlib.contextmanager
+def _torch_threads(n: int | None):
+    """torch's intra-op threads = n inside the block, restored after (n None: untouched). torch has
+    no per-thread setting, so this is process-wide while it lasts: only on the caller's request."""
+    if n is None:
+        yield
+        return
+    old = torch.get_num_threads()
+    torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(old)
+
+
 def fit_image(image, body: BodyModelData, config: FitConfig | None = None, *, focal_px: float | None = None,
               detection: Detection | None = None, make_crop: bool = True, evaluate: bool = True,
               fit_body: FitBody | None = None, clothing: bool | ClothingConfig = True,
-              gravity: bool = True) -> FitResult:
+              gravity: bool = True, threads: int | None = None) -> FitResult:
     """Fit the body to one photo (path, LoadedImage or [H, W, 3] array in [0, 1]).
     focal_px fixes the focal length (pixels); otherwise config.focal_mm, then the photo's EXIF,
     else the fit estimates it (camera.choose_focal; FitResult.focal_source says which).
     detection skips the detector (e.g. synthetic inputs).
     clothing: also fit the clothing / hair layer (clothing.py) on the frozen body (False: skip).
     gravity: turn the world so that the body stands near upright and the camera takes the
-    pitch / roll (gravity.py; the image is unchanged); False keeps the level fitting camera."""
+    pitch / roll (gravity.py; the image is unchanged); False keeps the level fitting camera.
+    threads: torch's threads for the optimisation steps (body and clothing layer), set for their
+    duration and restored; process-wide while they run (e.g. FIT_THREADS). None (default): the
+    fit never touches torch's thread settings."""
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
     rgb, alpha, name, exif = _to_image(image)
@@ -142,7 +173,8 @@ def fit_image(image, body: BodyModelData, config: FitConfig | None = None, *, fo
                       world=det.world, upper_body_only=det.upper_body_only)
     fb = fit_body if fit_body is not None and fit_body.data is body else FitBody(body, cfg.num_betas, cfg.sil_points, cfg.seed)
     focal = choose_focal(w, h, exif, focal_px, cfg.focal_mm)
-    out = fit_smplify(fb, obs, cfg, focal.focal_px)
+    with _torch_threads(threads):
+        out = fit_smplify(fb, obs, cfg, focal.focal_px)
     timings["fit"] = out.timings["total"]
     params = BodyParams(full_pose=out.full_pose, betas=out.betas, transl=out.trans, expression=np.zeros(NUM_EXPR))
     cam_r = CAM_R.copy()
@@ -162,8 +194,9 @@ def fit_image(image, body: BodyModelData, config: FitConfig | None = None, *, fo
     if clothing is not False:
         t = time.perf_counter()
         verts, _ = body_vertices(body, params)
-        offsets, _ = fit_clothing(body, verts, res.intrinsics, res.camera["R"], res.camera["t"], det.mask,
-                                  clothing if isinstance(clothing, ClothingConfig) else None)
+        with _torch_threads(threads):
+            offsets, _ = fit_clothing(body, verts, res.intrinsics, res.camera["R"], res.camera["t"], det.mask,
+                                      clothing if isinstance(clothing, ClothingConfig) else None)
         res.params = replace(params, clothing=offsets)
         timings["clothing"] = time.perf_counter() - t
     if make_crop:

@@ -12,10 +12,6 @@ from pathlib import Path
 from ..argtypes import OneLineParser, add_threads_argument, apply_threads, float_range
 from ..errors import IdolError, debug_enabled, one_line_warnings, report_exception
 
-# The fit's tensors are tiny: more threads only add overhead and contention (idol_core/cli.py
-# sets this at start-up unless --threads says otherwise).
-DEFAULT_THREADS = 1
-
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
     p = subparsers.add_parser("fit", help="estimate SMPL-X shape, pose and camera from one photo (offline, CPU)",
@@ -66,7 +62,7 @@ def run(args: argparse.Namespace) -> int:
 
 def _run(args: argparse.Namespace) -> int:
     from ..io.images import WORK_MEGAPIXELS, read_image, write_image
-    from .api import fit_image, preview_image, save_fit_json
+    from .api import entry_fit_threads, fit_image, preview_image, save_fit_json
     from .smplify import FitConfig
 
     from ..io.atomic import check_output_file
@@ -78,7 +74,8 @@ def _run(args: argparse.Namespace) -> int:
     image = read_image(args.image, work_mp=WORK_MEGAPIXELS)
     body = _load_body(args)
     cfg = FitConfig(focal_mm=args.focal_mm)
-    res = fit_image(image, body, cfg, make_crop=True, evaluate=True, clothing=not args.no_clothing)
+    res = fit_image(image, body, cfg, make_crop=True, evaluate=True, clothing=not args.no_clothing,
+                    threads=entry_fit_threads(args))
     save_fit_json(res, args.output)
     if args.crop:
         write_image(args.crop, res.crop.image)
@@ -103,7 +100,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--debug", action="store_true", help="on an error, print the traceback too (or IDOL_DEBUG=1)")
     add_threads_argument(parser)
     args = parser.parse_args(argv)
-    apply_threads(args.threads or DEFAULT_THREADS)
+    apply_threads(args.threads)
     with one_line_warnings():
         try:
             return run(args)

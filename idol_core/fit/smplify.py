@@ -288,8 +288,7 @@ def _initial_trans(fb: FitBody, obs: Observation, f: float, cx: float, cy: float
 def fit_smplify(body: BodyModelData | FitBody, obs: Observation, config: FitConfig | None = None,
                 focal_px: float | None = None) -> SmplifyOutput:
     """Fit `body` to `obs`. focal_px fixes the focal (pixels); otherwise config decides.
-    Runs on torch's current threads, never changing them (its tensors are tiny: `idol fit` runs
-    on 1, fit/cli_fit.DEFAULT_THREADS)."""
+    Runs on torch's current threads, never changing them (fit_image's `threads` may, on request)."""
     return _fit(body, obs, config or FitConfig(), focal_px)
 
 

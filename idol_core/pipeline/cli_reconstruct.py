@@ -34,9 +34,12 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 
 
 def run(args: argparse.Namespace) -> int:
+    from ..fit.api import entry_fit_threads
+
     opts = ReconstructOptions(model=args.model, body=args.body, smplx_dir=args.smplx_dir, device=args.device,
                               num_gaussians=args.num_gaussians, refine_steps=args.refine_steps, seed=args.seed,
-                              clothing=not args.no_clothing, completion=not args.no_completion)
+                              clothing=not args.no_clothing, completion=not args.no_completion,
+                              fit_threads=entry_fit_threads(args))
     with tqdm_progress("reconstruct") as progress:
         result = reconstruct(args.image, args.output, opts, progress)
     for name, path in result.files.items():

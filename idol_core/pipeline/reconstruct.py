@@ -45,6 +45,7 @@ class ReconstructOptions:
     seed: int = 0
     clothing: bool = True  # Gaussians on the fit's clothing / hair layer (fit/clothing.py) when it has one
     completion: bool = True  # network models: part-aware colours where the photo does not see (avatar/complete.py)
+    fit_threads: int | None = None  # torch threads for the fit's steps (fit_image's threads); None: left alone
 
 
 @dataclass
@@ -92,7 +93,7 @@ def reconstruct(image_path: str | Path, out_dir: str | Path, options: Reconstruc
     image = timed("read", read_image, image_path, work_mp=WORK_MEGAPIXELS)
     body = timed("body", load_body, options.body, options.smplx_dir)
     stage("fitting body to photo", 0.05)
-    fit = timed("fit", fit_image, image, body, clothing=options.clothing)
+    fit = timed("fit", fit_image, image, body, clothing=options.clothing, threads=options.fit_threads)
     stage("placing Gaussians", 0.45)
     samples = timed("sample", sample_surface_by_uv, body, options.num_gaussians, options.seed)
     volume = timed("weight_volume", weight_volume_for, body)

@@ -27,7 +27,6 @@ import platform
 import shutil
 import subprocess
 import sys
-import tempfile
 import threading
 import time
 import warnings
@@ -60,25 +59,20 @@ def find_compiler() -> Optional[str]:
 
 
 def _compile(cxx: str, out: Path) -> None:
+    from ..io.atomic import atomic_path
+
     out.parent.mkdir(parents=True, exist_ok=True, mode=0o700)
-    fd, tmp = tempfile.mkstemp(suffix=".so", dir=out.parent)
-    os.close(fd)
-    try:
-        cmd = [cxx, *FLAGS, *map(str, SOURCES), "-o", tmp]
+    # atomic: concurrent builders are harmless (same source, same bytes)
+    with atomic_path(out) as tmp:
+        cmd = [cxx, *FLAGS, *map(str, SOURCES), "-o", str(tmp)]
         res = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
         if res.returncode != 0:
             raise RuntimeError(f"{' '.join(cmd)} failed:\n{res.stderr[-2000:]}")
         os.chmod(tmp, 0o755)
-        digest = hashlib.sha256(Path(tmp).read_bytes()).hexdigest()
-        fd, tmp_hash = tempfile.mkstemp(suffix=".sha256", dir=out.parent)
-        with os.fdopen(fd, "w") as f:
-            f.write(digest + "\n")
-        os.chmod(tmp_hash, 0o644)
-        os.replace(tmp_hash, _hash_file(out))  # the hash first: a library is never without its record
-        os.replace(tmp, out)  # atomic: concurrent builders are harmless (same source, same bytes)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+        digest = hashlib.sha256(tmp.read_bytes()).hexdigest()
+        with atomic_path(_hash_file(out)) as tmp_hash:  # the hash first: a library is never without its record
+            tmp_hash.write_text(digest + "\n")
+            os.chmod(tmp_hash, 0o644)
 
 
 def _hash_file(so: Path) -> Path:
