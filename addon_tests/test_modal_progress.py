@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from types import SimpleNamespace
 
-from idol_blender.operators.modal import ModalProgress
+from idol_blender.operators.modal import ModalProgress, SceneJobs, StepProgress
 
 
 class _Recorder:
@@ -53,3 +53,16 @@ def test_status_without_workspace_or_screen():
     op._modal_end(ctx)
     assert [c[0] for c in ctx.window_manager.calls[1:]] == ["event_timer_remove", "progress_end"]
     assert op._timer is None
+
+
+def test_scene_jobs_cancel_stops_that_scenes_job_only():
+    """One registry shape for the three long operators: the Cancel operators (CancelJob) call
+    SceneJobs.cancel, which asks the scene's own job to stop (the bake's StepProgress here)."""
+    jobs: SceneJobs[StepProgress] = SceneJobs()
+    a, b = jobs.start(SimpleNamespace(name="A"), StepProgress()), StepProgress()
+    jobs.start(SimpleNamespace(name="B"), b)
+    jobs.cancel(SimpleNamespace(name="A"))
+    assert a.cancelled and not b.cancelled
+    jobs.end(SimpleNamespace(name="A"))
+    jobs.cancel(SimpleNamespace(name="A"))  # nothing running there: nothing happens
+    assert jobs.get(SimpleNamespace(name="A")) is None and jobs.get(SimpleNamespace(name="B")) is b

@@ -3,15 +3,35 @@ bake): a window timer that drives modal(), Blender's progress cursor, the status
 viewport redraws, all set up and torn down in one place."""
 from __future__ import annotations
 
-from typing import Generic, TypeVar
+from dataclasses import dataclass
+from typing import ClassVar, Generic, Protocol, TypeVar
 
 _TIMER_ATTR = "_timer"
-T = TypeVar("T")
+
+
+class Cancellable(Protocol):
+    def cancel(self) -> None: ...
+
+
+T = TypeVar("T", bound=Cancellable)
+
+
+@dataclass
+class StepProgress:
+    """The progress of a job stepped on the main thread (the retarget bake), cancellable like a
+    background.BackgroundJob or a render loop."""
+
+    stage: str = "starting"
+    fraction: float = 0.0
+    cancelled: bool = False
+
+    def cancel(self) -> None:
+        self.cancelled = True
 
 
 class SceneJobs(Generic[T]):
     """The running job of one long-running operator kind, per scene (scene name -> job): one at a
-    time per scene; the panels ask `get` for the progress, the cancel operators for the job."""
+    time per scene; the panels ask `get` for the progress, the Cancel operators (CancelJob) stop it."""
 
     def __init__(self) -> None:
         self._jobs: dict[str, T] = {}
@@ -25,6 +45,27 @@ class SceneJobs(Generic[T]):
 
     def end(self, scene) -> None:
         self._jobs.pop(scene.name, None)
+
+    def cancel(self, scene) -> None:
+        """Ask the scene's running job, if any, to stop (its cancel(); it ends itself)."""
+        job = self.get(scene)
+        if job is not None:
+            job.cancel()
+
+
+class CancelJob:
+    """Mixin for the Cancel operators (list it before bpy.types.Operator): `jobs` is the SceneJobs
+    of the operator kind whose running job this stops."""
+
+    jobs: ClassVar[SceneJobs]
+
+    @classmethod
+    def poll(cls, context):
+        return context.scene is not None and cls.jobs.get(context.scene) is not None
+
+    def execute(self, context):
+        self.jobs.cancel(context.scene)
+        return {'FINISHED'}
 
 
 class ModalProgress:

@@ -18,7 +18,7 @@ from ..background import BackgroundJob
 from ..errors import AddonError
 from ..scene import layout as L
 from .base import IDOLOperator
-from .modal import ModalProgress, SceneJobs
+from .modal import CancelJob, ModalProgress, SceneJobs
 
 _jobs: SceneJobs[BackgroundJob] = SceneJobs()
 
@@ -190,18 +190,9 @@ class IDOL_OT_reconstruct(ModalProgress, IDOLOperator, bpy.types.Operator):
         return {'FINISHED'}
 
 
-class IDOL_OT_cancel_reconstruct(bpy.types.Operator):
+class IDOL_OT_cancel_reconstruct(CancelJob, bpy.types.Operator):
     """Stop the running reconstruction (the scene stays as it was)"""
 
     bl_idname = "idol.cancel_reconstruct"
     bl_label = "Cancel"
-
-    @classmethod
-    def poll(cls, context):
-        return job_for(context.scene) is not None
-
-    def execute(self, context):
-        job = job_for(context.scene)
-        if job is not None:
-            job.cancel()
-        return {'FINISHED'}
+    jobs = _jobs

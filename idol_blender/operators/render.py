@@ -21,7 +21,7 @@ import numpy as np
 from ..background import BackgroundJob
 from ..errors import AddonError
 from .base import IDOLOperator
-from .modal import ModalProgress, SceneJobs
+from .modal import CancelJob, ModalProgress, SceneJobs
 
 IMAGE_NAME = "IDOL Render"
 _running: SceneJobs["RenderLoop"] = SceneJobs()
@@ -351,21 +351,12 @@ class IDOL_OT_render_splats(ModalProgress, IDOLOperator, bpy.types.Operator):
         _running.end(context.scene)
 
 
-class IDOL_OT_cancel_render_splats(bpy.types.Operator):
+class IDOL_OT_cancel_render_splats(CancelJob, bpy.types.Operator):
     """Stop the running Render Splats after the frame being rasterised"""
 
     bl_idname = "idol.cancel_render_splats"
     bl_label = "Cancel Render"
-
-    @classmethod
-    def poll(cls, context):
-        return context.scene is not None and running_render(context.scene) is not None
-
-    def execute(self, context):
-        loop = running_render(context.scene)
-        if loop is not None:
-            loop.cancel()
-        return {'FINISHED'}
+    jobs = _running
 
 
 classes = (IDOL_OT_render_splats, IDOL_OT_cancel_render_splats)

@@ -11,9 +11,9 @@ import bpy
 
 from ..errors import AddonError
 from .base import IDOLOperator
-from .modal import ModalProgress, SceneJobs
+from .modal import CancelJob, ModalProgress, SceneJobs, StepProgress
 
-_running: SceneJobs[dict] = SceneJobs()  # the job: {"stage": str, "fraction": float, "cancel": bool}
+_running: SceneJobs[StepProgress] = SceneJobs()
 
 
 def job_for(scene):
@@ -131,7 +131,7 @@ class IDOL_OT_retarget_bake(ModalProgress, IDOLOperator, bpy.types.Operator):
 
         self._settings = settings
         self._gen = iter_retarget(context.scene, settings.request)
-        self._state = _running.start(context.scene, {"stage": "starting", "fraction": 0.0, "cancel": False})
+        self._state = _running.start(context.scene, StepProgress())
 
     def _step(self, budget_s: float):
         """Advance the work for about budget_s; returns (action, result) when finished, else None."""
@@ -141,7 +141,7 @@ class IDOL_OT_retarget_bake(ModalProgress, IDOLOperator, bpy.types.Operator):
                 stage, f = next(self._gen)
             except StopIteration as stop:
                 return stop.value
-            self._state.update(stage=stage, fraction=f)
+            self._state.stage, self._state.fraction = stage, f
             if time.perf_counter() > t_end:
                 return None
 
@@ -154,7 +154,7 @@ class IDOL_OT_retarget_bake(ModalProgress, IDOLOperator, bpy.types.Operator):
             out = None
             while out is None:
                 out = self._step(0.1)
-                wm.progress_update(round(100 * self._state["fraction"]))
+                wm.progress_update(round(100 * self._state.fraction))
         finally:
             wm.progress_end()
             self._gen.close()
@@ -173,7 +173,7 @@ class IDOL_OT_retarget_bake(ModalProgress, IDOLOperator, bpy.types.Operator):
         return self.guarded(context, start)
 
     def modal(self, context, event):
-        if event.type == 'ESC' or self._state.get("cancel"):
+        if event.type == 'ESC' or self._state.cancelled:
             self._cleanup(context)
             self.report({'WARNING'}, "Bake cancelled; the rig is unchanged")
             return {'CANCELLED'}
@@ -183,8 +183,8 @@ class IDOL_OT_retarget_bake(ModalProgress, IDOLOperator, bpy.types.Operator):
         def step():
             out = self._step(0.08)
             st = self._state
-            self._modal_status(context, st["fraction"],
-                               f"IDOL retarget: {st['stage']} ({100 * st['fraction']:.0f} %) - Esc to cancel")
+            self._modal_status(context, st.fraction,
+                               f"IDOL retarget: {st.stage} ({100 * st.fraction:.0f} %) - Esc to cancel")
             if out is None:
                 return {'RUNNING_MODAL'}
             self._cleanup(context)
@@ -219,21 +219,12 @@ def _source_names(scene, req) -> list:
     return list(source_rest(scene, req).skeleton.names)
 
 
-class IDOL_OT_retarget_cancel(bpy.types.Operator):
+class IDOL_OT_retarget_cancel(CancelJob, bpy.types.Operator):
     """Stop the running bake (the rig stays as it was)"""
 
     bl_idname = "idol.retarget_cancel"
     bl_label = "Cancel"
-
-    @classmethod
-    def poll(cls, context):
-        return job_for(context.scene) is not None
-
-    def execute(self, context):
-        st = job_for(context.scene)
-        if st is not None:
-            st["cancel"] = True
-        return {'FINISHED'}
+    jobs = _running
 
 
 classes = (IDOL_OT_retarget_detect, IDOL_OT_retarget_bake, IDOL_OT_retarget_cancel)

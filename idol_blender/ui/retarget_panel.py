@@ -69,9 +69,9 @@ def draw_retarget(layout, context) -> None:
         return
     c = layout.column(align=True)
     if hasattr(c, "progress"):  # Blender 4.0+
-        c.progress(factor=st["fraction"], type='BAR', text=st["stage"])
+        c.progress(factor=st.fraction, type='BAR', text=st.stage)
     else:
-        c.label(text=f"{st['stage']} ({100 * st['fraction']:.0f} %)")
+        c.label(text=f"{st.stage} ({100 * st.fraction:.0f} %)")
     c.operator("idol.retarget_cancel", icon='CANCEL')
 
 
