@@ -25,7 +25,9 @@ class AvatarFileError(IdolError, ValueError):
 @dataclass
 class Avatar:
     """N Gaussians in the canonical frame: T-pose, ZERO shape, SMPL-X world units (metres, y up).
-    Shape (betas) and pose are applied by idol_core.avatar.deform."""
+    Shape (betas) and pose are applied by idol_core.avatar.deform. Its own type, not a
+    render.GaussianSet: the saved file's form, numpy, with the body binding (host face,
+    barycentrics, skinning weights, UVs) that posing needs."""
 
     body_name: str  # "free", "smplx_neutral", ...
     betas: np.ndarray  # [S] the person's shape
