@@ -27,7 +27,7 @@ sys.path.insert(0, str(ROOT))
 
 from idol_core.body import load_body  # noqa: E402
 from idol_core.body.params import body_vertices  # noqa: E402
-from idol_core.fit.api import fit_image  # noqa: E402
+from idol_core.fit.api import FIT_THREADS, fit_image  # noqa: E402
 from idol_core.fit.gravity import tilt_angles_deg  # noqa: E402
 from idol_core.fit.smplify import FitBody, FitConfig  # noqa: E402
 from idol_core.fit.synthetic import make_case, mpjpe_mm, root_angle_deg  # noqa: E402
@@ -46,7 +46,7 @@ def run(cases: int, seed: int, pitch: float) -> list[dict]:
         for gravity in (False, True):
             t = time.perf_counter()
             res = fit_image(case.image, body, cfg, detection=case.detection, make_crop=False, evaluate=False,
-                            fit_body=fb, clothing=False, gravity=gravity)
+                            fit_body=fb, clothing=False, gravity=gravity, threads=FIT_THREADS)
             _, joints = body_vertices(body, res.params)
             key = "g_" if gravity else ""
             depth = np.dot(joints[0], res.camera["R"][2])  # along the camera axis (camera at the origin)

@@ -216,11 +216,11 @@ def invalidate() -> None:
 
 
 def require() -> None:
-    """Raise IDOLError with the one-line list of what is missing (operators call this first)."""
+    """Raise AddonError with the one-line list of what is missing (operators call this first)."""
     rep = report(refresh=True)
     if rep.missing:
-        from .errors import IDOLError
-        raise IDOLError(rep.missing_line() + " (Edit > Preferences > Add-ons > IDOL Avatars > "
+        from .errors import AddonError
+        raise AddonError(rep.missing_line() + " (Edit > Preferences > Add-ons > IDOL Avatars > "
                         "Install Dependencies)")
 
 
@@ -539,8 +539,8 @@ def split_args(text: str) -> list[str]:
     try:
         return shlex.split(text or "")
     except ValueError as ex:  # unbalanced quotes
-        from .errors import IDOLError
-        raise IDOLError(f"Cannot parse the extra pip arguments: {ex}") from None
+        from .errors import AddonError
+        raise AddonError(f"Cannot parse the extra pip arguments: {ex}") from None
 
 
 # pip's own index: every pin but the CPU build of torch comes from here, named explicitly.
@@ -599,8 +599,8 @@ def pip_commands(target: Path, *, python: str | None = None,
     """
     requirements = REQUIREMENTS_FILE if requirements is None else requirements
     if requirements is None:
-        from .errors import IDOLError
-        raise IDOLError(lock_choice().problem or "No pinned dependency set for this Python")
+        from .errors import AddonError
+        raise AddonError(lock_choice().problem or "No pinned dependency set for this Python")
     runs = []
     if cpu_index_requirements:
         runs.append(pip_base(target, python) + ["--index-url", PYTORCH_CPU_INDEX, *cpu_index_requirements,
@@ -774,8 +774,8 @@ def start_job(cmds: Sequence[Sequence[str]], *, expected: int) -> PipJob:
     """Start the pip runs `cmds` (argv lists, in order) as the one install of this session."""
     global _job
     if current_job() is not None:
-        from .errors import IDOLError
-        raise IDOLError("A dependency install is already running")
+        from .errors import AddonError
+        raise AddonError("A dependency install is already running")
     job = PipJob(cmds, expected=expected)
     job.start()
     _job = job

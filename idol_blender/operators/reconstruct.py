@@ -15,10 +15,10 @@ import numpy as np
 from mathutils import Matrix
 
 from ..background import BackgroundJob
-from ..errors import IDOLError
+from ..errors import AddonError
 from ..scene import layout as L
 from .base import IDOLOperator
-from .modal import ModalProgress, SceneJobs
+from .modal import CancelJob, ModalProgress, SceneJobs
 
 _jobs: SceneJobs[BackgroundJob] = SceneJobs()
 PROP_SOURCE_PHOTOS = "idol_source_photos"  # rig custom property: the avatar's photo names, main photo first
@@ -46,7 +46,7 @@ def photo_path(image) -> str:
     if path and os.path.isfile(path) and not image.packed_file and not image.is_dirty:
         return path
     if not image.has_data and path and not image.packed_file and image.source == 'FILE':
-        raise IDOLError(f"the photo's file is missing or unreadable: {path}")
+        raise AddonError(f"the photo's file is missing or unreadable: {path}")
     folder = tempfile.mkdtemp(prefix="idol_photo_")
     copy = os.path.join(folder, bpy.path.clean_name(image.name) + ".png")
     try:
@@ -55,7 +55,7 @@ def photo_path(image) -> str:
         import shutil
 
         shutil.rmtree(folder, ignore_errors=True)
-        raise IDOLError(f"cannot read the photo '{image.name}': {str(ex).removeprefix('Error: ').strip()}") from None
+        raise AddonError(f"cannot read the photo '{image.name}': {str(ex).removeprefix('Error: ').strip()}") from None
     return copy
 
 
@@ -127,13 +127,13 @@ class IDOL_OT_reconstruct(ModalProgress, IDOLOperator, bpy.types.Operator):
         deps.require()  # one line naming what is missing, before anything imports it
         s, prefs = context.scene.idol, addon_settings(context)
         if s.image is None:
-            raise IDOLError("pick a photo first")
+            raise AddonError("pick a photo first")
         name = s.avatar_name.strip() or "avatar"
         extras = [e.image for e in s.extra_photos if e.image is not None]
         if len(extras) > MAX_EXTRA_PHOTOS:
-            raise IDOLError(f"at most {MAX_EXTRA_PHOTOS} extra photos, got {len(extras)}: remove some")
+            raise AddonError(f"at most {MAX_EXTRA_PHOTOS} extra photos, got {len(extras)}: remove some")
         if any(e == s.image for e in extras):
-            raise IDOLError("an extra photo is the main photo itself: pick another photo of the person")
+            raise AddonError("an extra photo is the main photo itself: pick another photo of the person")
         return ReconstructSettings(
             image_path=photo_path(s.image), name=name, output_dir=output_folder(name),
             model=str(prefs.checkpoint) if prefs.checkpoint else "tiny",
@@ -143,11 +143,14 @@ class IDOL_OT_reconstruct(ModalProgress, IDOLOperator, bpy.types.Operator):
         )
 
     def _start(self, settings: ReconstructSettings, scene) -> BackgroundJob:
+        from idol_core.fit.api import FIT_THREADS
         from idol_core.pipeline.reconstruct import ReconstructOptions, reconstruct
 
+        # fit_threads: the operator's explicit choice (torch's setting is process-wide; only this
+        # add-on runs torch in Blender, and only for the fit's few seconds: 4x faster on a busy CPU)
         opts = ReconstructOptions(model=settings.model, body=settings.body, smplx_dir=settings.smplx_dir,
                                   device=settings.device, num_gaussians=settings.num_gaussians,
-                                  clothing=settings.clothing_layer)
+                                  clothing=settings.clothing_layer, fit_threads=FIT_THREADS)
         job = BackgroundJob(lambda progress: reconstruct(settings.image_path, settings.output_dir, opts, progress,
                                                          extras=settings.extra_paths))
         _jobs.start(scene, job)
@@ -217,21 +220,12 @@ class IDOL_OT_reconstruct(ModalProgress, IDOLOperator, bpy.types.Operator):
         return {'FINISHED'}
 
 
-class IDOL_OT_cancel_reconstruct(bpy.types.Operator):
+class IDOL_OT_cancel_reconstruct(CancelJob, bpy.types.Operator):
     """Stop the running reconstruction (the scene stays as it was)"""
 
     bl_idname = "idol.cancel_reconstruct"
     bl_label = "Cancel"
-
-    @classmethod
-    def poll(cls, context):
-        return job_for(context.scene) is not None
-
-    def execute(self, context):
-        job = job_for(context.scene)
-        if job is not None:
-            job.cancel()
-        return {'FINISHED'}
+    jobs = _jobs
 
 
 class IDOL_OT_extra_photo_add(bpy.types.Operator):

@@ -9,11 +9,11 @@ from dataclasses import dataclass
 
 import bpy
 
-from ..errors import IDOLError
+from ..errors import AddonError
 from .base import IDOLOperator
-from .modal import ModalProgress, SceneJobs
+from .modal import CancelJob, ModalProgress, SceneJobs, StepProgress
 
-_running: SceneJobs[dict] = SceneJobs()  # the job: {"stage": str, "fraction": float, "cancel": bool}
+_running: SceneJobs[StepProgress] = SceneJobs()
 
 
 def job_for(scene):
@@ -30,7 +30,7 @@ def target_rig(context, rs):
         if rig is None and obj is not None and is_idol_rig(obj.parent):  # the splats are parented to the rig
             rig = obj.parent
     if rig is None:
-        raise IDOLError("select the avatar's <name>_rig (or set Avatar Rig in the Retarget panel)")
+        raise AddonError("select the avatar's <name>_rig (or set Avatar Rig in the Retarget panel)")
     return rig
 
 
@@ -51,11 +51,11 @@ def build_request(context, with_map: bool = True):
     if rs.source_type == 'FILE':
         path = bpy.path.abspath(rs.filepath) if rs.filepath else ""
         if not path:
-            raise IDOLError("pick a motion file (BVH, .npz, .npy, .json)")
+            raise AddonError("pick a motion file (BVH, .npz, .npy, .json)")
         src = dict(motion_path=path)
     else:
         if rs.armature is None:
-            raise IDOLError("pick the animated source armature")
+            raise AddonError("pick the animated source armature")
         src = dict(armature_name=rs.armature.name)
     req = RetargetRequest(
         rig_name=target_rig(context, rs).name, fps=None if rs.use_scene_fps else float(rs.fps),
@@ -131,7 +131,7 @@ class IDOL_OT_retarget_bake(ModalProgress, IDOLOperator, bpy.types.Operator):
 
         self._settings = settings
         self._gen = iter_retarget(context.scene, settings.request)
-        self._state = _running.start(context.scene, {"stage": "starting", "fraction": 0.0, "cancel": False})
+        self._state = _running.start(context.scene, StepProgress())
 
     def _step(self, budget_s: float):
         """Advance the work for about budget_s; returns (action, result) when finished, else None."""
@@ -141,7 +141,7 @@ class IDOL_OT_retarget_bake(ModalProgress, IDOLOperator, bpy.types.Operator):
                 stage, f = next(self._gen)
             except StopIteration as stop:
                 return stop.value
-            self._state.update(stage=stage, fraction=f)
+            self._state.stage, self._state.fraction = stage, f
             if time.perf_counter() > t_end:
                 return None
 
@@ -154,7 +154,7 @@ class IDOL_OT_retarget_bake(ModalProgress, IDOLOperator, bpy.types.Operator):
             out = None
             while out is None:
                 out = self._step(0.1)
-                wm.progress_update(round(100 * self._state["fraction"]))
+                wm.progress_update(round(100 * self._state.fraction))
         finally:
             wm.progress_end()
             self._gen.close()
@@ -173,7 +173,7 @@ class IDOL_OT_retarget_bake(ModalProgress, IDOLOperator, bpy.types.Operator):
         return self.guarded(context, start)
 
     def modal(self, context, event):
-        if event.type == 'ESC' or self._state.get("cancel"):
+        if event.type == 'ESC' or self._state.cancelled:
             self._cleanup(context)
             self.report({'WARNING'}, "Bake cancelled; the rig is unchanged")
             return {'CANCELLED'}
@@ -183,8 +183,8 @@ class IDOL_OT_retarget_bake(ModalProgress, IDOLOperator, bpy.types.Operator):
         def step():
             out = self._step(0.08)
             st = self._state
-            self._modal_status(context, st["fraction"],
-                               f"IDOL retarget: {st['stage']} ({100 * st['fraction']:.0f} %) - Esc to cancel")
+            self._modal_status(context, st.fraction,
+                               f"IDOL retarget: {st.stage} ({100 * st.fraction:.0f} %) - Esc to cancel")
             if out is None:
                 return {'RUNNING_MODAL'}
             self._cleanup(context)
@@ -222,21 +222,12 @@ def _source_names(scene, req) -> list:
     return list(source_rest(scene, req).skeleton.names)
 
 
-class IDOL_OT_retarget_cancel(bpy.types.Operator):
+class IDOL_OT_retarget_cancel(CancelJob, bpy.types.Operator):
     """Stop the running bake (the rig stays as it was)"""
 
     bl_idname = "idol.retarget_cancel"
     bl_label = "Cancel"
-
-    @classmethod
-    def poll(cls, context):
-        return job_for(context.scene) is not None
-
-    def execute(self, context):
-        st = job_for(context.scene)
-        if st is not None:
-            st["cancel"] = True
-        return {'FINISHED'}
+    jobs = _running
 
 
 classes = (IDOL_OT_retarget_detect, IDOL_OT_retarget_bake, IDOL_OT_retarget_cancel)

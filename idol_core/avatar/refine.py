@@ -8,6 +8,8 @@ background), with L2 penalties on the offsets and on the colour change. Only wha
 sees (avatar.baseline's visibility rule) changes; hidden points keep their colours."""
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import torch
 
@@ -15,7 +17,8 @@ from .avatar import Avatar
 from .deform import AvatarDeformer
 from ..body import BodyModel
 from ..body.model import BodyModelData
-from ..render import Camera, GaussianSet, render
+from ..body.params import BodyFit
+from ..render import Camera, render
 
 OFFSET_WEIGHT = 10.0
 # L2 pull of the seen colours to their start: Adam moves every colour at the same pace, so
@@ -24,12 +27,12 @@ COLOR_ANCHOR = 10.0
 MAX_HEIGHT = 448  # render the crop at most this tall (half of IDOL's 896)
 
 
-def render_factor(fit) -> int:
+def render_factor(fit: BodyFit) -> int:
     """Integer downsampling of the crop for the refine renders."""
     return max(1, round(fit.crop.image.shape[0] / MAX_HEIGHT))
 
 
-def crop_camera(fit, scale: float = 0.5) -> Camera:
+def crop_camera(fit: BodyFit, scale: float = 0.5) -> Camera:
     from ..fit.framing import crop_intrinsics
 
     k = crop_intrinsics(fit.intrinsics, fit.crop.affine)
@@ -56,7 +59,7 @@ def _seen_by_camera(d: AvatarDeformer, pose, transl, cam: Camera, mask: np.ndarr
     return vis
 
 
-def refine_avatar(avatar: Avatar, body: BodyModelData, fit, photo: np.ndarray, steps: int, lr: float = 0.02) -> Avatar:
+def refine_avatar(avatar: Avatar, body: BodyModelData, fit: BodyFit, photo: np.ndarray, steps: int, lr: float = 0.02) -> Avatar:
     f = render_factor(fit)
     cam = crop_camera(fit, 1.0 / f)
     target = torch.as_tensor(_downsample(fit.crop.image, f), dtype=torch.float32)[: cam.height, : cam.width]
@@ -76,8 +79,7 @@ def refine_avatar(avatar: Avatar, body: BodyModelData, fit, photo: np.ndarray, s
     for _ in range(steps):
         d.means = base + offset
         out = d(pose, transl=transl)
-        g = GaussianSet(means=out.means[0], quats=out.quats[0], scales=out.scales, opacities=out.opacities,
-                        colors=torch.where(seen, torch.sigmoid(logit), c0))
+        g = dataclasses.replace(out.frame(0), colors=torch.where(seen, torch.sigmoid(logit), c0))
         img = render(g, cam).image
         anchor = (torch.sigmoid(logit) - c0).square().sum(1)[seen[:, 0]].sum() / len(c0)
         loss = ((img - target) ** 2 * matte).sum() / matte_sum + OFFSET_WEIGHT * offset.square().sum(1).mean() \

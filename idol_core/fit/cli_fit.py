@@ -9,7 +9,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from ..argtypes import OneLineParser, float_range
+from ..argtypes import OneLineParser, add_threads_argument, apply_threads, float_range
 from ..errors import IdolError, debug_enabled, one_line_warnings, report_exception
 
 
@@ -62,7 +62,7 @@ def run(args: argparse.Namespace) -> int:
 
 def _run(args: argparse.Namespace) -> int:
     from ..io.images import WORK_MEGAPIXELS, read_image, write_image
-    from .api import fit_image, preview_image, save_fit_json
+    from .api import entry_fit_threads, fit_image, preview_image, save_fit_json
     from .smplify import FitConfig
 
     from ..io.atomic import check_output_file
@@ -74,7 +74,8 @@ def _run(args: argparse.Namespace) -> int:
     image = read_image(args.image, work_mp=WORK_MEGAPIXELS)
     body = _load_body(args)
     cfg = FitConfig(focal_mm=args.focal_mm)
-    res = fit_image(image, body, cfg, make_crop=True, evaluate=True, clothing=not args.no_clothing)
+    res = fit_image(image, body, cfg, make_crop=True, evaluate=True, clothing=not args.no_clothing,
+                    threads=entry_fit_threads(args))
     save_fit_json(res, args.output)
     if args.crop:
         write_image(args.crop, res.crop.image)
@@ -97,7 +98,9 @@ def main(argv: list[str] | None = None) -> int:
     parser = OneLineParser(prog="idol fit", description=__doc__.splitlines()[0])
     _arguments(parser)
     parser.add_argument("--debug", action="store_true", help="on an error, print the traceback too (or IDOL_DEBUG=1)")
+    add_threads_argument(parser)
     args = parser.parse_args(argv)
+    apply_threads(args.threads)
     with one_line_warnings():
         try:
             return run(args)

@@ -144,12 +144,7 @@ def fit_clothing(body: BodyModelData, verts: np.ndarray, k: np.ndarray, r: np.nd
     """Offsets [V] (metres, >= 0, along the normals of `verts`) for the posed body verts [V, 3]
     (world) seen by the camera (K [3, 3], world-to-camera R [3, 3], t [3]) against the person
     mask [H, W]. Returns (offsets, info: losses and seconds)."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    try:
-        return _fit(body, [(verts, k, r, t, mask)], config or ClothingConfig())
-    finally:
-        torch.set_num_threads(threads)
+    return _fit(body, [(verts, k, r, t, mask)], config or ClothingConfig())
 
 
 def fit_clothing_views(body: BodyModelData, views: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]],
@@ -157,12 +152,7 @@ def fit_clothing_views(body: BodyModelData, views: list[tuple[np.ndarray, np.nda
     """One clothing layer for several photos of one person (fit/multi.py): views = per photo
     (verts [V, 3] posed as in it, K, R, t, mask), as fit_clothing's arguments; the silhouette
     terms of every photo are summed (the priors once). Returns (offsets [V], info)."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    try:
-        return _fit(body, views, config or ClothingConfig())
-    finally:
-        torch.set_num_threads(threads)
+    return _fit(body, views, config or ClothingConfig())
 
 
 def _view_term(body, cb, verts, k, r, t, mask, cfg: ClothingConfig):

@@ -12,7 +12,7 @@ from typing import TYPE_CHECKING, Sequence
 from ..avatar.avatar import Avatar, save_avatar
 from ..avatar.deform import AvatarDeformer
 from ..avatar.photo import baseline_avatar, canonical_shaped, network_avatar, posed_to_photo
-from ..avatar.preview import gaussians_from_arrays, render_views, sheet
+from ..avatar.preview import render_views, sheet
 from ..body import BodyModel, load_body
 from ..body.model import BodyModelData
 from ..body.sampling import sample_surface_by_uv
@@ -21,6 +21,7 @@ from ..io.atomic import atomic_dir, check_output_dir
 from ..io.images import WORK_MEGAPIXELS, read_image, write_image
 from ..io.ply import write_ply
 from ..progress import Progress
+from ..render import GaussianSet
 from ..skinning import weight_volume_for
 
 if TYPE_CHECKING:
@@ -44,6 +45,7 @@ class ReconstructOptions:
     seed: int = 0
     clothing: bool = True  # Gaussians on the fit's clothing / hair layer (fit/clothing.py) when it has one
     completion: bool = True  # network models: part-aware colours where the photo does not see (avatar/complete.py)
+    fit_threads: int | None = None  # torch threads for the fit's steps (fit_image's threads); None: left alone
 
 
 @dataclass
@@ -104,11 +106,12 @@ def reconstruct(image_path: str | Path, out_dir: str | Path, options: Reconstruc
 
         stage(f"fitting the body to {1 + len(extras)} photos", 0.05)
         span = lambda name, frac: say(name, 0.05 + 0.4 * frac)  # noqa: E731
-        photo_fits = timed("fit", fit_images, image, list(extras), body, clothing=options.clothing, progress=span)
+        photo_fits = timed("fit", fit_images, image, list(extras), body, clothing=options.clothing, progress=span,
+                           threads=options.fit_threads)
         fit = photo_fits.front
     else:
         stage("fitting body to photo", 0.05)
-        fit = timed("fit", fit_image, image, body, clothing=options.clothing)
+        fit = timed("fit", fit_image, image, body, clothing=options.clothing, threads=options.fit_threads)
     stage("placing Gaussians", 0.45)
     samples = timed("sample", sample_surface_by_uv, body, options.num_gaussians, options.seed)
     volume = timed("weight_volume", weight_volume_for, body)
@@ -148,8 +151,7 @@ def reconstruct(image_path: str | Path, out_dir: str | Path, options: Reconstruc
         save_fit_json(fit, tmp / "smplx.json")
         write_image(tmp / "crop.png", fit.crop.image)
         posed = posed_to_photo(avatar, deformer, fit)
-        g = gaussians_from_arrays(posed.means, posed.quats, posed.scales, posed.opacities, posed.colors)
-        views = timed("preview", render_views, g, ("front", "left", "back"))
+        views = timed("preview", render_views, GaussianSet.from_arrays(posed), ("front", "left", "back"))
         extra_crops = []  # the extra photos, framed as the front's crop, after the renders
         if photo_fits is not None:
             from ..fit.framing import frame_person
