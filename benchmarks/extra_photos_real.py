@@ -47,7 +47,8 @@ def main(argv=None) -> int:
     from idol_core.avatar.deform import AvatarDeformer
     from idol_core.avatar.multiview import multi_baseline_avatar, multi_network_avatar
     from idol_core.avatar.photo import baseline_avatar, network_avatar, posed_to_photo
-    from idol_core.avatar.preview import gaussians_from_arrays, render_views
+    from idol_core.avatar.preview import render_views
+    from idol_core.render import GaussianSet
     from idol_core.body import BodyModel, load_body
     from idol_core.body.sampling import sample_surface_by_uv
     from idol_core.fit.api import fit_image
@@ -77,7 +78,7 @@ def main(argv=None) -> int:
 
     def seen_from_back(av):
         p = posed_to_photo(av, AvatarDeformer(av, BodyModel(body)), back_fit)
-        g = gaussians_from_arrays(p.means, p.quats, p.scales, p.opacities, p.colors)
+        g = GaussianSet.from_arrays(p)
         with torch.no_grad():
             out = render(g, [cam], antialias=True)
         return out.image[0].clamp(0, 1).numpy(), out.alpha[0].numpy() if getattr(out, "alpha", None) is not None else None
@@ -114,7 +115,7 @@ def main(argv=None) -> int:
         print(f"picture: {a.picture}")
     if a.turn:
         p = posed_to_photo(av2, AvatarDeformer(av2, BodyModel(body)), pf.front)
-        g = gaussians_from_arrays(p.means, p.quats, p.scales, p.opacities, p.colors)
+        g = GaussianSet.from_arrays(p)
         write_image(a.turn, np.concatenate(render_views(g, ("front", "left", "back", "right"), size=(240, 336)), 1))
         print(f"picture: {a.turn}")
     return 0
