@@ -526,14 +526,15 @@ def evaluated_transforms(obj) -> np.ndarray:
 
 
 def test_display_mode_switch_builds_the_node_setup(built):
-    """One call per mode; the Gaussian mode instances one quad (4 corners with idol_quad, the
-    IDOL Gaussian material, alpha blended) per Gaussian; points and splats modes unchanged."""
+    """One call per mode; the Gaussian mode instances one icosahedron proxy per Gaussian (its
+    inscribed sphere at PROXY_SIGMA standard deviations, the IDOL Gaussian material); points
+    and splats modes unchanged."""
     _, sp = built
     mod = sp.modifiers["IDOL Splats"]
     tree = mod.node_group
-    assert tree.get("idol_version") == nodes.VERSION == 3
+    assert tree.get("idol_version") == nodes.VERSION == 4
     kinds = {n.bl_idname for n in tree.nodes}
-    assert {'GeometryNodeInputActiveCamera', 'GeometryNodeMeshGrid', 'FunctionNodeInvertRotation'} <= kinds
+    assert {'GeometryNodeInputActiveCamera', 'GeometryNodeMeshIcoSphere'} <= kinds
     n = S.num_gaussians(sp)
     assert nodes.get_display_mode(sp) == 'SPLATS'
     dg = bpy.context.evaluated_depsgraph_get()
@@ -551,20 +552,23 @@ def test_display_mode_switch_builds_the_node_setup(built):
         ref = geom.instance_references()
         assert len(ref) == 1
         mesh = ref[0].mesh
-        if mode == 'GAUSSIAN':
-            assert (len(mesh.vertices), len(mesh.polygons)) == (4, 1)
-            quad = np.empty(12, dtype=np.float32)
-            mesh.attributes[nodes.ATTR_QUAD].data.foreach_get("vector", quad)
-            np.testing.assert_allclose(np.abs(quad.reshape(4, 3)[:, :2]), 1.0)
-        else:
-            assert len(mesh.polygons) == 20  # ico sphere, Sphere Detail 1
-    # the quads get the Gaussian material (evaluated instance meshes do not expose their material
-    # slots to Python: follow the links from the Set Material node to the grid)
+        assert len(mesh.polygons) == 20  # ico sphere, subdivisions 1 (splats: Sphere Detail 1)
+        co = np.empty(len(mesh.vertices) * 3, dtype=np.float32)
+        mesh.vertices.foreach_get("co", co)
+        radius = np.linalg.norm(co.reshape(-1, 3), axis=1)
+        np.testing.assert_allclose(radius, nodes.PROXY_RADIUS if mode == 'GAUSSIAN' else 1.0, rtol=1e-4)
+        if mode == 'GAUSSIAN':  # the faces' distance from the centre: the proxy contains the PROXY_SIGMA ball
+            tri = co.reshape(-1, 3)[np.array([list(f.vertices) for f in mesh.polygons])]
+            normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+            inner = np.abs(np.einsum("ni,ni->n", normal / np.linalg.norm(normal, axis=1, keepdims=True), tri[:, 0]))
+            np.testing.assert_allclose(inner, nodes.PROXY_SIGMA, rtol=1e-4)
+    # the proxies get the Gaussian material (evaluated instance meshes do not expose their material
+    # slots to Python: follow the links from the Set Material node)
     setmat = [n for n in tree.nodes if n.bl_idname == 'GeometryNodeSetMaterial'
-              and n.inputs["Geometry"].links and n.inputs["Geometry"].links[0].from_node.bl_idname != 'GeometryNodeMeshIcoSphere'
               and n.inputs["Material"].default_value is not None and n.inputs["Material"].default_value.name == nodes.GAUSSIAN_MATERIAL_NAME]
     assert len(setmat) == 1
-    assert setmat[0].inputs["Geometry"].links[0].from_node.inputs["Geometry"].links[0].from_node.bl_idname == 'GeometryNodeMeshGrid'
+    ico = setmat[0].inputs["Geometry"].links[0].from_node
+    assert ico.bl_idname == 'GeometryNodeMeshIcoSphere' and ico.inputs["Radius"].default_value == pytest.approx(nodes.PROXY_RADIUS)
     assert setmat[0].outputs[0].links[0].to_node.bl_idname == 'GeometryNodeInstanceOnPoints'
     with pytest.raises(ValueError):
         nodes.set_display_mode(sp, 'BOGUS')
@@ -572,13 +576,13 @@ def test_display_mode_switch_builds_the_node_setup(built):
 
 def test_gaussian_material_reads_existing_attributes(built):
     """Every attribute the Gaussian material reads exists on the evaluated display where the
-    material looks for it (instancer: colour + opacity per Gaussian; geometry: the quad corners),
-    and the blend settings are the ones this Blender has."""
+    material looks for it (instancer: colour + opacity per Gaussian), and the blend and culling
+    settings are the ones this Blender has."""
     _, sp = built
     nodes.set_display_mode(sp, 'GAUSSIAN')
     mat = bpy.data.materials[nodes.GAUSSIAN_MATERIAL_NAME]
     reads = {(n.attribute_type, n.attribute_name) for n in mat.node_tree.nodes if n.bl_idname == 'ShaderNodeAttribute'}
-    assert reads == {('INSTANCER', L.DISPLAY_COLOR), ('INSTANCER', L.DISPLAY_OPACITY), ('GEOMETRY', nodes.ATTR_QUAD)}
+    assert reads == {('INSTANCER', L.DISPLAY_COLOR), ('INSTANCER', L.DISPLAY_OPACITY)}
     dg = bpy.context.evaluated_depsgraph_get()
     dg.update()
     geom = sp.evaluated_get(dg).evaluated_geometry()
@@ -590,61 +594,117 @@ def test_gaussian_material_reads_existing_attributes(built):
     inst.attributes[L.DISPLAY_OPACITY].data.foreach_get("value", op)
     np.testing.assert_allclose(col.reshape(n, 4), S.read_attribute(sp.data, L.ATTR_COLOR, 4, n), atol=1e-6)
     np.testing.assert_allclose(op, S.read_attribute(sp.data, L.ATTR_OPACITY, 1, n), atol=1e-6)
-    assert nodes.ATTR_QUAD in geom.instance_references()[0].mesh.attributes
+    assert mat.use_backface_culling
     if hasattr(mat, "surface_render_method"):
         assert mat.surface_render_method == nodes.GAUSSIAN_RENDER_METHOD
     else:
         assert mat.blend_method in ('HASHED', 'BLEND')
 
 
-def test_gaussian_quads_match_the_projected_covariance(built, avatar):
-    """Posed: each quad lies perpendicular to the ray from the scene camera to its Gaussian,
-    and its in-plane axes (instance matrix columns 0, 1, / QUAD_SIGMA) give exactly the
-    Gaussian's covariance projected along that ray, P Sigma P (P = I - v v^T), with Sigma from the
-    splats mode's posed rotation and the Gaussian's scales (+ 3DGS's 0.3 px^2 low-pass at the
-    camera's pixel size, isotropic in the quad's plane)."""
+def test_gaussian_proxies_follow_the_pose_and_the_low_pass(built, avatar, body):
+    """Posed: the proxies sit at idol_core's posed centres with idol_core's posed orientations
+    (the splats mode's tolerances) and the Gaussian's scales, plus 3DGS's 0.3 px^2 low-pass at
+    the scene camera's pixel size added isotropically: S'^2 = S^2 + 0.3 (distance x pixel)^2;
+    moving the camera changes only that."""
     rig, sp = built
     cam = _camera(bpy.context.scene)
-    smplx_pose_to_pose_bones(rig, test_pose(), TEST_TRANSL)
-    ref = evaluated_instances(sp)  # splats mode: posed rotation, scale
+    pose = test_pose()
+    smplx_pose_to_pose_bones(rig, pose, TEST_TRANSL)
+    want_p, want_q = posed_by_idol_core(avatar, body, pose, TEST_TRANSL)
     nodes.set_display_mode(sp, 'GAUSSIAN')
-    m = evaluated_transforms(sp)
-    np.testing.assert_allclose(m[:, :3, 3], ref["positions"], atol=1e-6)
-    c = np.array(sp.matrix_world.inverted() @ cam.matrix_world.translation)
-    v = ref["positions"] - c
-    v /= np.linalg.norm(v, axis=1, keepdims=True)
-    from idol_core.rotations import quat_to_matrix
-    R = quat_to_matrix(torch.as_tensor(ref["rotations"])).numpy()
-    sigma = R @ (avatar.scales[:, :, None] ** 2 * np.swapaxes(R, 1, 2))
-    P = np.eye(3)[None] - v[:, :, None] * v[:, None, :]
+    got = evaluated_instances(sp)
+    pos_err = np.linalg.norm(got["positions"] - want_p, axis=1) * 1000  # mm
+    rot_err = quat_angle_deg(got["rotations"], want_q)
+    single = avatar.weight_val.max(1) >= 0.99
+    print(f"\nGaussian mode vs idol_core: position max {pos_err.max():.4f} mm; rotation max {rot_err[single].max():.4f} deg "
+          f"(single weight), all: max {rot_err.max():.3f} mean {rot_err.mean():.3f} deg")
+    assert pos_err.max() < 1.0 and rot_err[single].max() < 1.0
+    assert rot_err.max() < 4.0 and np.percentile(rot_err, 99) < 3.0 and rot_err.mean() < 0.5
     pixel = nodes.camera_pixel_angle(bpy.context.scene)
     assert nodes.get_modifier_input(sp.modifiers["IDOL Splats"], "Pixel Angle") == pytest.approx(pixel, rel=1e-6)
     r = bpy.context.scene.render
     f_px = bpy.context.scene.camera.data.lens / 36.0 * max(r.resolution_x, r.resolution_y) * r.resolution_percentage / 100
     assert pixel == pytest.approx(1 / f_px, rel=1e-6)  # sensor fit AUTO, 36 mm across the longer side
-    dist = np.linalg.norm(ref["positions"] - c, axis=1)
-    want = P @ sigma @ P + (nodes.DILATION_PX2 * (dist * pixel) ** 2)[:, None, None] * P  # + 3DGS's 0.3 px^2
-    A = m[:, :3, :2] / nodes.QUAD_SIGMA
-    got = A @ np.swapaxes(A, 1, 2)
-    rel = np.abs(got - want).max((1, 2)) / (avatar.scales.max(1) ** 2)
-    print(f"\nGaussian quads vs projected covariance: max rel error {rel.max():.2e}, median {np.median(rel):.2e}")
-    assert rel.max() < 1e-3
-    np.testing.assert_allclose(np.abs(np.einsum("ni,ni->n", m[:, :3, 2], v)), 1.0, atol=1e-5)  # facing the camera
-    # without the low-pass: the quad's half-axes / 3 lie between the smallest and largest scale
-    nodes.set_display_input(sp, "Pixel Angle", 0.0)
-    m0 = evaluated_transforms(sp)
-    axes = np.linalg.norm(m0[:, :3, :2], axis=1) / nodes.QUAD_SIGMA
-    assert np.all(axes.max(1) <= avatar.scales.max(1) * (1 + 1e-5)) and np.all(axes.min(1) >= avatar.scales.min(1) * (1 - 1e-5))
-    A0 = m0[:, :3, :2] / nodes.QUAD_SIGMA
-    assert np.abs(A0 @ np.swapaxes(A0, 1, 2) - P @ sigma @ P).max() / (avatar.scales.max() ** 2) < 1e-3
-    # the camera moves: the quads turn with it
-    cam.location = (-2.5, 0.0, 1.0)
+
+    def want_scales(camera):
+        c = np.array(sp.matrix_world.inverted() @ camera.matrix_world.translation)
+        dist = np.linalg.norm(got["positions"] - c, axis=1)
+        return np.sqrt(avatar.scales ** 2 + (nodes.DILATION_PX2 * (dist * pixel) ** 2)[:, None])
+
+    np.testing.assert_allclose(got["scales"], want_scales(cam), rtol=1e-5)
+    assert np.all(got["scales"] > avatar.scales)
+    cam.location = (-2.5, 0.0, 1.0)  # the camera moves: the low-pass follows its distance, nothing else changes
     cam.rotation_euler = (np.radians(90), 0.0, np.radians(-90))
-    m2 = evaluated_transforms(sp)
-    c2 = np.array(sp.matrix_world.inverted() @ cam.matrix_world.translation)
-    v2 = ref["positions"] - c2
-    v2 /= np.linalg.norm(v2, axis=1, keepdims=True)
-    np.testing.assert_allclose(np.abs(np.einsum("ni,ni->n", m2[:, :3, 2], v2)), 1.0, atol=1e-5)
+    moved = evaluated_instances(sp)
+    np.testing.assert_allclose(moved["scales"], want_scales(cam), rtol=1e-5)
+    np.testing.assert_allclose(moved["positions"], got["positions"], atol=1e-7)
+    assert quat_angle_deg(moved["rotations"], got["rotations"]).max() < 1e-3
+    nodes.set_display_input(sp, "Pixel Angle", 0.0)  # no low-pass: the Gaussian's own scales
+    np.testing.assert_allclose(evaluated_instances(sp)["scales"], avatar.scales, rtol=1e-5)
+
+
+def _projected_alpha(m: np.ndarray, opacity: np.ndarray, pix: np.ndarray, axis_u: np.ndarray, axis_v: np.ndarray) -> np.ndarray:
+    """Reference for an orthographic view: each proxy's Gaussian (instance matrix m [N, 4, 4],
+    local unit = 1 sigma) projected onto the image plane spanned by axis_u, axis_v (world),
+    2D covariance A A^T with A = [u v]^T M (the local-affine projection), composited
+    1 - prod(1 - alpha) at the pixel centres pix [H, W, 2] (plane coordinates). -> [H, W]."""
+    uv = np.stack([axis_u, axis_v])  # [2, 3]
+    A = uv[None] @ m[:, :3, :3]  # [N, 2, 3]
+    cov = A @ np.swapaxes(A, 1, 2)
+    centre = m[:, :3, 3] @ uv.T  # [N, 2]
+    d = pix[None] - centre[:, None, None, :]  # [N, H, W, 2]
+    q = np.einsum("nhwi,nij,nhwj->nhw", d, np.linalg.inv(cov), d)
+    alpha = np.minimum(opacity[:, None, None] * np.exp(-0.5 * q), 1.0)
+    return 1.0 - np.prod(1.0 - alpha, axis=0)
+
+
+def test_gaussian_mode_renders_the_projected_gaussians_from_any_side(factory_scene, body, tmp_path):
+    """The material's ray evaluation in a real render (Cycles, orthographic cameras from the
+    front and from the side, film transparent): the rendered alpha matches the Gaussians'
+    projected 2D covariances composited in numpy, from both views (the proxies are not oriented
+    towards any camera, so any view, the viewport's included, sees the projected ellipses)."""
+    av = synthetic_avatar(body, 40, seed=3)
+    rig, sp = build_avatar_objects(av, "ray", body=body)
+    scene = bpy.context.scene
+    cam = _camera(scene)
+    cam.data.type = 'ORTHO'
+    nodes.set_display_mode(sp, 'GAUSSIAN')  # orthographic: Pixel Angle 0, no low-pass
+    m = evaluated_transforms(sp)
+    m = np.einsum("ij,njk->nik", np.array(sp.matrix_world), m)
+    opacity = S.read_attribute(sp.data, L.ATTR_OPACITY, 1)[: len(m)]
+    scene.render.engine = 'CYCLES'
+    scene.cycles.samples, scene.cycles.device = 256, 'CPU'  # Cycles samples transparency: noise ~ 0.5 / sqrt(256)
+    scene.cycles.use_denoising = False
+    scene.cycles.transparent_max_bounces = 128
+    scene.cycles.filter_width = 0.01  # point samples at the pixel centres
+    size = 96  # the 40 Gaussians' standard deviations: ~1 - 10 px
+    scene.render.resolution_x = scene.render.resolution_y = size
+    scene.render.film_transparent = True
+    scene.render.image_settings.file_format = 'OPEN_EXR'
+    lo, hi = m[:, :3, 3].min(0), m[:, :3, 3].max(0)
+    centre = (lo + hi) / 2
+    for name, yaw in (("front", 0.0), ("side", 90.0)):
+        t = np.radians(yaw)
+        forward = np.array([-np.sin(t), np.cos(t), 0.0])  # camera looks along this (front: +y)
+        right, up = np.array([np.cos(t), np.sin(t), 0.0]), np.array([0.0, 0.0, 1.0])
+        cam.location = centre - 3.0 * forward
+        cam.rotation_euler = (np.radians(90), 0.0, t)
+        cam.data.ortho_scale = float(max(hi - lo) * 1.2)
+        scene.render.filepath = str(tmp_path / f"{name}.exr")
+        bpy.ops.render.render(write_still=True)
+        img = bpy.data.images.load(scene.render.filepath)
+        got = np.array(img.pixels[:]).reshape(size, size, 4)[::-1, :, 3]  # rows bottom-up -> top-down
+        bpy.data.images.remove(img)
+        step = cam.data.ortho_scale / size
+        coords = (np.arange(size) + 0.5) * step - cam.data.ortho_scale / 2
+        pix = np.stack(np.meshgrid(coords + right @ centre, -coords + up @ centre), -1)  # [H, W, (u, v)]
+        want = _projected_alpha(m, opacity, pix, right, up)
+        blocks = (lambda a: a.reshape(size // 4, 4, size // 4, 4).mean((1, 3)))  # 4 x 4 px: less sampling noise
+        err = np.abs(blocks(got) - blocks(want))
+        print(f"\nGaussian mode, Cycles {name}: alpha covered {(want > 0.1).mean():.2f}, 4x4 px blocks |error| max "
+              f"{err.max():.3f} mean {err.mean():.4f}, bias {np.mean(got - want):+.4f}")
+        assert (want > 0.1).mean() > 0.3
+        assert err.mean() < 0.01 and err.max() < 0.05 and abs(np.mean(got - want)) < 0.005
 
 
 def test_gaussian_mode_on_an_older_display_gets_the_current_group(built):

@@ -11,7 +11,7 @@ Mode; the three display modes through set_display_mode), after the Armature modi
   Splats: an ico sphere instanced per Gaussian, scaled by `scale` * Splat Size, rotated.
   Points Mode: Mesh to Points, radius = mean(scale) * Splat Size (no rotation work at all).
   Gaussian Mode: a quad per Gaussian facing the scene camera, spanning the Gaussian's covariance
-    projected along the camera ray at QUAD_SIGMA (_gaussian_quads), material "IDOL Gaussian"
+    projected along the camera ray at PROXY_SIGMA (_gaussian_quads), material "IDOL Gaussian"
     (alpha = opacity * exp(-0.5 r^2), alpha blended; ensure_gaussian_material).
 Material "IDOL Splat": emission of the display colour (the `color` attribute, carried to the
 instances / points as idol_display_color), alpha = opacity; viewport (Workbench) colour from the object colour / the active colour attribute.
@@ -26,14 +26,15 @@ from . import layout as L
 GROUP_NAME = "IDOL Splats"
 MATERIAL_NAME = "IDOL Splat"
 GAUSSIAN_MATERIAL_NAME = "IDOL Gaussian"
-VERSION = 3  # of the node group (2: rotation records, 3: Gaussian mode); bump on changes, older files keep their own copy
-MATERIAL_VERSION = 1  # of the materials, likewise
+VERSION = 4  # of the node group (2: rotation records, 3: Gaussian mode quads, 4: Gaussian mode proxies); bump on changes, older files keep their own copy
+MATERIAL_VERSION = 2  # of the materials, likewise (2: the ray-evaluated Gaussian)
 
 # Display modes (set_display_mode): the modifier's Points Mode / Gaussian Mode inputs.
 MODES = ('POINTS', 'SPLATS', 'GAUSSIAN')
 DILATION_PX2 = 0.3  # 3DGS's low-pass, px^2 (idol_core.render.projection.DILATION)
-QUAD_SIGMA = 3.0  # the Gaussian mode's quads reach this many standard deviations from the centre
-ATTR_QUAD = "idol_quad"  # quad-local corner coordinates (+-1): the material's falloff reads it
+PROXY_SIGMA = 3.0  # the Gaussian mode's proxies contain the ball of this many standard deviations
+ICOSAHEDRON_INRADIUS = 0.7946544722917661  # inscribed / circumscribed sphere radius of an icosahedron
+PROXY_RADIUS = PROXY_SIGMA / ICOSAHEDRON_INRADIUS  # the proxy's vertex radius, in standard deviations
 # Gaussian mode's EEVEE render method: 'DITHERED' (stochastic, order independent: with depth
 # test it converges to the sorted over-composite) or 'BLENDED' (sorted per object only, so the
 # quads of one avatar blend in arbitrary order). Measured in docs/BLENDER_SCENE.md.
@@ -200,7 +201,7 @@ def build_group(rotation_weights: int = L.ROTATION_WEIGHTS) -> bpy.types.NodeTre
     real = b.node('GeometryNodeRealizeInstances', {"Geometry": splats}).outputs[0]
     splats = b.node('GeometryNodeSwitch', {"Switch": gi.outputs["Realize"], "False": splats, "True": real},
                     input_type='GEOMETRY').outputs[0]
-    quads = _gaussian_quads(b, pts, gather(posed, 'QUATERNION'), gather(scale, 'FLOAT_VECTOR'), gi.outputs["Pixel Angle"])
+    quads = _gaussian_proxies(b, pts, gather(posed, 'QUATERNION'), gather(scale, 'FLOAT_VECTOR'), gi.outputs["Pixel Angle"])
     splats = b.node('GeometryNodeSwitch', {"Switch": gi.outputs["Gaussian Mode"], "False": splats, "True": quads},
                     input_type='GEOMETRY').outputs[0]
     points = b.node('GeometryNodeSetMaterial', {"Geometry": pts, "Material": material}).outputs[0]
@@ -210,54 +211,29 @@ def build_group(rotation_weights: int = L.ROTATION_WEIGHTS) -> bpy.types.NodeTre
     return tree
 
 
-def _gaussian_quads(b: _Builder, pts, rotation, scale, pixel_angle):
-    """Gaussian mode: one quad per point of `pts`, in the plane through the Gaussian's centre
-    perpendicular to the ray from the scene camera (Active Camera), spanning the Gaussian's
-    marginal along that ray at QUAD_SIGMA: for Sigma = R diag(scale)^2 R^T and the ray
-    direction v, the 2D covariance of the Gaussian seen along v is P Sigma P (P = I - v v^T),
-    i.e. in an orthonormal basis e1, e2 of the plane [[a, b], [b, c]] with a = |S R^T e1|^2,
-    b = (S R^T e1).(S R^T e2), c = |S R^T e2|^2. Its eigen axes (closed form) give the quad's
-    rotation (local X = major axis, Z = v) and scale (QUAD_SIGMA * sqrt(eigenvalues)). This is
-    the local-affine projection 3DGS rasterisers use; their 0.3 px^2 dilation is added to both
-    eigenvalues as DILATION * (distance * pixel_angle)^2 (an isotropic term keeps the axes), like
-    Render Splats' rasteriser (classic 3DGS: peak opacity not compensated). Fields are evaluated
-    on `pts` (its positions are the posed centres)."""
+def _gaussian_proxies(b: _Builder, pts, rotation, scale, pixel_angle):
+    """Gaussian mode: one icosahedron per point of `pts`, posed like the splats mode's
+    ellipsoids (rotation R, scale S), its inscribed sphere at PROXY_SIGMA: in the instance's own
+    space (object space of the instance: x = R^-1 (p - mu) / S) the Gaussian is the unit normal
+    density and the proxy contains its PROXY_SIGMA ball, so the material can evaluate the
+    Gaussian along each view ray from any view (ensure_gaussian_material); nothing here depends
+    on the view but 3DGS's 0.3 px^2 low-pass, added isotropically in 3D: S' = sqrt(S^2 +
+    DILATION * (distance * pixel_angle)^2), distance from the scene camera (Active Camera;
+    Sigma + d I = R (S^2 + d) R^T, which projects to P Sigma P + d P: the rasteriser's 2D
+    dilation). Fields are evaluated on `pts` (its positions are the posed centres)."""
     cam = b.node('GeometryNodeObjectInfo', {"Object": b.node('GeometryNodeInputActiveCamera').outputs[0]},
                  transform_space='RELATIVE').outputs["Location"]
-    ray = _math(b, 'SUBTRACT', b.node('GeometryNodeInputPosition').outputs[0], cam, vector=True)
-    v = _math(b, 'NORMALIZE', ray, vector=True)
-    pixel = _math(b, 'MULTIPLY', _math(b, 'LENGTH', ray, vector=True), pixel_angle)
+    dist = _math(b, 'DISTANCE', b.node('GeometryNodeInputPosition').outputs[0], cam, vector=True)
+    pixel = _math(b, 'MULTIPLY', dist, pixel_angle)
     dilation = _math(b, 'MULTIPLY', _math(b, 'MULTIPLY', pixel, pixel), DILATION_PX2)
-    frame = b.node('FunctionNodeAxesToRotation', {"Primary Axis": v, "Secondary Axis": (1.0, 0.0, 0.0)},
-                   primary_axis='Z', secondary_axis='X').outputs[0]
-
-    def rotate(vec, rot):
-        return b.node('FunctionNodeRotateVector', {"Vector": vec, "Rotation": rot}).outputs[0]
-
-    e1, e2 = rotate((1.0, 0.0, 0.0), frame), rotate((0.0, 1.0, 0.0), frame)
-    inv = b.node('FunctionNodeInvertRotation', {"Rotation": rotation}).outputs[0]
-    u1 = _math(b, 'MULTIPLY', scale, rotate(e1, inv), vector=True)
-    u2 = _math(b, 'MULTIPLY', scale, rotate(e2, inv), vector=True)
-    a, bb, c = (_math(b, 'DOT_PRODUCT', x, y, vector=True) for x, y in ((u1, u1), (u1, u2), (u2, u2)))
-    half = _math(b, 'MULTIPLY', _math(b, 'SUBTRACT', a, c), 0.5)
-    mid = _math(b, 'MULTIPLY', _math(b, 'ADD', a, c), 0.5)
-    dev = _math(b, 'SQRT', _math(b, 'ADD', _math(b, 'MULTIPLY', half, half), _math(b, 'MULTIPLY', bb, bb)))
-    sd1 = _math(b, 'SQRT', _math(b, 'ADD', _math(b, 'ADD', mid, dev), dilation))
-    sd2 = _math(b, 'SQRT', _math(b, 'ADD', _math(b, 'MAXIMUM', _math(b, 'SUBTRACT', mid, dev), 0.0), dilation))
-    theta = _math(b, 'MULTIPLY', _math(b, 'ARCTAN2', bb, half), 0.5)
-    major = b.node('ShaderNodeVectorMath', {0: e1, 1: _math(b, 'COSINE', theta), 2: _math(
-        b, 'SCALE', e2, _math(b, 'SINE', theta), vector=True)}, operation='MULTIPLY_ADD').outputs[0]
-    quad_rot = b.node('FunctionNodeAxesToRotation', {"Primary Axis": v, "Secondary Axis": major},
-                      primary_axis='Z', secondary_axis='X').outputs[0]
-    quad_scale = b.node('ShaderNodeCombineXYZ', {"X": _math(b, 'MULTIPLY', sd1, QUAD_SIGMA),
-                                                 "Y": _math(b, 'MULTIPLY', sd2, QUAD_SIGMA), "Z": 1.0}).outputs[0]
-    grid = b.node('GeometryNodeMeshGrid', {"Size X": 2.0, "Size Y": 2.0, "Vertices X": 2, "Vertices Y": 2}).outputs["Mesh"]
-    grid = b.node('GeometryNodeStoreNamedAttribute', {"Geometry": grid, "Name": ATTR_QUAD,
-                                                      "Value": b.node('GeometryNodeInputPosition').outputs[0]},
-                  data_type='FLOAT_VECTOR', domain='POINT').outputs[0]
-    grid = b.node('GeometryNodeSetMaterial', {"Geometry": grid, "Material": ensure_gaussian_material()}).outputs[0]
-    return b.node('GeometryNodeInstanceOnPoints', {"Points": pts, "Instance": grid, "Rotation": quad_rot,
-                                                   "Scale": quad_scale}).outputs[0]
+    var = b.node('ShaderNodeVectorMath', {0: scale, 1: scale, 2: b.node('ShaderNodeCombineXYZ', {
+        "X": dilation, "Y": dilation, "Z": dilation}).outputs[0]}, operation='MULTIPLY_ADD').outputs[0]
+    xyz = b.node('ShaderNodeSeparateXYZ', {0: var}).outputs  # (Vector Math has no Power before 4.3)
+    sd = b.node('ShaderNodeCombineXYZ', {k: _math(b, 'SQRT', xyz[k]) for k in range(3)}).outputs[0]
+    ico = b.node('GeometryNodeMeshIcoSphere', {"Radius": PROXY_RADIUS, "Subdivisions": 1}).outputs["Mesh"]
+    ico = b.node('GeometryNodeSetMaterial', {"Geometry": ico, "Material": ensure_gaussian_material()}).outputs[0]
+    return b.node('GeometryNodeInstanceOnPoints', {"Points": pts, "Instance": ico, "Rotation": rotation,
+                                                   "Scale": sd}).outputs[0]
 
 
 def _current(collection, name: str, version: int):
@@ -330,9 +306,16 @@ def set_transparent_render_method(mat, method: str = GAUSSIAN_RENDER_METHOD) -> 
 
 
 def ensure_gaussian_material() -> bpy.types.Material:
-    """Material "IDOL Gaussian" (Gaussian mode's quads): emission of the instancer's display
-    colour, alpha = opacity * exp(-0.5 r^2), r = QUAD_SIGMA * |quad-local xy| (the quad corners
-    carry ATTR_QUAD = +-1), mixed with Transparent, blended (set_transparent_render_method)."""
+    """Material "IDOL Gaussian" (Gaussian mode's proxies, _gaussian_proxies): emission of the
+    instancer's display colour, alpha = opacity * exp(-0.5 r^2) with r the view ray's closest
+    distance to the Gaussian's centre in its own space (the instance's object space, where the
+    Gaussian is the unit normal density): for the shaded point p (Texture Coordinate > Object)
+    and the view direction d (Geometry > Incoming, World -> Object), r^2 = |p|^2 - (p.d)^2 / |d|^2,
+    i.e. the maximum of the 3D Gaussian along the ray, which is the projected 2D Gaussian the
+    rasterisers draw (exactly for an orthographic view; to first order in size / distance for a
+    perspective one). Back faces are culled in EEVEE and transparent in Cycles (which has no
+    culling), so each ray meets each Gaussian once; mixed with Transparent, blended
+    (set_transparent_render_method)."""
     mat = _current(bpy.data.materials, GAUSSIAN_MATERIAL_NAME, MATERIAL_VERSION)
     if mat is not None:
         return mat
@@ -340,10 +323,15 @@ def ensure_gaussian_material() -> bpy.types.Material:
 
     color = attr(L.DISPLAY_COLOR, 'INSTANCER').outputs["Color"]
     opacity = attr(L.DISPLAY_OPACITY, 'INSTANCER').outputs["Fac"]
-    xy = b.node('ShaderNodeVectorMath', {0: attr(ATTR_QUAD, 'GEOMETRY').outputs["Vector"], 1: (1.0, 1.0, 0.0)},
-                operation='MULTIPLY').outputs[0]
-    r2 = _math(b, 'DOT_PRODUCT', xy, xy, vector=True)
-    falloff = _math(b, 'EXPONENT', _math(b, 'MULTIPLY', r2, -0.5 * QUAD_SIGMA * QUAD_SIGMA))
+    p = b.node('ShaderNodeTexCoord').outputs["Object"]
+    geometry = b.node('ShaderNodeNewGeometry')
+    d = b.node('ShaderNodeVectorTransform', {0: geometry.outputs["Incoming"]}, vector_type='VECTOR',
+               convert_from='WORLD', convert_to='OBJECT').outputs[0]
+    pd = _math(b, 'DOT_PRODUCT', p, d, vector=True)
+    r2 = _math(b, 'SUBTRACT', _math(b, 'DOT_PRODUCT', p, p, vector=True),
+               _math(b, 'DIVIDE', _math(b, 'MULTIPLY', pd, pd), _math(b, 'DOT_PRODUCT', d, d, vector=True)))
+    front = _math(b, 'SUBTRACT', 1.0, geometry.outputs["Backfacing"])
+    falloff = _math(b, 'MULTIPLY', _math(b, 'EXPONENT', _math(b, 'MULTIPLY', r2, -0.5)), front)
     alpha = b.node('ShaderNodeMath', {0: falloff, 1: opacity}, operation='MULTIPLY', use_clamp=True).outputs[0]
     emission = b.node('ShaderNodeEmission', {"Color": color, "Strength": 1.0}).outputs[0]
     clear = b.node('ShaderNodeBsdfTransparent').outputs[0]
@@ -351,6 +339,10 @@ def ensure_gaussian_material() -> bpy.types.Material:
     out = b.node('ShaderNodeOutputMaterial')
     mat.node_tree.links.new(shader, out.inputs["Surface"])
     set_transparent_render_method(mat)
+    mat.use_backface_culling = True
+    for flag in ("use_backface_culling_shadow", "use_transparent_shadow"):  # EEVEE Next (4.2+)
+        if hasattr(mat, flag):
+            setattr(mat, flag, True)
     mat.diffuse_color = (0.8, 0.7, 0.6, 1.0)
     return mat
 
