@@ -604,8 +604,8 @@ def test_gaussian_material_reads_existing_attributes(built):
 def test_gaussian_proxies_follow_the_pose_and_the_low_pass(built, avatar, body):
     """Posed: the proxies sit at idol_core's posed centres with idol_core's posed orientations
     (the splats mode's tolerances) and the Gaussian's scales, plus 3DGS's 0.3 px^2 low-pass at
-    the scene camera's pixel size added isotropically: S'^2 = S^2 + 0.3 (distance x pixel)^2;
-    moving the camera changes only that."""
+    the scene camera's pixel size added isotropically: S'^2 = S^2 + 0.3 (distance x pixel)^2,
+    distance from the camera to the posed pelvis; moving the camera changes only that."""
     rig, sp = built
     cam = _camera(bpy.context.scene)
     pose = test_pose()
@@ -626,10 +626,13 @@ def test_gaussian_proxies_follow_the_pose_and_the_low_pass(built, avatar, body):
     f_px = bpy.context.scene.camera.data.lens / 36.0 * max(r.resolution_x, r.resolution_y) * r.resolution_percentage / 100
     assert pixel == pytest.approx(1 / f_px, rel=1e-6)  # sensor fit AUTO, 36 mm across the longer side
 
-    def want_scales(camera):
+    def want_scales(camera):  # one distance for the avatar: camera to the posed pelvis
         c = np.array(sp.matrix_world.inverted() @ camera.matrix_world.translation)
-        dist = np.linalg.norm(got["positions"] - c, axis=1)
-        return np.sqrt(avatar.scales ** 2 + (nodes.DILATION_PX2 * (dist * pixel) ** 2)[:, None])
+        pelvis = np.array(sp.matrix_world.inverted() @ rig.matrix_world @ rig.pose.bones["pelvis"].head)
+        dist = np.linalg.norm(pelvis - c)
+        each = np.linalg.norm(got["positions"] - c, axis=1)
+        assert np.abs(each / dist - 1).max() < 0.3  # within a body of the Gaussians' own distances
+        return np.sqrt(avatar.scales ** 2 + nodes.DILATION_PX2 * (dist * pixel) ** 2)
 
     np.testing.assert_allclose(got["scales"], want_scales(cam), rtol=1e-5)
     assert np.all(got["scales"] > avatar.scales)

@@ -10,9 +10,10 @@ Mode; the three display modes through set_display_mode), after the Armature modi
     Gaussian rotation = its record's (idol_rot_record), applied to the canonical `rotation`.
   Splats: an ico sphere instanced per Gaussian, scaled by `scale` * Splat Size, rotated.
   Points Mode: Mesh to Points, radius = mean(scale) * Splat Size (no rotation work at all).
-  Gaussian Mode: a quad per Gaussian facing the scene camera, spanning the Gaussian's covariance
-    projected along the camera ray at PROXY_SIGMA (_gaussian_quads), material "IDOL Gaussian"
-    (alpha = opacity * exp(-0.5 r^2), alpha blended; ensure_gaussian_material).
+  Gaussian Mode: an icosahedron per Gaussian, posed like the splats and containing its
+    PROXY_SIGMA ellipsoid (_gaussian_proxies); material "IDOL Gaussian" evaluates the Gaussian
+    along each view ray (alpha = opacity * exp(-0.5 r^2), blended; ensure_gaussian_material),
+    so it draws the projected ellipse from any view, the viewport's included.
 Material "IDOL Splat": emission of the display colour (the `color` attribute, carried to the
 instances / points as idol_display_color), alpha = opacity; viewport (Workbench) colour from the object colour / the active colour attribute.
 Only built-in nodes, no drivers, no Python: it evaluates in any Blender 4.2+ without the add-on.
@@ -37,7 +38,7 @@ ICOSAHEDRON_INRADIUS = 0.7946544722917661  # inscribed / circumscribed sphere ra
 PROXY_RADIUS = PROXY_SIGMA / ICOSAHEDRON_INRADIUS  # the proxy's vertex radius, in standard deviations
 # Gaussian mode's EEVEE render method: 'DITHERED' (stochastic, order independent: with depth
 # test it converges to the sorted over-composite) or 'BLENDED' (sorted per object only, so the
-# quads of one avatar blend in arbitrary order). Measured in docs/BLENDER_SCENE.md.
+# proxies of one avatar blend in arbitrary order). Measured in docs/BLENDER_SCENE.md.
 GAUSSIAN_RENDER_METHOD = 'DITHERED'
 
 
@@ -115,10 +116,10 @@ def build_group(rotation_weights: int = L.ROTATION_WEIGHTS) -> bpy.types.NodeTre
     _socket(tree, "Realize", 'INPUT', 'NodeSocketBool', False,
             description="Splats as one real mesh (for exporting or applying the display; slow at big counts)")
     _socket(tree, "Gaussian Mode", 'INPUT', 'NodeSocketBool', False,
-            description="Draw each Gaussian as its projected ellipse towards the scene camera: a quad with a Gaussian "
-                        "alpha falloff (EEVEE / Cycles; ignored in Points Mode)")
+            description="Draw each Gaussian as its projected ellipse with a Gaussian alpha falloff, from any view "
+                        "(EEVEE / Cycles; ignored in Points Mode)")
     _socket(tree, "Pixel Angle", 'INPUT', 'NodeSocketFloat', 0.0, 0.0, 1.0,
-            description="Gaussian Mode: radians per pixel of the scene camera's render; the quads get 3DGS's "
+            description="Gaussian Mode: radians per pixel of the scene camera's render; the Gaussians get 3DGS's "
                         "0.3 px^2 low-pass at that size (set_display_mode sets it; 0 = none)")
     _socket(tree, "Geometry", 'OUTPUT', 'NodeSocketGeometry')
     b = _Builder(tree)
@@ -201,7 +202,9 @@ def build_group(rotation_weights: int = L.ROTATION_WEIGHTS) -> bpy.types.NodeTre
     real = b.node('GeometryNodeRealizeInstances', {"Geometry": splats}).outputs[0]
     splats = b.node('GeometryNodeSwitch', {"Switch": gi.outputs["Realize"], "False": splats, "True": real},
                     input_type='GEOMETRY').outputs[0]
-    quads = _gaussian_proxies(b, pts, gather(posed, 'QUATERNION'), gather(scale, 'FLOAT_VECTOR'), gi.outputs["Pixel Angle"])
+    pelvis = b.node('GeometryNodeSampleIndex', {"Geometry": geo, "Value": pos, "Index": first_probe},
+                    data_type='FLOAT_VECTOR', domain='POINT').outputs[0]  # joint 0's probe head
+    quads = _gaussian_proxies(b, pts, gather(posed, 'QUATERNION'), gather(scale, 'FLOAT_VECTOR'), gi.outputs["Pixel Angle"], pelvis)
     splats = b.node('GeometryNodeSwitch', {"Switch": gi.outputs["Gaussian Mode"], "False": splats, "True": quads},
                     input_type='GEOMETRY').outputs[0]
     points = b.node('GeometryNodeSetMaterial', {"Geometry": pts, "Material": material}).outputs[0]
@@ -211,25 +214,30 @@ def build_group(rotation_weights: int = L.ROTATION_WEIGHTS) -> bpy.types.NodeTre
     return tree
 
 
-def _gaussian_proxies(b: _Builder, pts, rotation, scale, pixel_angle):
+def _gaussian_proxies(b: _Builder, pts, rotation, scale, pixel_angle, anchor):
     """Gaussian mode: one icosahedron per point of `pts`, posed like the splats mode's
     ellipsoids (rotation R, scale S), its inscribed sphere at PROXY_SIGMA: in the instance's own
     space (object space of the instance: x = R^-1 (p - mu) / S) the Gaussian is the unit normal
     density and the proxy contains its PROXY_SIGMA ball, so the material can evaluate the
     Gaussian along each view ray from any view (ensure_gaussian_material); nothing here depends
     on the view but 3DGS's 0.3 px^2 low-pass, added isotropically in 3D: S' = sqrt(S^2 +
-    DILATION * (distance * pixel_angle)^2), distance from the scene camera (Active Camera;
-    Sigma + d I = R (S^2 + d) R^T, which projects to P Sigma P + d P: the rasteriser's 2D
-    dilation). Fields are evaluated on `pts` (its positions are the posed centres)."""
+    DILATION * (distance * pixel_angle)^2) (Sigma + d I = R (S^2 + d) R^T, which projects to
+    P Sigma P + d P: the rasteriser's 2D dilation), with one distance for the whole avatar: from
+    the scene camera (Active Camera) to `anchor` (a single position: the deformed pelvis),
+    within a few % of each Gaussian's own for a camera a body-depth away or more. Per Gaussian
+    that is two field operations; fields are evaluated on `pts`."""
     cam = b.node('GeometryNodeObjectInfo', {"Object": b.node('GeometryNodeInputActiveCamera').outputs[0]},
                  transform_space='RELATIVE').outputs["Location"]
-    dist = _math(b, 'DISTANCE', b.node('GeometryNodeInputPosition').outputs[0], cam, vector=True)
+    dist = _math(b, 'DISTANCE', anchor, cam, vector=True)  # one value: no per-Gaussian work
     pixel = _math(b, 'MULTIPLY', dist, pixel_angle)
     dilation = _math(b, 'MULTIPLY', _math(b, 'MULTIPLY', pixel, pixel), DILATION_PX2)
     var = b.node('ShaderNodeVectorMath', {0: scale, 1: scale, 2: b.node('ShaderNodeCombineXYZ', {
         "X": dilation, "Y": dilation, "Z": dilation}).outputs[0]}, operation='MULTIPLY_ADD').outputs[0]
-    xyz = b.node('ShaderNodeSeparateXYZ', {0: var}).outputs  # (Vector Math has no Power before 4.3)
-    sd = b.node('ShaderNodeCombineXYZ', {k: _math(b, 'SQRT', xyz[k]) for k in range(3)}).outputs[0]
+    if 'POWER' in bpy.types.ShaderNodeVectorMath.bl_rna.properties["operation"].enum_items.keys():
+        sd = b.node('ShaderNodeVectorMath', {0: var, 1: (0.5, 0.5, 0.5)}, operation='POWER').outputs[0]
+    else:  # Blender 4.2: Vector Math has no Power
+        xyz = b.node('ShaderNodeSeparateXYZ', {0: var}).outputs
+        sd = b.node('ShaderNodeCombineXYZ', {k: _math(b, 'SQRT', xyz[k]) for k in range(3)}).outputs[0]
     ico = b.node('GeometryNodeMeshIcoSphere', {"Radius": PROXY_RADIUS, "Subdivisions": 1}).outputs["Mesh"]
     ico = b.node('GeometryNodeSetMaterial', {"Geometry": ico, "Material": ensure_gaussian_material()}).outputs[0]
     return b.node('GeometryNodeInstanceOnPoints', {"Points": pts, "Instance": ico, "Rotation": rotation,
@@ -296,7 +304,7 @@ def set_transparent_render_method(mat, method: str = GAUSSIAN_RENDER_METHOD) -> 
     if hasattr(mat, "surface_render_method"):
         mat.surface_render_method = method
         if hasattr(mat, "use_transparency_overlap"):
-            mat.use_transparency_overlap = True  # BLENDED: the quads of one object overlap
+            mat.use_transparency_overlap = True  # BLENDED: the proxies of one object overlap
         return method
     legacy = {'DITHERED': 'HASHED', 'BLENDED': 'BLEND'}[method]
     mat.blend_method = legacy
