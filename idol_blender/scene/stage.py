@@ -58,18 +58,18 @@ def _object(scene, name: str, data, material=None) -> bpy.types.Object:
 def build_demo_stage(scene, lo: np.ndarray, hi: np.ndarray, size: tuple[int, int] = (480, 640)) -> DemoStage:
     """lo, hi: [3] the posed avatar's bounding box (Blender world). A floor at its lowest point,
     a pillar between it and the camera hiding the avatar's right-hand third in the picture up to
-    60 % of its height, a sun (shadows on) from the front left, and the scene camera (50 mm,
+    55 % of its height, a sun (shadows on) from the front left, and the scene camera (50 mm,
     `size` px) slightly above and to the side, framing avatar, pillar and the shadow. Returns
     the new objects."""
     lo, hi = np.asarray(lo, dtype=np.float64), np.asarray(hi, dtype=np.float64)
     centre, extent = (lo + hi) / 2, hi - lo
     h = float(extent[2])
-    floor = _object(scene, "stage_floor", _box("stage_floor", (centre[0] - 2.5 * h, centre[1] - 2.5 * h, lo[2] - 0.02),
-                                                (centre[0] + 2.5 * h, centre[1] + 2.5 * h, lo[2])),
+    floor = _object(scene, "stage_floor", _box("stage_floor", (centre[0] - 8 * h, centre[1] - 8 * h, lo[2] - 0.02),
+                                                (centre[0] + 8 * h, centre[1] + 8 * h, lo[2])),
                     _diffuse("stage_floor", FLOOR_COLOR))
     px0 = centre[0] + extent[0] / 6  # the pillar hides x > px0 (the picture's right-hand third) from the camera
-    py = lo[1] - 0.35 * h
-    pillar = _object(scene, "stage_pillar", _box("stage_pillar", (px0, py - 0.08 * h, lo[2]), (px0 + 0.3 * h, py, lo[2] + 0.6 * h)),
+    py = lo[1] - 0.2 * h
+    pillar = _object(scene, "stage_pillar", _box("stage_pillar", (px0, py - 0.1 * h, lo[2]), (px0 + 0.2 * h, py, lo[2] + 0.55 * h)),
                      _diffuse("stage_pillar", PILLAR_COLOR))
 
     sun_data = bpy.data.lights.new("stage_sun", 'SUN')
@@ -85,10 +85,10 @@ def build_demo_stage(scene, lo: np.ndarray, hi: np.ndarray, size: tuple[int, int
     camera = _object(scene, "stage_camera", cam_data)
     w, hgt = size
     fov_v = 2 * np.arctan(36.0 / 2 / 50.0 * min(1.0, hgt / w))  # the shorter side sees 36 mm * (short / long)
-    dist = 1.35 * h / 2 / np.tan(fov_v / 2) + extent[1] / 2
+    dist = 1.6 * h / 2 / np.tan(fov_v / 2) + extent[1] / 2
     yaw = np.radians(12.0)
     target = Vector((centre[0], centre[1], lo[2] + 0.5 * h))
-    camera.location = target + Vector((np.sin(yaw) * dist, -np.cos(yaw) * dist, 0.15 * h))
+    camera.location = target + Vector((np.sin(yaw) * dist, -np.cos(yaw) * dist, 0.3 * h))
     camera.rotation_euler = (target - camera.location).to_track_quat('-Z', 'Y').to_euler()
     scene.camera = camera
     scene.render.resolution_x, scene.render.resolution_y = w, hgt
