@@ -13,7 +13,7 @@ and a side-by-side PNG to --out.
 
     python benchmarks/blender_eevee_bench.py [--gaussians 50000] [--size 512] [--samples 64]
         [--method DITHERED] [--yaw 0] [--out out/eevee] [--json out.json] [--skip-eevee-timing]
-        [--no-dilation] [--save scene.blend]
+        [--no-dilation] [--save scene.blend [--display POINTS] [--save-only]]
 
 Headless EEVEE in the bpy module runs on whatever OpenGL it finds (here: Mesa's llvmpipe over
 EGL, software): seconds per frame are that machine's, not a GPU's.
@@ -57,6 +57,9 @@ def main() -> None:
     ap.add_argument("--save", type=Path, help="also save the scene (camera, Gaussian mode, EEVEE settings) as this .blend")
     ap.add_argument("--no-dilation", action="store_true", help="Gaussian mode without the 0.3 px^2 low-pass")
     ap.add_argument("--skip-eevee-timing", action="store_true", help="only the first EEVEE frame")
+    ap.add_argument("--display", default="GAUSSIAN", choices=("GAUSSIAN", "POINTS", "SPLATS"),
+                    help="display mode of the saved scene (--save; the renders always use GAUSSIAN)")
+    ap.add_argument("--save-only", action="store_true", help="with --save: save the scene and stop (no renders)")
     args = ap.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
 
@@ -137,7 +140,11 @@ def main() -> None:
         return time.perf_counter() - t0
 
     if args.save:
+        nodes.set_display_mode(sp, args.display)
         bpy.ops.wm.save_as_mainfile(filepath=str(args.save), copy=True)
+        nodes.set_display_mode(sp, 'GAUSSIAN')
+        if args.save_only:
+            return
     times["first_frame_s"] = eevee(args.out / "eevee.png", args.samples)
     if not args.skip_eevee_timing:
         times[f"again_{args.samples}_samples_s"] = eevee(args.out / "eevee_again.png", args.samples)

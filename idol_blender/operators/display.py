@@ -9,8 +9,8 @@ from .base import IDOLOperator
 MODE_ITEMS = (
     ('POINTS', "Points", "Each Gaussian a point (fastest; for editing and big counts)"),
     ('SPLATS', "Splats", "Each Gaussian an oriented ellipsoid (1 standard deviation)"),
-    ('GAUSSIAN', "Gaussian", "Gaussian splats (EEVEE): each Gaussian its projected ellipse towards the scene "
-                             "camera with a Gaussian alpha falloff, alpha blended (Material Preview, Rendered, F12)"),
+    ('GAUSSIAN', "Gaussian", "Gaussian splats (EEVEE, Cycles): each Gaussian its projected ellipse, seen from any "
+                             "view, with a Gaussian alpha falloff, alpha blended (Material Preview, Rendered, F12)"),
 )
 
 
