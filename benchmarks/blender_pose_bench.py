@@ -4,8 +4,8 @@
     baking, armature, mesh, vertex groups, attributes, display). Target: a few seconds.
 (b) seconds per frame for the depsgraph to evaluate a NEW pose of the splat object (a random
     SMPL-X pose set on the rig, then depsgraph.update()), for the three display modes (splats =
-    oriented instanced ellipsoids, points = point cloud, gaussian = camera-facing quads of the
-    projected covariance; a scene camera is added for it), plus the Armature-modifier-only
+    oriented instanced ellipsoids, points = point cloud, gaussian = the Gaussian mode's posed
+    icosahedron proxies with the camera's low-pass; a scene camera is added for it), plus the Armature-modifier-only
     baseline. Target <= 40 ms at 200K Gaussians (rotation records: docs/BLENDER_SCENE.md). Wall time (median, min) and process CPU time
     (all threads) are both printed: on a shared machine the wall time mostly measures the
     neighbours; the load average is printed too. Viewport drawing is NOT included.
