@@ -1,12 +1,14 @@
 """The viewport image of the Gaussian mode vs Render Splats (not a test; the bpy module).
 
-    python benchmarks/eevee_viewport_psnr.py SCENE.blend VIEWPORT.png
+    python benchmarks/eevee_viewport_psnr.py SCENE.blend VIEWPORT.png [BEFORE.png SIDE.png]
 
 SCENE.blend: saved by blender_eevee_bench.py --save; VIEWPORT.png: its viewport render from a
 real window (scripts/eevee_viewport_time.sh: Material Preview through the camera). Material
 Preview draws over its own grey studio world, so Render Splats (transparent) of the same camera
 and frame is composited over that grey (the viewport image's border median) before the PSNR
-(8-bit sRGB; whole image and the avatar's alpha > 0.02 box).
+(8-bit sRGB; whole image and the avatar's alpha > 0.02 box). With BEFORE.png (the same
+viewport in another display mode, e.g. points) it also writes SIDE.png: BEFORE | VIEWPORT |
+Render Splats over the grey, cropped to the avatar's box (+ 10 %), and prints BEFORE's PSNR.
 """
 import sys
 from pathlib import Path
@@ -39,3 +41,15 @@ def psnr(x, y):
 
 
 print(f"viewport background {g.round(3).tolist()}: PSNR whole {psnr(comp, vp):.2f} dB, avatar box {psnr(comp[box], vp[box]):.2f} dB")
+
+
+if len(sys.argv) > 4:
+    from idol_core.io.images import write_image
+
+    before = o.ImageBuf(sys.argv[3]).get_pixels(o.FLOAT)[..., :3].astype(np.float64)
+    print(f"before ({Path(sys.argv[3]).name}): PSNR whole {psnr(comp, before):.2f} dB, avatar box {psnr(comp[box], before[box]):.2f} dB")
+    pad_y, pad_x = (box[0].stop - box[0].start) // 10, (box[1].stop - box[1].start) // 10
+    crop = (slice(max(box[0].start - pad_y, 0), box[0].stop + pad_y), slice(max(box[1].start - pad_x, 0), box[1].stop + pad_x))
+    panels = [before[crop], vp[crop], comp[crop]]
+    gap = np.ones((panels[0].shape[0], 6, 3))
+    write_image(sys.argv[4], np.concatenate([panels[0], gap, panels[1], gap, panels[2]], axis=1))
