@@ -204,8 +204,8 @@ def build_group(rotation_weights: int = L.ROTATION_WEIGHTS) -> bpy.types.NodeTre
                     input_type='GEOMETRY').outputs[0]
     pelvis = b.node('GeometryNodeSampleIndex', {"Geometry": geo, "Value": pos, "Index": first_probe},
                     data_type='FLOAT_VECTOR', domain='POINT').outputs[0]  # joint 0's probe head
-    quads = _gaussian_proxies(b, pts, gather(posed, 'QUATERNION'), gather(scale, 'FLOAT_VECTOR'), gi.outputs["Pixel Angle"], pelvis)
-    splats = b.node('GeometryNodeSwitch', {"Switch": gi.outputs["Gaussian Mode"], "False": splats, "True": quads},
+    proxies = _gaussian_proxies(b, pts, gather(posed, 'QUATERNION'), gather(scale, 'FLOAT_VECTOR'), gi.outputs["Pixel Angle"], pelvis)
+    splats = b.node('GeometryNodeSwitch', {"Switch": gi.outputs["Gaussian Mode"], "False": splats, "True": proxies},
                     input_type='GEOMETRY').outputs[0]
     points = b.node('GeometryNodeSetMaterial', {"Geometry": pts, "Material": material}).outputs[0]
     out = b.node('GeometryNodeSwitch', {"Switch": gi.outputs["Points Mode"], "False": splats, "True": points},
@@ -216,8 +216,8 @@ def build_group(rotation_weights: int = L.ROTATION_WEIGHTS) -> bpy.types.NodeTre
 
 def _gaussian_proxies(b: _Builder, pts, rotation, scale, pixel_angle, anchor):
     """Gaussian mode: one icosahedron per point of `pts`, posed like the splats mode's
-    ellipsoids (rotation R, scale S), its inscribed sphere at PROXY_SIGMA: in the instance's own
-    space (object space of the instance: x = R^-1 (p - mu) / S) the Gaussian is the unit normal
+    ellipsoids (rotation R, scale S'), its inscribed sphere at PROXY_SIGMA: in the instance's own
+    space (object space of the instance: x = R^-1 (p - mu) / S') the Gaussian is the unit normal
     density and the proxy contains its PROXY_SIGMA ball, so the material can evaluate the
     Gaussian along each view ray from any view (ensure_gaussian_material); nothing here depends
     on the view but 3DGS's 0.3 px^2 low-pass, added isotropically in 3D: S' = sqrt(S^2 +
