@@ -95,11 +95,16 @@ def main() -> None:
     args = ap.parse_args()
     if not args.avatar.is_file():
         sys.exit(f"error: {args.avatar}: no such avatar file")
-    args.out.mkdir(parents=True, exist_ok=True)
 
     import bpy
 
-    build(args.avatar, tuple(args.size))
+    from idol_core.errors import IdolError
+
+    try:
+        build(args.avatar, tuple(args.size))
+    except IdolError as ex:  # a bad avatar / fit file: one line, nothing written
+        sys.exit(f"error: {ex}")
+    args.out.mkdir(parents=True, exist_ok=True)
     eevee_engine = bpy.context.scene.render.engine
     bpy.ops.wm.save_as_mainfile(filepath=str(args.out / "stage.blend"), copy=True)
     times = {}
