@@ -21,6 +21,7 @@ class MeshInfo:
     vertices: int
     polygons: int
     attributes: dict[str, np.ndarray]     # name -> [n, width] float32
+    faces: tuple[tuple[int, ...], ...] = ()   # each polygon's vertex indices
 
 
 @dataclass(frozen=True)
@@ -57,7 +58,8 @@ def _read(attrs, n: int) -> dict[str, np.ndarray]:
 
 
 def _mesh_info(mesh) -> MeshInfo:
-    return MeshInfo(len(mesh.vertices), len(mesh.polygons), _read(mesh.attributes, len(mesh.vertices)))
+    return MeshInfo(len(mesh.vertices), len(mesh.polygons), _read(mesh.attributes, len(mesh.vertices)),
+                    tuple(tuple(p.vertices) for p in mesh.polygons))
 
 
 def _points(pc) -> tuple[np.ndarray, np.ndarray]:
