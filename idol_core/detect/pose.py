@@ -26,6 +26,7 @@ class PoseResult:
     landmarks: np.ndarray  # [33, 5] x, y (image-normalised), z (scaled as x), visibility, presence
     world: np.ndarray  # [33, 3] metres, hip-centred (mediapipe's world landmarks)
     mask: np.ndarray | None  # [H, W] float32 person probability, or None without segmentation
+    aux: np.ndarray | None = None  # [6, 2] auxiliary landmarks (image-normalised x, y): 0, 1 = the next frame's ROI
 
 
 def _sigmoid(x: np.ndarray) -> np.ndarray:
@@ -68,7 +69,15 @@ def landmarks_in_roi(image_u8: np.ndarray, rect: geo.NormRect, min_presence: flo
     mask = None
     if segmentation:
         mask = geo.warp_mask_to_image(_sigmoid(seg[..., 0].astype(np.float32)), crop, (w, h))
-    return PoseResult(landmarks.astype(np.float64), world.astype(np.float64), mask)
+    return PoseResult(landmarks.astype(np.float64), world.astype(np.float64), mask, image_xy[NUM_POSE:].astype(np.float64))
+
+
+def roi_from_landmarks(result: PoseResult, size: tuple[int, int]) -> geo.NormRect:
+    """PoseLandmarksToRoi (the legacy tracking graph): the next frame's ROI from this frame's
+    auxiliary landmarks (hip centre -> scale point), scaled by 1.25, so video frames after the
+    first skip the detector."""
+    det = geo.Detection(box=np.zeros(4), keypoints=result.aux, score=1.0)
+    return geo.transform_rect(geo.rect_from_alignment_points(det, 0, 1, size), size, 1.25)
 
 
 def _refine_from_heatmap(xy: np.ndarray, heatmap: np.ndarray, kernel: int = 7, min_conf: float = 0.5) -> np.ndarray:

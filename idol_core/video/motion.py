@@ -1,0 +1,271 @@
+"""Motion from a video: decode -> follow one person -> the clip's shape -> per-frame warm-started
+pose fits -> gap filling + zero-phase smoothing -> gravity -> foot-contact clean-up -> IDOL
+per-frame JSON (read by `idol animate --motion` and the add-on's Retarget panel).
+
+World: the camera is assumed static. The fitting world is the camera's (OpenCV camera at the
+origin; see fit/smplify.py), turned once for the whole clip so the body's mean up direction is
+near +y (fit/gravity.py); the root moves in that world, in metres, so a person walking across
+the frame walks across the world. A moving (panning, hand-held) camera's motion ends up in
+the root trajectory.
+"""
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from .. import quat as Q
+from ..body import joints as J
+from ..body.model import BodyModelData
+from ..fit.camera import focal_from_mm
+from ..fit.gravity import body_up, gravity_rotation
+from ..fit.smplify import CAM_R, FitBody, FitConfig, Observation
+from ..fit.temporal import FramePose, TemporalConfig, fit_clip_shape, fit_frame, fit_window
+from ..motion.footcontact import clean_feet
+from ..motion.skeleton import fk
+from ..motion.smplx_rig import rest_joints_of, smplx_skeleton
+from ..progress import Progress
+from .decode import VideoError, planned_frames, probe_video, read_frames
+from .smooth import fill_gaps, smooth_rotations, gaussian_filter
+from .track import FrameDetection, PersonTracker
+
+FORMAT = "idol_video_motion"
+VERSION = 1
+FILLED_WEIGHT = 0.01  # smoothing weight of a filled frame (a tracked frame: its detection quality)
+
+
+@dataclass
+class VideoMotionOptions:
+    fps: float | None = None  # output rate; None: the video's
+    start: float = 0.0  # seconds
+    end: float | None = None
+    person: int = 0  # 0 = the largest person at the start
+    shape_frames: int = 4  # frames the shape (betas) and focal are fitted on
+    focal_mm: float | None = None  # full-frame-equivalent focal; None: estimated on the shape frames
+    pose_sigma_s: float = 0.04  # Gaussian smoothing of the joint rotations (seconds)
+    root_sigma_s: float = 0.08  # ... of the root trajectory
+    cold_gap_s: float = 0.5  # after the person was lost this long, the next frame starts cold
+    gravity: bool = True
+    foot_cleanup: bool = True
+    temporal: TemporalConfig = field(default_factory=TemporalConfig)
+
+
+@dataclass
+class VideoMotion:
+    """A fitted clip, in the gravity-aligned static-camera world."""
+
+    fps: float
+    full_pose: np.ndarray  # [T, 55, 3] axis-angle (hands at the body's hand mean, face zero)
+    transl: np.ndarray  # [T, 3] SMPL-X transl (pelvis = rest pelvis + transl)
+    betas: np.ndarray  # [S] the clip's shape
+    camera: dict  # R [3, 3] world -> camera, t [3], focal [2], princpt [2] (pixels of image_size)
+    image_size: tuple[int, int]  # (W, H)
+    status: list[str]  # [T] "tracked" | "partial" | "filled"
+    confidence: np.ndarray  # [T] detection quality (0 for filled frames)
+    times: np.ndarray  # [T] seconds from the clip's start
+    body_name: str
+    source: str
+    report: dict = field(default_factory=dict)  # people, timings, feet, shape frames, warnings
+
+    @property
+    def num_frames(self) -> int:
+        return int(self.full_pose.shape[0])
+
+
+def _observation(det: FrameDetection, size: tuple[int, int], mask: np.ndarray | None = None) -> Observation:
+    legs = det.keypoints[[25, 26, 27, 28], 2]
+    return Observation(keypoints=det.keypoints, mask=np.zeros((1, 1), np.float32) if mask is None else mask,
+                       image_size=size, world=det.world, upper_body_only=int((legs > 0.5).sum()) < 2)
+
+
+def _shape_slots(n_expected: int, k: int) -> Callable[[int], int]:
+    return lambda i: min(k - 1, i * k // max(n_expected, 1))
+
+
+def extract_motion(path: str | Path, body: BodyModelData, options: VideoMotionOptions | None = None,
+                   progress: Progress | None = None, cancelled: Callable[[], bool] | None = None) -> VideoMotion:
+    """The motion of one person in a video. progress(stage, fraction); cancelled() -> True
+    stops with VideoError("cancelled"). Raises VideoError (unreadable video, nobody found)."""
+    from ..detect.pose import landmarks_in_roi, roi_from_landmarks
+
+    opt = options or VideoMotionOptions()
+    report = progress or (lambda stage, frac: None)
+    stop = cancelled or (lambda: False)
+    path = Path(path)
+    info = probe_video(path)
+    fps = float(opt.fps or info.fps)
+    expected = planned_frames(info, fps, opt.start, opt.end)
+    timings: dict[str, float] = {}
+
+    # 1. decode + follow the person
+    t0 = time.perf_counter()
+    tracker = PersonTracker(opt.person)
+    dets: list[FrameDetection] = []
+    times: list[float] = []
+    slot_of = _shape_slots(expected, opt.shape_frames)
+    best: dict[int, tuple[float, int, np.ndarray, object]] = {}  # slot -> (quality, frame, rgb, PoseResult)
+    size = (info.width, info.height)
+    for fr in read_frames(path, fps, opt.start, opt.end):
+        if stop():
+            raise VideoError("cancelled")
+        h, w = fr.rgb.shape[:2]
+        size = (w, h)
+        det = tracker.step(fr.rgb)
+        dets.append(det)
+        times.append(fr.time)
+        if det.status == "tracked":
+            s = slot_of(fr.index)
+            if s not in best or det.quality > best[s][0]:
+                best[s] = (det.quality, fr.index, fr.rgb, tracker.last)
+        report(f"detect {fr.index + 1}/{expected or '?'}", 0.5 * min(1.0, (fr.index + 1) / max(expected, 1)))
+    timings["detect"] = time.perf_counter() - t0
+    t_count = len(dets)
+    valid = np.array([d.status != "lost" for d in dets])
+    if not valid.any():
+        raise VideoError(f"{path.name}: no person found in the clip")
+    if not best:  # nobody wholly in view: the best partial frames
+        order = np.argsort([-d.quality for d in dets])[: opt.shape_frames]
+        raise VideoError(f"{path.name}: the person is never wholly in view (best frame {int(order[0])}); "
+                         "the shape needs a few frames showing the whole body")
+
+    # 2. the clip's shape and focal on the best frames (with the person mask)
+    t0 = time.perf_counter()
+    fb = FitBody(body, FitConfig().num_betas, FitConfig().sil_points)
+    shape_obs, shape_idx = [], []
+    for _, i, rgb, res in sorted(best.values(), key=lambda b: b[1]):
+        full = landmarks_in_roi(rgb, roi_from_landmarks(res, size), segmentation=True) or res
+        mask = full.mask if full.mask is not None else None
+        if mask is None:
+            continue
+        shape_obs.append(_observation(dets[i], size, mask))
+        shape_idx.append(i)
+    if not shape_obs:
+        raise VideoError(f"{path.name}: no frame gives a person mask for the shape fit")
+    focal_px = focal_from_mm(opt.focal_mm, *size) if opt.focal_mm else None
+    shape = fit_clip_shape(fb, shape_obs, FitConfig(), focal_px)
+    betas, focal = shape.betas, float(focal_px or shape.focal)
+    timings["shape"] = time.perf_counter() - t0
+    report("shape", 0.55)
+
+    # 3. per-frame poses, warm-started
+    t0 = time.perf_counter()
+    poses: list[FramePose | None] = [None] * len(dets)
+    prev = prev2 = None
+    cold_gap = max(1, int(round(opt.cold_gap_s * fps)))
+    todo = [i for i, d in enumerate(dets) if d.status != "lost"]
+    k = 0
+    while k < len(todo):
+        if stop():
+            raise VideoError("cancelled")
+        i = todo[k]
+        if prev is None or (k > 0 and i - todo[k - 1] > cold_gap):
+            prev2, prev = None, fit_frame(fb, _observation(dets[i], size), betas, focal, opt.temporal)
+            poses[i] = prev
+            k += 1
+            continue
+        win = todo[k:k + opt.temporal.window]
+        if k > 0 and any(b - a > cold_gap for a, b in zip(win[:-1], win[1:])):
+            win = win[:next(j for j in range(1, len(win)) if win[j] - win[j - 1] > cold_gap)]
+        sols = fit_window(fb, [_observation(dets[j], size) for j in win], betas, focal, opt.temporal, prev, prev2)
+        for j, sol in zip(win, sols):
+            poses[j] = sol
+        prev2, prev = (sols[-2] if len(sols) > 1 else prev), sols[-1]
+        k += len(win)
+        report(f"fit {win[-1] + 1}/{t_count}", 0.55 + 0.4 * (win[-1] + 1) / t_count)
+    timings["fit"] = time.perf_counter() - t0
+
+    # 4. fill, smooth, gravity, feet
+    t0 = time.perf_counter()
+    hands_mean = fb.hands_mean.numpy().astype(np.float64)
+    rest = rest_joints_of(body, betas)
+    first = next(p for p in poses if p is not None)
+    full = np.stack([(p or first).full_pose(hands_mean) for p in poses])  # [T, 55, 3]
+    pelvis = np.stack([(p or first).trans for p in poses]) + rest[0]
+    local, pelvis = fill_gaps(Q.from_axis_angle(full), pelvis, valid)
+    conf = np.array([d.quality for d in dets])
+    w = np.where(valid, np.maximum(conf, 0.05), FILLED_WEIGHT)
+    local = smooth_rotations(local, opt.pose_sigma_s * fps, w)
+    pelvis = gaussian_filter(pelvis, opt.root_sigma_s * fps, w)
+    cam_r = CAM_R.copy()
+    skel = smplx_skeleton(rest)
+    if opt.gravity:
+        _, pos = fk(skel, local, pelvis)
+        up = np.mean([body_up(pos[t]) for t in np.nonzero(valid)[0]], axis=0)
+        upper = np.mean([d.keypoints[[25, 26, 27, 28], 2].mean() < 0.5 for d in dets if d.status != "lost"]) > 0.5
+        r_g = gravity_rotation(up, bool(upper))
+        local = local.copy()
+        local[:, 0] = Q.mul(Q.from_matrix(r_g)[None], local[:, 0])
+        pelvis = pelvis @ r_g.T
+        cam_r = CAM_R @ r_g.T
+    feet = {}
+    if opt.foot_cleanup and t_count >= 3:
+        local, pelvis, feet = clean_feet(local, pelvis, rest, fps)
+    timings["smooth"] = time.perf_counter() - t0
+    report("done", 1.0)
+    status = ["filled" if not v else d.status for v, d in zip(valid, dets)]
+    warnings = []
+    if tracker.num_people > 1:
+        warnings.append(f"{tracker.num_people} people at the start; following person {opt.person} (0 = the largest)")
+    if (~valid).any():
+        warnings.append(f"{int((~valid).sum())} of {t_count} frames without the person: filled in (status 'filled')")
+    out = {"people_at_start": tracker.num_people, "redetections": tracker.redetections, "timings": timings,
+           "shape_frames": shape_idx, "focal_per_frame": shape.per_frame_focal.tolist(), "feet": feet,
+           "warnings": warnings, "seconds_per_frame": sum(timings.values()) / t_count}
+    return VideoMotion(fps=fps, full_pose=Q.to_axis_angle(local), transl=pelvis - rest[0], betas=betas,
+                       camera={"R": cam_r, "t": np.zeros(3), "focal": np.array([focal, focal]),
+                               "princpt": np.array([size[0] / 2.0, size[1] / 2.0])},
+                       image_size=size, status=status, confidence=np.where(valid, conf, 0.0), times=np.array(times),
+                       body_name=body.name, source=path.name, report=out)
+
+
+def joint_positions(motion: VideoMotion, body: BodyModelData) -> np.ndarray:
+    """[T, 55, 3] posed joints (world) of the motion on its own shape."""
+    rest = rest_joints_of(body, motion.betas)
+    _, pos = fk(smplx_skeleton(rest), Q.from_axis_angle(motion.full_pose), motion.transl + rest[0])
+    return pos
+
+
+def _r(a, nd: int = 5) -> list:
+    return np.round(np.asarray(a, np.float64), nd).tolist()
+
+
+def motion_to_json(m: VideoMotion) -> dict:
+    """IDOL per-frame JSON: {"fps", "frames": [per-image objects: root_pose, body_pose, ...,
+    trans, "video": {time, status, confidence}], "betas", "camera", ...}; the first frame also
+    carries betas_save (the key the motion readers take the shape from)."""
+    frames = []
+    for t in range(m.num_frames):
+        fp = m.full_pose[t]
+        f = {k: _r(fp[J.POSE_GROUP[g].joints].reshape(-1)) for k, g in J.IDOL_JSON_POSE_KEYS.items()}
+        f["expr"] = [0.0] * 10
+        f["trans"] = _r(m.transl[t])
+        if t == 0:
+            f["betas_save"] = _r(m.betas, 6)
+        f["video"] = {"time": round(float(m.times[t]), 4), "status": m.status[t], "filled": m.status[t] == "filled",
+                      "confidence": round(float(m.confidence[t]), 3)}
+        frames.append(f)
+    cam = m.camera
+    return {"format": FORMAT, "version": VERSION, "source": m.source, "fps": m.fps, "num_frames": m.num_frames,
+            "body_model": {"name": m.body_name, "num_betas": int(len(m.betas))}, "betas": _r(m.betas, 6),
+            "camera": {"R": _r(cam["R"], 7), "t": _r(cam["t"]), "focal": _r(cam["focal"], 3),
+                       "princpt": _r(cam["princpt"], 3)},
+            "image_size": list(m.image_size), "static_camera": True,
+            "world": "static camera at the origin (OpenCV, camera.R = world -> camera), +y up (gravity estimate), metres",
+            "filled_frames": [t for t, s in enumerate(m.status) if s == "filled"],
+            "report": json.loads(json.dumps(m.report, default=float)), "frames": frames}
+
+
+def save_motion_json(m: VideoMotion, path: str | Path) -> Path:
+    """Write the JSON atomically, one frame per line."""
+    from ..io.atomic import write_text_atomic
+
+    d = motion_to_json(m)
+    frames = d.pop("frames")
+    head = json.dumps(d, indent=1)[:-2]  # without the closing brace
+    body = ",\n".join("  " + json.dumps(f, separators=(",", ":")) for f in frames)
+    write_text_atomic(path, head + ',\n "frames": [\n' + body + "\n ]\n}\n")
+    return Path(path)
