@@ -51,6 +51,7 @@ REQUIRED: tuple[tuple[str, str], ...] = (
     ("OpenImageIO", "OpenImageIO"),
     ("cv2", "opencv-python-headless"),
     ("tqdm", "tqdm"),  # idol_core.progress imports it at module level (pipeline.reconstruct, .animate)
+    ("av", "av"),  # PyAV: video decoding for the Retarget panel's Video source (idol_core.video)
 )
 
 # Other distributions that provide the same module (for the version shown; any of them will do).

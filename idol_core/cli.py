@@ -16,6 +16,7 @@ from .errors import debug_enabled, one_line_warnings, report_exception
 SUBCOMMANDS: dict[str, str] = {
     "reconstruct": "idol_core.pipeline.cli_reconstruct",
     "fit": "idol_core.fit.cli_fit",
+    "motion": "idol_core.video.cli_motion",
     "animate": "idol_core.pipeline.cli_animate",
     "render": "idol_core.pipeline.cli_render",
     "train": "idol_core.train.cli_train",

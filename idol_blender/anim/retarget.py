@@ -22,7 +22,7 @@ from .bake import iter_bake
 
 @dataclass(frozen=True)
 class RetargetRequest:
-    """What to retarget onto which rig. Exactly one of motion_path / armature_name."""
+    """What to retarget onto which rig. Exactly one of motion_path / armature_name / video_path."""
 
     rig_name: str
     motion_path: str | None = None  # BVH, AMASS / SMPL-X .npz, Motion-X .npy / .json, IDOL .json
@@ -34,6 +34,10 @@ class RetargetRequest:
     bone_map: dict | None = field(default=None, hash=False)  # {smplx: source}; None: detected
     set_scene_range: bool = False
     action_name: str | None = None  # default `<rig>_<clip>`
+    video_path: str | None = None  # a video: its motion is extracted first (anim/video.py), then baked
+    video_person: int = 0  # 0 = the largest person at the start
+    video_start: float = 0.0  # seconds
+    video_end: float | None = None
 
 
 _cache: dict = {}  # one parsed motion file: (path, mtime, size) -> Animation
@@ -56,8 +60,8 @@ def read_motion_cached(path: str):
 
 def source_label(request: RetargetRequest, scene) -> str:
     """The clip's name: the file's stem, or the armature's action name."""
-    if request.motion_path:
-        return Path(request.motion_path).stem
+    if request.motion_path or request.video_path:
+        return Path(request.motion_path or request.video_path).stem
     obj = scene.objects.get(request.armature_name or "")
     ad = getattr(obj, "animation_data", None)
     if ad is not None and ad.action is not None:
@@ -69,6 +73,8 @@ def source_key(request: RetargetRequest) -> str:
     """Identifies the source a bone map was detected for (the UI keeps edits per source)."""
     if request.motion_path:
         return "file:" + os.path.abspath(request.motion_path)
+    if request.video_path:
+        return "video:" + os.path.abspath(request.video_path)
     return "armature:" + (request.armature_name or "")
 
 
@@ -82,8 +88,8 @@ def _armature(scene, name: str | None):
 
 
 def _check_request(request: RetargetRequest) -> None:
-    if bool(request.motion_path) == bool(request.armature_name):
-        raise IDOLError("retarget from either a motion file or a scene armature")
+    if sum(bool(x) for x in (request.motion_path, request.armature_name, request.video_path)) != 1:
+        raise IDOLError("retarget from one of a motion file, a scene armature or a video")
 
 
 def source_rest(scene, request: RetargetRequest):
@@ -99,6 +105,11 @@ def detect_map(scene, request: RetargetRequest):
     from idol_core.motion import detect_bone_map, with_identity_rest
     from idol_core.motion.smplx_rig import is_smplx_skeleton
 
+    if request.video_path:  # a video's motion is SMPL-X: joint for joint (no extraction needed to know)
+        from idol_core.body import joints as J
+        from idol_core.motion import BoneMap
+
+        return BoneMap({n: n for n in J.JOINT_NAMES}, "smplx", {n: "preset:smplx" for n in J.JOINT_NAMES}), list(J.JOINT_NAMES)
     anim = with_identity_rest(source_rest(scene, request))
     skel = anim.skeleton
     if is_smplx_skeleton(skel):
@@ -126,6 +137,34 @@ def iter_retarget(scene, request: RetargetRequest) -> Generator[tuple[str, float
 
     _check_request(request)
     rig = get_rig(scene, request.rig_name)
+    if request.video_path:  # the motion first (a worker thread, 0-80 %), then the file path below
+        from dataclasses import replace
+
+        from .video import iter_video_motion
+
+        label = source_label(request, scene)
+        video = iter_video_motion(request.video_path, request.video_person, request.video_start, request.video_end)
+        try:
+            while True:
+                try:
+                    stage, f = next(video)
+                except StopIteration as stop:
+                    motion = stop.value
+                    break
+                yield stage, 0.8 * f
+        finally:
+            video.close()
+        inner = iter_retarget(scene, replace(request, video_path=None, motion_path=motion,
+                                             action_name=request.action_name or f"{rig.name}_{label}"))
+        try:
+            while True:
+                try:
+                    stage, f = next(inner)
+                except StopIteration as stop:
+                    return stop.value
+                yield stage, 0.8 + 0.2 * f
+        finally:
+            inner.close()
     fps = float(request.fps) if request.fps else S.scene_fps(scene)
     yield "reading motion", 0.0
     if request.motion_path:

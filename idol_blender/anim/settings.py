@@ -41,13 +41,22 @@ class IDOL_RetargetSettings(bpy.types.PropertyGroup):
         name="Source",
         items=[('FILE', "File", "A motion file: BVH, AMASS / SMPL-X .npz, Motion-X .npy / .json, IDOL .json", 'FILE', 0),
                ('ARMATURE', "Armature", "An animated armature in the scene (e.g. from Blender's BVH or FBX importer)",
-                'ARMATURE_DATA', 1)],
+                'ARMATURE_DATA', 1),
+               ('VIDEO', "Video", "A video of a person (static camera): the motion is extracted offline, then baked",
+                'FILE_MOVIE', 2)],
         default='FILE',
     )
     filepath: StringProperty(name="Motion File", description="BVH, AMASS / SMPL-X .npz, Motion-X .npy / .json or IDOL .json",
                              subtype='FILE_PATH')
     armature: PointerProperty(name="Armature", description="The animated source armature (its action's frame range is sampled)",
                               type=bpy.types.Object, poll=_poll_source_armature)
+    video_path: StringProperty(name="Video", description="A video of one person (mp4, mov, mkv, webm...; the camera "
+                               "should not move)", subtype='FILE_PATH')
+    video_person: IntProperty(name="Person", description="Whom to follow: 0 = the largest person at the start",
+                              default=0, min=0, max=9)
+    video_start: FloatProperty(name="Start (s)", description="Start time in the video", default=0.0, min=0.0, unit='TIME_ABSOLUTE')
+    video_end: FloatProperty(name="End (s)", description="End time in the video (0: the end)", default=0.0, min=0.0,
+                             unit='TIME_ABSOLUTE')
     target: PointerProperty(name="Avatar Rig", description="The avatar's <name>_rig (empty: the active object)",
                             type=bpy.types.Object, poll=_poll_rig)
     use_scene_fps: BoolProperty(name="Scene Frame Rate", description="Bake at the scene's frame rate", default=True)

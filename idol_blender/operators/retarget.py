@@ -40,6 +40,8 @@ def source_key_of(rs) -> str:
 
     if rs.source_type == 'FILE':
         return "file:" + (os.path.abspath(bpy.path.abspath(rs.filepath)) if rs.filepath else "")
+    if rs.source_type == 'VIDEO':
+        return "video:" + (os.path.abspath(bpy.path.abspath(rs.video_path)) if rs.video_path else "")
     return "armature:" + (rs.armature.name if rs.armature is not None else "")
 
 
@@ -53,6 +55,14 @@ def build_request(context, with_map: bool = True):
         if not path:
             raise IDOLError("pick a motion file (BVH, .npz, .npy, .json)")
         src = dict(motion_path=path)
+    elif rs.source_type == 'VIDEO':
+        path = bpy.path.abspath(rs.video_path) if rs.video_path else ""
+        if not path:
+            raise IDOLError("pick a video of the person (mp4, mov, mkv, webm...)")
+        if rs.video_end and rs.video_end <= rs.video_start:
+            raise IDOLError("the video's End must be after its Start (or 0 for the end)")
+        src = dict(video_path=path, video_person=int(rs.video_person), video_start=float(rs.video_start),
+                   video_end=float(rs.video_end) or None)
     else:
         if rs.armature is None:
             raise IDOLError("pick the animated source armature")

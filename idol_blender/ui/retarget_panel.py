@@ -30,6 +30,12 @@ def draw_retarget(layout, context) -> None:
     col.prop(rs, "source_type", expand=True)
     if rs.source_type == 'FILE':
         col.prop(rs, "filepath")
+    elif rs.source_type == 'VIDEO':
+        col.prop(rs, "video_path")
+        col.prop(rs, "video_person")
+        row = col.row(align=True)
+        row.prop(rs, "video_start")
+        row.prop(rs, "video_end")
     else:
         col.prop(rs, "armature")
     col.prop(rs, "target")

@@ -265,7 +265,7 @@ def save_motion_json(m: VideoMotion, path: str | Path) -> Path:
 
     d = motion_to_json(m)
     frames = d.pop("frames")
-    head = json.dumps(d, indent=1)[:-2]  # without the closing brace
+    head = ",\n".join(f" {json.dumps(k)}: {json.dumps(v, separators=(',', ':'))}" for k, v in d.items())
     body = ",\n".join("  " + json.dumps(f, separators=(",", ":")) for f in frames)
-    write_text_atomic(path, head + ',\n "frames": [\n' + body + "\n ]\n}\n")
+    write_text_atomic(path, "{\n" + head + ',\n "frames": [\n' + body + "\n ]\n}\n")
     return Path(path)
