@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
+FOCAL_MM = 35.0  # the synthetic camera (full-frame equivalent)
 
 
 def main() -> None:
@@ -34,9 +35,12 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=5.0)
     ap.add_argument("--size", type=int, default=320)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--estimate-focal", action="store_true",
+                    help="let the fit estimate the focal (default: told the camera's, --focal-mm)")
     args = ap.parse_args()
 
     from idol_core.body import load_body
+    from idol_core.fit.smplify import CAM_R
     from idol_core.motion import read_motion, retarget
     from idol_core.motion.footcontact import detect_contacts, sliding
     from idol_core.motion.smplx_rig import rest_joints_of
@@ -59,13 +63,15 @@ def main() -> None:
         rest = rest_joints_of(body, betas)
         fp, tr = place_motion(res.full_pose()[start:start + n], res.params["transl"][start:start + n], rest, yaw, 5.0, 1.3)
         t = time.perf_counter()
-        clip = render_clip(body, fp, tr, betas, fps, (args.size, args.size))
+        clip = render_clip(body, fp, tr, betas, fps, (args.size, args.size), FOCAL_MM)
         t_render = time.perf_counter() - t
         video = write_video(tmp / f"clip{c}.mp4", clip.frames, fps)
-        t = time.perf_counter()
-        m = extract_motion(video, body, VideoMotionOptions())
+        t, cpu = time.perf_counter(), time.process_time()
+        m = extract_motion(video, body, VideoMotionOptions(focal_mm=None if args.estimate_focal else FOCAL_MM))
         spf = (time.perf_counter() - t) / m.num_frames
-        est, gt = joint_positions(m, body), clip.joints
+        cpu_spf = (time.process_time() - cpu) / m.num_frames
+        est = joint_positions(m, body) @ m.camera["R"].T @ CAM_R  # the estimate seen from the truth's level camera
+        gt = clip.joints
         mpjpe = 1000 * np.linalg.norm((est[:, :22] - est[:, :1]) - (gt[:, :22] - gt[:, :1]), axis=-1).mean()
         pe, pg = est[:, 0] - est[:, 0].mean(0), gt[:, 0] - gt[:, 0].mean(0)
         travelled = float(np.linalg.norm(np.diff(gt[:, 0], axis=0), axis=1).sum())
@@ -76,18 +82,18 @@ def main() -> None:
             slide.append(100 * sliding(est[:, a], contact, fps))
         jit = mean_acceleration(est[:, :22], fps) / max(mean_acceleration(gt[:, :22], fps), 1e-9)
         rows.append((c, start, yaw, m.num_frames, mpjpe, root, travelled, float(np.mean(slide)), jit, spf, t_render / n,
-                     m.status.count("filled")))
+                     m.status.count("filled"), cpu_spf))
         print(f"clip {c}: frames {start}..{start + n} of CMU 01_01, yaw {yaw:+.0f} deg, timings {m.report['timings']}",
               flush=True)
     print(f"\n{args.clips} clips x {n} frames ({args.seconds:g} s at {fps:g} fps), {args.size}x{args.size} px, free body")
     print("| clip | frames | MPJPE mm (<=60) | root % of travel (<=10) | travel m | foot slide cm/s (<=2) | jitter x truth (<=1.5) "
-          "| s/frame (<=0.5) | filled |")
-    print("|---|---|---|---|---|---|---|---|---|")
+          "| s/frame (<=0.5) | CPU s/frame | filled |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
-        print(f"| {r[0]} | {r[3]} | {r[4]:.1f} | {r[5]:.1f} | {r[6]:.2f} | {r[7]:.2f} | {r[8]:.2f} | {r[9]:.3f} | {r[11]} |")
-    a = np.array([r[4:11] for r in rows], float)
+        print(f"| {r[0]} | {r[3]} | {r[4]:.1f} | {r[5]:.1f} | {r[6]:.2f} | {r[7]:.2f} | {r[8]:.2f} | {r[9]:.3f} | {r[12]:.3f} | {r[11]} |")
+    a = np.array([r[4:11] + (r[12],) for r in rows], float)
     print(f"| mean | | {a[:, 0].mean():.1f} | {a[:, 1].mean():.1f} | {a[:, 2].mean():.2f} | {a[:, 3].mean():.2f} | "
-          f"{a[:, 4].mean():.2f} | {a[:, 5].mean():.3f} | |")
+          f"{a[:, 4].mean():.2f} | {a[:, 5].mean():.3f} | {a[:, 7].mean():.3f} | |")
     print(f"ratios to the targets (<= 1 meets it): MPJPE {a[:, 0].mean() / 60:.2f}, root {a[:, 1].mean() / 10:.2f}, "
           f"sliding {a[:, 3].mean() / 2:.2f}, jitter {a[:, 4].mean() / 1.5:.2f}, speed {a[:, 5].mean() / 0.5:.2f}; "
           f"rendering the clips took {a[:, 6].mean():.2f} s/frame (not counted)")

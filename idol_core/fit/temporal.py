@@ -33,9 +33,9 @@ WARM_STAGE = 1  # the stage whose keypoint weighting / bone3d scale the warm ste
 
 @dataclass
 class TemporalConfig:
-    iters: int = 30  # steps per window
+    iters: int = 40  # steps per window
     window: int = 8  # frames fitted jointly
-    lr: float = 0.02
+    lr: float = 0.06
     cold_iters: tuple[int, int] = (30, 60)  # smplify stages 0 and 1 on a cold start
     w_temporal: float = 20.0  # per rad^2 of body-pose change from the prediction
     w_temporal_root: float = 20.0  # per rad^2 of global-orientation change

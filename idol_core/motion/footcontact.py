@@ -69,9 +69,12 @@ def two_bone_ik(hip: np.ndarray, knee: np.ndarray, ankle: np.ndarray, goal: np.n
 
 
 def clean_feet(local: np.ndarray, pelvis: np.ndarray, rest_joints: np.ndarray, fps: float, speed: float = 0.3,
-               height: float = 0.06, blend_s: float = 0.1) -> tuple[np.ndarray, np.ndarray, dict]:
+               height: float = 0.06, blend_s: float = 0.1,
+               contacts: dict[str, np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray, dict]:
     """Pin the feet during contacts. local [T, 55, 4], pelvis [T, 3] -> (local, pelvis, report);
-    report has per-side contact frame counts and sliding (m/s) before and after."""
+    report has per-side contact frame counts and sliding (m/s) before and after. contacts:
+    {"left": [T] bool, "right": ...} found by the caller (e.g. on a denoised path) instead of
+    detect_contacts on the ankles here."""
     skel = smplx_skeleton(rest_joints)
     world, pos = fk(skel, local, pelvis)
     local = local.copy()
@@ -81,7 +84,7 @@ def clean_feet(local: np.ndarray, pelvis: np.ndarray, rest_joints: np.ndarray, f
     par = J.PARENTS
     for side, (hi, ki, ai) in _LEGS.items():
         ankle = pos[:, ai]
-        contact = detect_contacts(ankle, fps, speed, height)
+        contact = contacts[side] if contacts is not None else detect_contacts(ankle, fps, speed, height)
         before = sliding(ankle, contact, fps)
         goal = ankle.copy()
         weight = np.zeros(t)

@@ -35,6 +35,7 @@ from .track import FrameDetection, PersonTracker
 
 FORMAT = "idol_video_motion"
 VERSION = 1
+DEPTH_TRUST = 0.3  # contact detection: ankle motion along the line of sight counts this much
 FILLED_WEIGHT = 0.01  # smoothing weight of a filled frame (a tracked frame: its detection quality)
 
 
@@ -51,6 +52,9 @@ class VideoMotionOptions:
     cold_gap_s: float = 0.5  # after the person was lost this long, the next frame starts cold
     gravity: bool = True
     foot_cleanup: bool = True
+    contact_sigma_s: float = 0.1  # ankle paths low-passed this much before finding contacts
+    contact_speed: float = 0.4  # m/s
+    contact_height: float = 0.08  # m above the ankle's clip-wide low
     temporal: TemporalConfig = field(default_factory=TemporalConfig)
 
 
@@ -86,10 +90,25 @@ def _shape_slots(n_expected: int, k: int) -> Callable[[int], int]:
     return lambda i: min(k - 1, i * k // max(n_expected, 1))
 
 
-def extract_motion(path: str | Path, body: BodyModelData, options: VideoMotionOptions | None = None,
-                   progress: Progress | None = None, cancelled: Callable[[], bool] | None = None) -> VideoMotion:
-    """The motion of one person in a video. progress(stage, fraction); cancelled() -> True
-    stops with VideoError("cancelled"). Raises VideoError (unreadable video, nobody found)."""
+@dataclass
+class ClipTrack:
+    """The followed person through a clip (step 1 of extract_motion)."""
+
+    source: str
+    fps: float
+    size: tuple[int, int]  # (W, H) of the frames
+    detections: list[FrameDetection]  # [T]
+    times: list[float]  # [T] seconds
+    shape_frames: list[tuple[int, np.ndarray]]  # (frame, person mask [H, W]) of the frames the shape is fitted on
+    num_people: int
+    redetections: int
+    seconds: float
+
+
+def track_clip(path: str | Path, options: VideoMotionOptions | None = None, progress: Progress | None = None,
+               cancelled: Callable[[], bool] | None = None) -> ClipTrack:
+    """Decode and follow the person; keeps the best wholly visible frame of each of
+    options.shape_frames equal parts of the clip, with its person mask."""
     from ..detect.pose import landmarks_in_roi, roi_from_landmarks
 
     opt = options or VideoMotionOptions()
@@ -99,9 +118,6 @@ def extract_motion(path: str | Path, body: BodyModelData, options: VideoMotionOp
     info = probe_video(path)
     fps = float(opt.fps or info.fps)
     expected = planned_frames(info, fps, opt.start, opt.end)
-    timings: dict[str, float] = {}
-
-    # 1. decode + follow the person
     t0 = time.perf_counter()
     tracker = PersonTracker(opt.person)
     dets: list[FrameDetection] = []
@@ -122,29 +138,45 @@ def extract_motion(path: str | Path, body: BodyModelData, options: VideoMotionOp
             if s not in best or det.quality > best[s][0]:
                 best[s] = (det.quality, fr.index, fr.rgb, tracker.last)
         report(f"detect {fr.index + 1}/{expected or '?'}", 0.5 * min(1.0, (fr.index + 1) / max(expected, 1)))
-    timings["detect"] = time.perf_counter() - t0
+    if not any(d.status != "lost" for d in dets):
+        raise VideoError(f"{path.name}: no person found in the clip")
+    if not best:
+        raise VideoError(f"{path.name}: the person is never wholly in view; the shape needs a few frames showing "
+                         "the whole body")
+    shape_frames = []
+    for _, i, rgb, res in sorted(best.values(), key=lambda b: b[1]):
+        full = landmarks_in_roi(rgb, roi_from_landmarks(res, size), segmentation=True)
+        if full is not None and full.mask is not None:
+            shape_frames.append((i, full.mask))
+    if not shape_frames:
+        raise VideoError(f"{path.name}: no frame gives a person mask for the shape fit")
+    return ClipTrack(path.name, fps, size, dets, times, shape_frames, tracker.num_people, tracker.redetections,
+                     time.perf_counter() - t0)
+
+
+def extract_motion(path: str | Path, body: BodyModelData, options: VideoMotionOptions | None = None,
+                   progress: Progress | None = None, cancelled: Callable[[], bool] | None = None) -> VideoMotion:
+    """The motion of one person in a video: fit_track(track_clip(...)). progress(stage,
+    fraction); cancelled() -> True stops with VideoError("cancelled"). Raises VideoError
+    (unreadable video, nobody found)."""
+    track = track_clip(path, options, progress, cancelled)
+    return fit_track(track, body, options, progress, cancelled)
+
+
+def fit_track(track: ClipTrack, body: BodyModelData, options: VideoMotionOptions | None = None,
+              progress: Progress | None = None, cancelled: Callable[[], bool] | None = None) -> VideoMotion:
+    """Steps 2-4: the clip's shape, the per-frame poses, filling, smoothing, gravity, feet."""
+    opt = options or VideoMotionOptions()
+    report = progress or (lambda stage, frac: None)
+    stop = cancelled or (lambda: False)
+    dets, size, fps = track.detections, track.size, track.fps
+    timings: dict[str, float] = {"detect": track.seconds}
     t_count = len(dets)
     valid = np.array([d.status != "lost" for d in dets])
-    if not valid.any():
-        raise VideoError(f"{path.name}: no person found in the clip")
-    if not best:  # nobody wholly in view: the best partial frames
-        order = np.argsort([-d.quality for d in dets])[: opt.shape_frames]
-        raise VideoError(f"{path.name}: the person is never wholly in view (best frame {int(order[0])}); "
-                         "the shape needs a few frames showing the whole body")
-
-    # 2. the clip's shape and focal on the best frames (with the person mask)
     t0 = time.perf_counter()
     fb = FitBody(body, FitConfig().num_betas, FitConfig().sil_points)
-    shape_obs, shape_idx = [], []
-    for _, i, rgb, res in sorted(best.values(), key=lambda b: b[1]):
-        full = landmarks_in_roi(rgb, roi_from_landmarks(res, size), segmentation=True) or res
-        mask = full.mask if full.mask is not None else None
-        if mask is None:
-            continue
-        shape_obs.append(_observation(dets[i], size, mask))
-        shape_idx.append(i)
-    if not shape_obs:
-        raise VideoError(f"{path.name}: no frame gives a person mask for the shape fit")
+    shape_obs = [_observation(dets[i], size, mask) for i, mask in track.shape_frames]
+    shape_idx = [i for i, _ in track.shape_frames]
     focal_px = focal_from_mm(opt.focal_mm, *size) if opt.focal_mm else None
     shape = fit_clip_shape(fb, shape_obs, FitConfig(), focal_px)
     betas, focal = shape.betas, float(focal_px or shape.focal)
@@ -203,23 +235,79 @@ def extract_motion(path: str | Path, body: BodyModelData, options: VideoMotionOp
         cam_r = CAM_R @ r_g.T
     feet = {}
     if opt.foot_cleanup and t_count >= 3:
-        local, pelvis, feet = clean_feet(local, pelvis, rest, fps)
+        _, pos = fk(skel, local, pelvis)
+        contacts = video_contacts(pos, cam_r, fps, opt)
+        pelvis = lock_root(pos, pelvis, contacts, opt.root_sigma_s * fps)
+        local, pelvis, feet = clean_feet(local, pelvis, rest, fps, contacts=contacts)
     timings["smooth"] = time.perf_counter() - t0
     report("done", 1.0)
     status = ["filled" if not v else d.status for v, d in zip(valid, dets)]
     warnings = []
-    if tracker.num_people > 1:
-        warnings.append(f"{tracker.num_people} people at the start; following person {opt.person} (0 = the largest)")
+    if track.num_people > 1:
+        warnings.append(f"{track.num_people} people at the start; following person {opt.person} (0 = the largest)")
     if (~valid).any():
         warnings.append(f"{int((~valid).sum())} of {t_count} frames without the person: filled in (status 'filled')")
-    out = {"people_at_start": tracker.num_people, "redetections": tracker.redetections, "timings": timings,
+    out = {"people_at_start": track.num_people, "redetections": track.redetections, "timings": timings,
            "shape_frames": shape_idx, "focal_per_frame": shape.per_frame_focal.tolist(), "feet": feet,
            "warnings": warnings, "seconds_per_frame": sum(timings.values()) / t_count}
     return VideoMotion(fps=fps, full_pose=Q.to_axis_angle(local), transl=pelvis - rest[0], betas=betas,
                        camera={"R": cam_r, "t": np.zeros(3), "focal": np.array([focal, focal]),
                                "princpt": np.array([size[0] / 2.0, size[1] / 2.0])},
-                       image_size=size, status=status, confidence=np.where(valid, conf, 0.0), times=np.array(times),
-                       body_name=body.name, source=path.name, report=out)
+                       image_size=size, status=status, confidence=np.where(valid, conf, 0.0), times=np.array(track.times),
+                       body_name=body.name, source=track.source, report=out)
+
+
+def video_contacts(pos: np.ndarray, cam_r: np.ndarray, fps: float, opt: VideoMotionOptions) -> dict[str, np.ndarray]:
+    """Foot contacts of a fitted clip [T, 55, 3]: an ankle is planted where it is slow
+    (< contact_speed) and low (within contact_height of the lower ankle's minimum over the
+    second around it), for at least 3 frames. Unlike footcontact.detect_contacts (mocap), on
+    the ankle paths low-passed (contact_sigma_s: fitted ankles jitter by ~1 cm a frame, i.e.
+    0.3 m/s), with their motion along the camera's line of sight (the least certain direction
+    of a monocular fit: the whole body's depth breathes with the person's image size) scaled
+    by DEPTH_TRUST, and a local floor (a depth error of 10 % moves the feet of a person seen
+    from 1.3 m up by ~13 cm in height)."""
+    from scipy.ndimage import minimum_filter1d
+
+    look = np.asarray(cam_r)[2]  # the camera's viewing direction in the world
+    paths = {}
+    for side in ("left", "right"):
+        ankle = gaussian_filter(pos[:, J.JOINT_INDEX[f"{side}_ankle"]], opt.contact_sigma_s * fps)
+        along = (ankle - ankle.mean(0)) @ look
+        paths[side] = ankle - (1.0 - DEPTH_TRUST) * along[:, None] * look
+    floor = minimum_filter1d(np.minimum(paths["left"][:, 1], paths["right"][:, 1]), max(3, int(round(fps))) | 1)
+    out = {}
+    for side, p in paths.items():
+        speed = np.linalg.norm(np.gradient(p, axis=0), axis=1) * fps if len(p) > 1 else np.zeros(len(p))
+        mask = (speed < opt.contact_speed) & (p[:, 1] < floor + opt.contact_height)
+        d = np.diff(np.concatenate([[0], mask.astype(int), [0]]))
+        for a, b in zip(np.nonzero(d == 1)[0], np.nonzero(d == -1)[0]):
+            if b - a < 3:
+                mask[a:b] = False
+        out[side] = mask
+    return out
+
+
+def lock_root(pos: np.ndarray, pelvis: np.ndarray, contacts: dict[str, np.ndarray], sigma: float) -> np.ndarray:
+    """The root trajectory [T, 3] corrected so that planted feet stay put: in each contact run
+    the ankle's drift from its mean position is taken off the root (both feet planted: their
+    mean), the correction interpolated between runs and low-passed (sigma frames). This fixes
+    the depth wobble of a monocular fit that the leg IK alone (clean_feet) would fold into the
+    knees."""
+    t = pos.shape[0]
+    corr, cnt = np.zeros((t, 3)), np.zeros(t)
+    for side, mask in contacts.items():
+        ankle = pos[:, J.JOINT_INDEX[f"{side}_ankle"]]
+        d = np.diff(np.concatenate([[0], mask.astype(int), [0]]))
+        for a, b in zip(np.nonzero(d == 1)[0], np.nonzero(d == -1)[0]):
+            corr[a:b] += ankle[a:b].mean(0) - ankle[a:b]
+            cnt[a:b] += 1
+    have = cnt > 0
+    if not have.any():
+        return pelvis
+    corr[have] /= cnt[have, None]
+    frames = np.arange(t)
+    corr = np.stack([np.interp(frames, frames[have], corr[have, k]) for k in range(3)], 1)
+    return pelvis + gaussian_filter(corr, sigma)
 
 
 def joint_positions(motion: VideoMotion, body: BodyModelData) -> np.ndarray:
