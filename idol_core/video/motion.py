@@ -357,3 +357,34 @@ def save_motion_json(m: VideoMotion, path: str | Path) -> Path:
     body = ",\n".join("  " + json.dumps(f, separators=(",", ":")) for f in frames)
     write_text_atomic(path, "{\n" + head + ',\n "frames": [\n' + body + "\n ]\n}\n")
     return Path(path)
+
+
+def load_motion_json(path: str | Path) -> VideoMotion:
+    """A JSON written by save_motion_json back as a VideoMotion (the pose groups through the
+    motion reader's checks: numbers, sizes, caps)."""
+    from ..io.safe_files import SafeFileError, load_json
+    from ..motion.motionx import read_motion_json
+
+    path = Path(path)
+    try:
+        d = load_json(path, max_bytes=256 << 20, what="motion file")
+    except SafeFileError as e:
+        raise VideoError(str(e)) from None
+    if not isinstance(d, dict) or d.get("format") != FORMAT:
+        raise VideoError(f"{path.name}: not an `idol motion` file (format {FORMAT!r})")
+    anim = read_motion_json(path, reset_root="none")
+    try:
+        cam = {k: np.asarray(d["camera"][k], np.float64) for k in ("R", "t", "focal", "princpt")}
+        cam["R"] = cam["R"].reshape(3, 3)
+        frames = d["frames"]
+        video = [f.get("video", {}) for f in frames]
+        return VideoMotion(fps=float(d["fps"]), full_pose=Q.to_axis_angle(anim.rotations),
+                           transl=anim.root_positions - anim.skeleton.offsets[0], betas=np.asarray(d["betas"], np.float64),
+                           camera=cam, image_size=tuple(int(v) for v in d["image_size"]),
+                           status=[str(v.get("status", "tracked")) for v in video],
+                           confidence=np.array([float(v.get("confidence", 0.0)) for v in video]),
+                           times=np.array([float(v.get("time", i / float(d["fps"]))) for i, v in enumerate(video)]),
+                           body_name=str(d.get("body_model", {}).get("name", "free")), source=str(d.get("source", "")),
+                           report=dict(d.get("report", {})))
+    except (KeyError, TypeError, ValueError) as e:
+        raise VideoError(f"{path.name}: malformed `idol motion` file ({e})") from None
