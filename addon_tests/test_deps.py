@@ -18,7 +18,7 @@ from conftest import ROOT, blender_env
 from idol_blender import deps
 from idol_blender.errors import IDOLError
 
-RUNTIME = {"torch", "safetensors", "scipy", "openimageio", "opencv-python-headless", "tqdm"}  # + numpy
+RUNTIME = {"torch", "safetensors", "scipy", "openimageio", "opencv-python-headless", "tqdm", "av"}  # + numpy
 
 
 def _pinned_env() -> bool:
@@ -41,7 +41,7 @@ def test_every_required_module_is_found_here():
     assert report.ok, report.missing
     assert report.missing_line() == ""
     assert {m.module for m in report.modules} == {
-        "torch", "numpy", "safetensors", "scipy", "OpenImageIO", "cv2", "tqdm"}
+        "torch", "numpy", "safetensors", "scipy", "OpenImageIO", "cv2", "tqdm", "av"}
     assert {build_addon._canon(m.distribution) for m in report.modules} == RUNTIME | {"numpy"}
     if PINNED_ENV:
         torch = next(m for m in report.modules if m.module == "torch")
