@@ -62,7 +62,7 @@ def main(argv=None) -> int:
         side = (v - (centre + np.array([dist, 0.0, 0.0]))) @ r_side.T
         bottom.append(render.render_overlay(np.full((args.height, tw, 3), 0.25, np.float32), side, body.faces, k_side,
                                             max_side=max(tw, args.height), opacity=1.0, colour=(0.95, 0.7, 0.4)))
-        for tile, text in ((top[-1], f"frame {t} ({m.times[t]:.2f} s) {m.status[t]}"), (bottom[-1], "side view")):
+        for tile, text in ((top[-1], f"{m.times[t]:.2f} s" + ("" if m.status[t] == "tracked" else f" {m.status[t]}")), (bottom[-1], "side view")):
             cv2.putText(tile, text, (6, 16), cv2.FONT_HERSHEY_SIMPLEX, 0.42, (1.0, 1.0, 1.0), 1, cv2.LINE_AA)
     strip = np.concatenate([np.concatenate(row, 1) for row in (top, mid, bottom)], 0)
     write_image(args.output, np.clip(strip, 0, 1))

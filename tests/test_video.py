@@ -98,6 +98,10 @@ def test_smoothing_reduces_jitter_and_keeps_a_steady_rotation():
     assert np.allclose(np.abs(np.sum(smooth_rotations(steady, 2.0) * steady, -1)), 1.0, atol=1e-12)
     pos = np.cumsum(rng.normal(0, 0.01, (60, 2, 3)), 0)
     assert mean_acceleration(pos, 30) > 0
+    from idol_core.video.smooth import gaussian_filter
+
+    short = rng.normal(size=(4, 3))  # a window wider than the clip
+    assert np.allclose(gaussian_filter(short, 3.0).mean(0), short.mean(0), atol=0.3) and gaussian_filter(short, 3.0).shape == (4, 3)
 
 
 def test_fill_gaps_interpolates_and_holds():

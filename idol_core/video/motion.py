@@ -46,6 +46,7 @@ class VideoMotionOptions:
     end: float | None = None
     person: int = 0  # 0 = the largest person at the start
     shape_frames: int = 4  # frames the shape (betas) and focal are fitted on
+    shape_iters: tuple[int, int, int] = (20, 40, 50)  # smplify stages on each (FitConfig.iters; single photos: 30, 60, 80)
     focal_mm: float | None = None  # full-frame-equivalent focal; None: estimated on the shape frames
     pose_sigma_s: float = 0.04  # Gaussian smoothing of the joint rotations (seconds)
     root_sigma_s: float = 0.08  # ... of the root trajectory
@@ -178,7 +179,7 @@ def fit_track(track: ClipTrack, body: BodyModelData, options: VideoMotionOptions
     shape_obs = [_observation(dets[i], size, mask) for i, mask in track.shape_frames]
     shape_idx = [i for i, _ in track.shape_frames]
     focal_px = focal_from_mm(opt.focal_mm, *size) if opt.focal_mm else None
-    shape = fit_clip_shape(fb, shape_obs, FitConfig(), focal_px)
+    shape = fit_clip_shape(fb, shape_obs, FitConfig(iters=opt.shape_iters), focal_px)
     betas, focal = shape.betas, float(focal_px or shape.focal)
     timings["shape"] = time.perf_counter() - t0
     report("shape", 0.55)

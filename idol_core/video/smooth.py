@@ -44,6 +44,8 @@ def gaussian_filter(x: np.ndarray, sigma: float, weights: np.ndarray | None = No
     for i, kv in enumerate(k):  # the sum over the window, one shift at a time ([T, D] each)
         s = i - r
         lo, hi = max(0, -s), min(t, t - s)
+        if lo >= hi:  # a window wider than the clip
+            continue
         num[lo:hi] += kv * w[lo + s:hi + s, None] * flat[lo + s:hi + s]
         den[lo:hi] += kv * w[lo + s:hi + s]
     return (num / den[:, None]).reshape(x.shape)
