@@ -28,7 +28,8 @@ from .smplify import (BODY, BONE3D_SCALE, COLLISION_SCALE, KP_SCALE, LIMITS_SCAL
 
 _LEGS = [J.JOINT_INDEX[f"{s}_{n}"] - 1 for s in ("left", "right") for n in ("hip", "knee", "ankle", "foot")]
 
-WARM_STAGE = 1  # the stage whose keypoint weighting / bone3d scale the warm steps use
+WARM_STAGE = 1
+COLD_YAWS = (0.0, math.pi / 2, -math.pi / 2, math.pi)  # heading offsets tried on a cold start  # the stage whose keypoint weighting / bone3d scale the warm steps use
 
 
 @dataclass
@@ -124,13 +125,21 @@ def fit_frame(fb: FitBody, obs: Observation, betas: np.ndarray, focal: float, cf
 
 
 def _cold(fb: FitBody, p: _Problem, betas: np.ndarray, cfg: TemporalConfig) -> FramePose:
+    """smplify's stages 0 and 1 from each of COLD_YAWS turns of the initial heading (a video's
+    first frame may show the person from the side: one start at 0 / 180 degrees, as for
+    photos, ends in a wrong turn); the lowest final energy wins."""
     trans0, yaw = _initial_trans(fb, p.obs, p.f_prior, p.cx, p.cy)
-    v = _variables(fb, betas, [0.0, yaw, 0.0], fb.pose_mean[BODY.joints].numpy(), trans0)
     p.cfg = replace(p.cfg, iters=(*cfg.cold_iters, 0))
-    losses: dict[str, float] = {}
-    for stage in (0, 1):
-        _run_stage(p, v, stage, losses, {})
-    return _result(v, sum(val for k, val in losses.items() if k.startswith("s1_")))
+    best = None
+    for turn in COLD_YAWS:
+        v = _variables(fb, betas, [0.0, yaw + turn, 0.0], fb.pose_mean[BODY.joints].numpy(), trans0)
+        losses: dict[str, float] = {}
+        for stage in (0, 1):
+            _run_stage(p, v, stage, losses, {})
+        out = _result(v, sum(val for k, val in losses.items() if k.startswith("s1_")))
+        if best is None or out.loss < best.loss:
+            best = out
+    return best
 
 
 def _warm(fb: FitBody, p: _Problem, betas: np.ndarray, cfg: TemporalConfig, prev: FramePose,
