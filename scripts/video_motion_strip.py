@@ -1,6 +1,6 @@
 """Picture strip of `idol motion`: frames of the video on top, the fitted body posed by the
-extracted motion below (rendered through the motion's camera on grey, so it lines up with the
-person), and the same body seen from the side (the root moving in the static camera's world).
+extracted motion below (rendered through the motion's camera over the dimmed frame, so it lines
+up with the person), and the same body seen from the side (the root moving in the static camera's world).
 
     python scripts/video_motion_strip.py VIDEO MOTION.json -o docs/images/video_motion_pose2sim.png [--frames 5] [--height 300]
 """
@@ -57,8 +57,8 @@ def main(argv=None) -> int:
         img = cv2.resize(frames[t].astype(np.float32) / 255.0, (tw, args.height), interpolation=cv2.INTER_AREA)
         top.append(img)
         cam = v @ m.camera["R"].T + m.camera["t"]
-        grey = np.full((args.height, tw, 3), 0.45, np.float32)
-        mid.append(render.render_overlay(grey, cam, body.faces, k, max_side=max(tw, args.height), opacity=1.0))
+        dim = 0.35 + 0.3 * img  # the frame, dimmed: the body drawn over it through the motion's camera
+        mid.append(render.render_overlay(dim, cam, body.faces, k, max_side=max(tw, args.height), opacity=0.85))
         side = (v - (centre + np.array([dist, 0.0, 0.0]))) @ r_side.T
         bottom.append(render.render_overlay(np.full((args.height, tw, 3), 0.25, np.float32), side, body.faces, k_side,
                                             max_side=max(tw, args.height), opacity=1.0, colour=(0.95, 0.7, 0.4)))

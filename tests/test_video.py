@@ -180,7 +180,7 @@ def test_temporal_fit_recovers_the_pose(fitted_clip, free_body):
     gt = clip.joints
     seen = [0, 1, 2, 5, 6, 7]
     mpjpe = 1000 * np.linalg.norm((est[seen, :22] - est[seen, :1]) - (gt[seen, :22] - gt[seen, :1]), axis=-1).mean()
-    rest = gt[seen, :22] * 0 + (clip.joints[0, :22] - clip.joints[0, :1])  # frame 0's pose held: the no-motion guess
+    rest = np.broadcast_to(gt[0, :22] - gt[0, :1], (len(seen), 22, 3))  # frame 0 held: the no-motion guess
     held = 1000 * np.linalg.norm(rest - (gt[seen, :22] - gt[seen, :1]), axis=-1).mean()
     tpose = 1000 * np.linalg.norm((gj := _rest_joints(free_body, clip.betas))[:22] - gj[:1] - (gt[seen, :22] - gt[seen, :1]),
                                   axis=-1).mean()
