@@ -55,7 +55,8 @@ class VideoMotionOptions:
     foot_cleanup: bool = True
     contact_sigma_s: float = 0.1  # ankle paths low-passed this much before finding contacts
     contact_speed: float = 0.4  # m/s
-    contact_height: float = 0.08  # m above the ankle's clip-wide low
+    contact_height: float = 0.08  # m above the local floor
+    contact_grow_s: float = 0.13  # contact runs widened by this much at both ends (the low-pass shortens them)
     temporal: TemporalConfig = field(default_factory=TemporalConfig)
 
 
@@ -281,9 +282,11 @@ def video_contacts(pos: np.ndarray, cam_r: np.ndarray, fps: float, opt: VideoMot
         speed = np.linalg.norm(np.gradient(p, axis=0), axis=1) * fps if len(p) > 1 else np.zeros(len(p))
         mask = (speed < opt.contact_speed) & (p[:, 1] < floor + opt.contact_height)
         d = np.diff(np.concatenate([[0], mask.astype(int), [0]]))
-        for a, b in zip(np.nonzero(d == 1)[0], np.nonzero(d == -1)[0]):
-            if b - a < 3:
-                mask[a:b] = False
+        runs = [(a, b) for a, b in zip(np.nonzero(d == 1)[0], np.nonzero(d == -1)[0]) if b - a >= 3]
+        mask = np.zeros_like(mask)
+        grow = int(round(opt.contact_grow_s * fps))  # the low-pass blurs a landing: runs start late, end early
+        for a, b in runs:
+            mask[max(0, a - grow):b + grow] = True
         out[side] = mask
     return out
 
