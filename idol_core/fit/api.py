@@ -124,7 +124,7 @@ def entry_fit_threads(args) -> int | None:
 
 
 @contextlib.contextmanager
-def _torch_threads(n: int | None):
+def torch_threads(n: int | None):
     """torch's intra-op threads = n inside the block, restored after (n None: untouched). torch has
     no per-thread setting, so this is process-wide while it lasts: only on the caller's request."""
     if n is None:
@@ -174,7 +174,7 @@ def fit_image(image, body: BodyModelData, config: FitConfig | None = None, *, fo
                       world=det.world, upper_body_only=det.upper_body_only)
     fb = fit_body if fit_body is not None and fit_body.data is body else FitBody(body, cfg.num_betas, cfg.sil_points, cfg.seed)
     focal = choose_focal(w, h, exif, focal_px, cfg.focal_mm)
-    with _torch_threads(threads):
+    with torch_threads(threads):
         out = fit_smplify(fb, obs, cfg, focal.focal_px)
     timings["fit"] = out.timings["total"]
     params = BodyParams(full_pose=out.full_pose, betas=out.betas, transl=out.trans, expression=np.zeros(NUM_EXPR))
@@ -195,7 +195,7 @@ def fit_image(image, body: BodyModelData, config: FitConfig | None = None, *, fo
     if clothing is not False:
         t = time.perf_counter()
         verts, _ = body_vertices(body, params)
-        with _torch_threads(threads):
+        with torch_threads(threads):
             offsets, _ = fit_clothing(body, verts, res.intrinsics, res.camera["R"], res.camera["t"], det.mask,
                                       clothing if isinstance(clothing, ClothingConfig) else None)
         res.params = replace(params, clothing=offsets)

@@ -27,7 +27,7 @@ from ..body.params import BodyParams, body_vertices
 from ..errors import IdolError
 from ..io.images import LoadedImage, read_image
 from ..limits import MAX_EXTRA_PHOTOS, LimitError
-from .api import FitResult, _torch_threads, add_plausibility_warning, evaluate_fit, fit_image
+from .api import FitResult, add_plausibility_warning, evaluate_fit, fit_image, torch_threads
 from .clothing import ClothingConfig, fit_clothing_views
 from .gravity import rotate_world
 from .smplify import CAM_R, FitBody, FitConfig, Observation, fit_smplify_joint
@@ -119,7 +119,7 @@ def fit_images(front, extras: Sequence, body: BodyModelData, config: FitConfig |
                progress: Callable[[str, float], None] | None = None, threads: int | None = None) -> PhotoFits:
     """The joint fit (module doc) of a front photo and extra photos (paths or LoadedImages).
     threads: torch's threads for the whole joint fit, as fit_image's (None: left alone)."""
-    with _torch_threads(threads):
+    with torch_threads(threads):
         return _fit_images(front, extras, body, config, clothing=clothing, joint_iters=joint_iters, progress=progress)
 
 
