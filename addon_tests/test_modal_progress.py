@@ -6,21 +6,11 @@ from __future__ import annotations
 from types import SimpleNamespace
 
 from idol_blender.operators.modal import ModalProgress, SceneJobs, StepProgress
-
-
-class _Recorder:
-    def __init__(self):
-        self.calls = []
-
-    def __getattr__(self, name):
-        def record(*args, **kwargs):
-            self.calls.append((name, args, kwargs))
-            return f"timer-{len(self.calls)}" if name == "event_timer_add" else None
-        return record
+from recording import Recorder
 
 
 def _context():
-    wm, ws, area = _Recorder(), _Recorder(), _Recorder()
+    wm, ws, area = Recorder(), Recorder(), Recorder()
     area.type = 'VIEW_3D'
     return SimpleNamespace(window_manager=wm, workspace=ws, window="win", screen=SimpleNamespace(areas=[area])), wm, ws, area
 
@@ -44,7 +34,7 @@ def test_begin_status_end_in_order_and_end_is_idempotent():
 
 def test_status_without_workspace_or_screen():
     op = ModalProgress()
-    ctx = SimpleNamespace(window_manager=_Recorder(), workspace=None, screen=None, window=None)
+    ctx = SimpleNamespace(window_manager=Recorder(), workspace=None, screen=None, window=None)
     op._modal_status(ctx, 0.5, "x")  # e.g. while Blender closes the file: no status line, no redraw
     assert ctx.window_manager.calls == [("progress_update", (50,), {})]
     op._modal_end(ctx)  # never begun: nothing to remove

@@ -8,6 +8,7 @@ from pathlib import Path
 import bpy
 import numpy as np
 import pytest
+from recording import Recorder
 
 ROOT = Path(__file__).resolve().parents[1]
 PHOTO = ROOT / "examples" / "photos" / "pose2sim_cam01_frame000.jpg"
@@ -170,20 +171,6 @@ def test_ctrl_z_undoes_a_reconstruction_and_redo_restores_it(photo_scene):
     assert splats.modifiers[0].object == bpy.data.objects["pose2sim_rig"]  # the restored objects are whole
 
 
-class _Recorder:
-    """Stands in for Blender's window manager / workspace (headless Blender has no window):
-    records every call."""
-
-    def __init__(self):
-        self.calls = []
-
-    def __getattr__(self, name):
-        def record(*args, **kwargs):
-            self.calls.append((name, args, kwargs))
-            return f"timer-{len(self.calls)}" if name == "event_timer_add" else None
-        return record
-
-
 class _Context:
     """bpy.context with a recording window manager and workspace (the modal path's UI)."""
 
@@ -215,7 +202,7 @@ def test_the_done_line_stays_in_the_status_bar(photo_scene, monkeypatch):
         def report(self, kind, message):
             self.reports.append((set(kind), message))
 
-    wm, ws = _Recorder(), _Recorder()
+    wm, ws = Recorder(), Recorder()
     ctx = _Context(window_manager=wm, workspace=ws, window="win", screen=None)
     op = Harness()
     op._settings = op.to_settings(ctx)

@@ -85,13 +85,11 @@ def debris(parent: Path, keep: set[str] = frozenset()) -> list[str]:
                   if p.name not in keep and p.name.startswith(".") and (".idol-" in p.name or p.name.count(".") >= 2))
 
 
-def idol_here(*args) -> subprocess.CompletedProcess:
-    """The same CLI in this process (no interpreter start-up: for the many argument cases);
-    stdout / stderr captured, SystemExit (argparse) turned into the return code."""
+def run_main_here(main, args, argv0: tuple[str, ...] = ()) -> subprocess.CompletedProcess:
+    """main(argv) of a CLI in this process (no interpreter start-up: for the many argument
+    cases); stdout / stderr captured, SystemExit (argparse) turned into the return code."""
     import contextlib
     import io
-
-    from idol_core.cli import main
 
     out, err = io.StringIO(), io.StringIO()
     with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
@@ -99,7 +97,14 @@ def idol_here(*args) -> subprocess.CompletedProcess:
             code = main([str(a) for a in args])
         except SystemExit as e:
             code = e.code if isinstance(e.code, int) else 1
-    return subprocess.CompletedProcess(["idol", *map(str, args)], code, out.getvalue(), err.getvalue())
+    return subprocess.CompletedProcess([*argv0, *map(str, args)], code, out.getvalue(), err.getvalue())
+
+
+def idol_here(*args) -> subprocess.CompletedProcess:
+    """`idol ARGS` in this process (run_main_here)."""
+    from idol_core.cli import main
+
+    return run_main_here(main, args, ("idol",))
 
 
 def npy_header(descr: str, shape: tuple) -> bytes:

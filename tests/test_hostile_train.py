@@ -4,15 +4,13 @@ every value of a config file or `--set` (train/config.py) before any work: one l
 run folder. Cases run in this process (through the CLIs' main functions)."""
 from __future__ import annotations
 
-import contextlib
-import io
 import json
 import subprocess
 from pathlib import Path
 
 import pytest
 
-from hostile import assert_one_line_error, idol, idol_here
+from hostile import assert_one_line_error, idol, idol_here, run_main_here
 
 T = ["train", "--preset", "tiny_cpu", "--data", "synthetic:2:16x16", "-o", "{out}"]
 F = ["finetune", "--from", "tiny", "--data", "synthetic:2:16x16", "-o", "{out}"]
@@ -127,13 +125,7 @@ def _train_main(*args) -> subprocess.CompletedProcess:
     """`python -m idol_core.train ARGS` in this process."""
     from idol_core.train.__main__ import main
 
-    out, err = io.StringIO(), io.StringIO()
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-        try:
-            code = main([str(a) for a in args])
-        except SystemExit as e:
-            code = e.code if isinstance(e.code, int) else 1
-    return subprocess.CompletedProcess(list(args), code, out.getvalue(), err.getvalue())
+    return run_main_here(main, args)
 
 
 @pytest.mark.parametrize("argv", [["--threads", "-1", *T], [*T, "--threads", "99999"], [*E, "--threads", "x"]],
