@@ -233,13 +233,13 @@ def test_new_folder_permissions_and_exchange(tmp_path):
     assert sorted(p.name for p in out.iterdir()) == ["y"] and debris(out.parent) == []
 
 
-def test_durable_folder_fsyncs_its_files_and_folders(tmp_path, monkeypatch):
-    """atomic_dir(durable=True) (training checkpoints): every staged file and the staging folder
-    before the rename, the parent after it; without durable, nothing."""
+def test_output_folder_fsyncs_its_files_and_folders(tmp_path, monkeypatch):
+    """atomic_dir (always durable): every staged file and the staging folder before the rename,
+    the parent after it; a second write over the first does the same for its own files."""
     synced, real = [], os.fsync
     monkeypatch.setattr(atomic.os, "fsync", lambda fd: (synced.append(os.readlink(f"/proc/self/fd/{fd}")), real(fd))[1])
     out = tmp_path / "ckpt" / "step_000001"
-    with atomic.atomic_dir(out, lambda n: True, durable=True) as stage:
+    with atomic.atomic_dir(out, lambda n: True) as stage:
         (stage / "a.bin").write_bytes(b"1")
         (stage / "b.json").write_text("{}")
     names = [Path(p).name for p in synced]
@@ -248,7 +248,8 @@ def test_durable_folder_fsyncs_its_files_and_folders(tmp_path, monkeypatch):
     synced.clear()
     with atomic.atomic_dir(out, lambda n: True) as stage:
         (stage / "c.bin").write_bytes(b"2")
-    assert synced == [] and sorted(p.name for p in out.iterdir()) == ["c.bin"] and debris(out.parent) == []
+    assert Path(synced[0]).name == "c.bin" and str(out.parent) in synced
+    assert sorted(p.name for p in out.iterdir()) == ["c.bin"] and debris(out.parent) == []
 
 
 def test_reconstruct_killed_after_the_switch_holds_the_new_result(runs):

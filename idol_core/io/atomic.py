@@ -277,8 +277,8 @@ def _usual_dir_mode(parent: Path) -> int:
 def atomic_dir(out: str | Path, owned: Callable[[str], bool], what: str = "output folder") -> Iterator[Path]:
     """Yields an empty staging folder beside `out`; when the block succeeds, the staging folder
     becomes `out` in one rename (the previous `out`, if any, is removed afterwards). On an error
-    or a kill nothing of the new result is visible in `out`. durable=True also fsyncs the staged
-    files and folder before the rename and the parent folder after it (training checkpoints)."""
+    or a kill nothing of the new result is visible in `out`. Always durable: the staged files and
+    folder are fsynced before the rename, the parent folder after it."""
     out = Path(out)
     check_output_dir(out, owned, what=what)  # again: the folder may have changed during the work
     out.parent.mkdir(parents=True, exist_ok=True)
