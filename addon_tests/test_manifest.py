@@ -47,6 +47,20 @@ def _py_files():
 # Runner-only packages: imported by `idol_blender.runner` after it put idol_core on sys.path,
 # never by register(), so module-level idol_core imports there cost the UI nothing.
 RUNNER_ONLY = ("dataset",)
+# idol_core modules that need only the standard library (checked below), so the add-on may import
+# them at module level: the one error hierarchy (errors.AddonError is an IdolError).
+STDLIB_ONLY_CORE = ("idol_core.errors",)
+
+
+def test_core_modules_imported_by_register_need_only_the_standard_library():
+    for name in STDLIB_ONLY_CORE:
+        tree = ast.parse((ROOT / (name.replace(".", "/") + ".py")).read_text(encoding="utf-8"))
+        for node in ast.walk(tree):
+            mods = [a.name for a in node.names] if isinstance(node, ast.Import) else \
+                [node.module] if isinstance(node, ast.ImportFrom) and node.module else []
+            assert not (isinstance(node, ast.ImportFrom) and node.level), f"{name}: relative import"
+            for m in mods:
+                assert m == "__future__" or m.split(".")[0] in sys.stdlib_module_names, f"{name} imports {m}"
 
 
 def test_only_relative_imports_of_the_addon_and_no_heavy_module_level_imports():
@@ -65,7 +79,7 @@ def test_only_relative_imports_of_the_addon_and_no_heavy_module_level_imports():
             elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
                 names = [node.module]
             for n in names:
-                if runner_only and n.split(".")[0] == "idol_core":
+                if (runner_only and n.split(".")[0] == "idol_core") or n in STDLIB_ONLY_CORE:
                     continue
                 assert n.split(".")[0] not in heavy, f"{path}: module-level import of {n}"
 
