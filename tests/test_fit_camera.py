@@ -134,3 +134,64 @@ def test_gravity_step_finds_a_camera_looking_down(free_body):
     assert found > 0 and abs(found - true_pitch) < 0.5 * true_pitch  # the level camera's error is true_pitch
     assert root_angle_deg(upright.params, case.params) < root_angle_deg(level.params, case.params) - 5.0
     np.testing.assert_allclose(upright.camera["R"] @ upright.camera["R"].T, np.eye(3), atol=1e-9)
+
+
+def test_profile_minimum_is_the_parabola_vertex_inside_the_grid():
+    from idol_core.fit.smplify import profile_minimum
+
+    mm = np.array([20.0, 27.0, 36.0, 48.0, 64.0])
+    energy = (np.log(mm) - np.log(31.0)) ** 2  # a parabola in log-focal, minimum at 31 mm
+    assert profile_minimum(mm, energy) == pytest.approx(31.0, rel=1e-6)
+    assert profile_minimum(mm, -np.log(mm)) == 64.0  # falling to the end: the grid's end, no extrapolation
+    assert profile_minimum(mm, energy, reach=1) == pytest.approx(31.0, rel=1e-6)
+    noisy = energy + np.array([0.0, 0.0, 0.02, -0.01, 0.0])  # one candidate in its own local minimum
+    assert abs(profile_minimum(mm, noisy) / 31.0 - 1.0) < 0.1
+
+
+def test_the_batched_body_and_silhouette_equal_one_body_at_a_time(free_body):
+    """The focal search poses K candidate bodies at once: the same numbers as K single calls."""
+    import torch
+
+    from idol_core.fit.silhouette import SilhouetteTarget
+    from idol_core.fit.smplify import FitBody
+
+    fb = FitBody(free_body, sil_points=300)
+    g = torch.Generator().manual_seed(0)
+    betas = torch.randn(3, fb.num_betas, generator=g) * fb.beta_scale
+    pose = 0.3 * torch.randn(3, 55, 3, generator=g)
+    trans = torch.randn(3, 3, generator=g) + torch.tensor([0.0, 0.0, -3.0])
+    batched = fb.forward(betas, pose, trans, silhouette=True)
+    mask = np.zeros((200, 150), np.float32)
+    mask[40:170, 50:100] = 1.0
+    uv = batched[2][..., :2] / batched[2][..., 2:].abs() * -100.0 + torch.tensor([75.0, 100.0])
+    out_b, cover_b = SilhouetteTarget(mask, 64).distances(uv)
+    for k in range(3):
+        single = fb.forward(betas[k], pose[k], trans[k], silhouette=True)
+        for a, b in zip(batched, single):
+            torch.testing.assert_close(a[k], b, rtol=1e-5, atol=1e-6)
+        out_1, cover_1 = SilhouetteTarget(mask, 64).distances(uv[k])
+        torch.testing.assert_close(out_b[k], out_1)
+        torch.testing.assert_close(cover_b[k], cover_1)
+
+
+def test_the_focal_search_finds_a_wide_camera_that_the_prior_misses(free_body):
+    """A person photographed with a 24 mm-equivalent lens (a phone's main camera), no EXIF: the
+    single fit stays near its 50 mm prior; the focal search lands within 30 % and says so in
+    smplx.json (the final energy per candidate)."""
+    from dataclasses import replace
+
+    from idol_core.fit.api import fit_image, fit_to_json
+    from idol_core.fit.smplify import FitConfig
+    from idol_core.fit.synthetic import make_case
+
+    case = make_case(free_body, seed=7, width=360, height=480, vfov_deg=(68.0, 68.0))
+    f_true = float(case.k[0, 0])
+    assert mm_from_focal(f_true, 360, 480) == pytest.approx(25.5, abs=0.5)
+    kw = dict(detection=case.detection, make_crop=False, evaluate=False, clothing=False)
+    searched = fit_image(case.image, free_body, FitConfig(), **kw)
+    single = fit_image(case.image, free_body, replace(FitConfig(), focal_search_mm=()), **kw)
+    assert abs(single.camera["focal"][0] / f_true - 1.0) > 0.5
+    assert abs(searched.camera["focal"][0] / f_true - 1.0) < 0.3
+    info = fit_to_json(searched)["camera_info"]
+    assert info["focal_source"] == "estimated" and len(info["focal_search"]["energy"]) == len(FitConfig().focal_search_mm)
+    assert "focal_search" not in fit_to_json(single)["camera_info"]

@@ -62,6 +62,7 @@ class FitResult:
     metrics: dict[str, float] = field(default_factory=dict)  # reprojection px, mask IoU (body, body + clothing)
     focal_source: str = "estimated"  # camera.FocalChoice.source: given, user, exif:<tag> or estimated
     world: np.ndarray | None = None  # [33, 3] the detection's metric landmarks (fit/multi.py refits with them)
+    focal_profile: dict[str, list[float]] | None = None  # the focal search: {"mm": [K], "energy": [K], "chosen_mm"}
 
     @property
     def clothing(self) -> np.ndarray | None:
@@ -188,7 +189,7 @@ def fit_image(image, body: BodyModelData, config: FitConfig | None = None, *, fo
     res = FitResult(params=params, camera=camera, body_model={"name": body.name, "num_betas": int(len(out.betas))},
                     image_size=(w, h), mask=det.mask, keypoints=det.keypoints, hands=det.hands, crop=None,
                     upper_body_only=det.upper_body_only, warnings=list(det.warnings), timings=timings,
-                    focal_source=focal.source, world=det.world)
+                    focal_source=focal.source, world=det.world, focal_profile=out.focal_profile)
     if isinstance(image, LoadedImage) and image.meta.get("downscaled_from"):
         res.warnings.insert(0, "photo downscaled from {}x{} to {}x{} for the fit (image_size)".format(
             *image.meta["downscaled_from"], w, h))
@@ -326,6 +327,9 @@ def fit_to_json(res: FitResult) -> dict:
                         "mm_35mm_equivalent": round(mm_from_focal(res.intrinsics[0, 0], w, h), 2),
                         "vertical_fov_deg": round(vertical_fov_deg(res.intrinsics[1, 1], h), 2),
                         "pitch_deg": round(pitch, 2), "roll_deg": round(roll, 2)}
+    if res.focal_profile is not None:  # the focal search's final energy per candidate (smplify.py)
+        d["camera_info"]["focal_search"] = {"mm": res.focal_profile["mm"],
+                                            "energy": [round(e, 5) for e in res.focal_profile["energy"]]}
     if res.crop is not None:
         d["crop_camera"] = _camera_json(res.camera["R"], res.camera["t"], crop_intrinsics(res.intrinsics, res.crop.affine))
         d["crop"] = {"size": [640, 896], "affine": np.asarray(res.crop.affine).tolist()}

@@ -97,14 +97,15 @@ class SphereProxies:
         self.pair_b = torch.tensor(pairs_b, dtype=torch.long)
 
     def centres(self, rw: Tensor, pj: Tensor) -> Tensor:
-        """World centres [S, 3] for world rotations rw [J, 3, 3] and posed joints pj [J, 3]:
+        """World centres [(K,) S, 3] for world rotations rw [(K,) J, 3, 3] and posed joints pj [(K,) J, 3]:
         on the segment between the posed joints (exact for any shape), torso rows offset
         sideways in the bone's frame."""
-        return (1.0 - self.t) * pj[self.ja] + self.t * pj[self.jb] + (rw[self.ja] @ self.lateral[..., None])[..., 0]
+        return ((1.0 - self.t) * pj[..., self.ja, :] + self.t * pj[..., self.jb, :]
+                + (rw[..., self.ja, :, :] @ self.lateral[..., None])[..., 0])
 
     def penetration(self, rw: Tensor, pj: Tensor) -> Tensor:
-        """Sum over forbidden pairs of the squared overlap depth (m^2)."""
+        """Sum over forbidden pairs of the squared overlap depth (m^2): [] or [K] for a batch."""
         c = self.centres(rw, pj)
-        d = (c[self.pair_a] - c[self.pair_b]).norm(dim=-1)
+        d = (c[..., self.pair_a, :] - c[..., self.pair_b, :]).norm(dim=-1)
         overlap = torch.relu(self.radius[self.pair_a] + self.radius[self.pair_b] - d)
-        return (overlap ** 2).sum()
+        return (overlap ** 2).sum(-1)

@@ -56,28 +56,31 @@ class SilhouetteTarget:
         self._calls = 0
 
     def distances(self, uv: Tensor) -> tuple[Tensor, Tensor]:
-        """uv [N, 2] projected samples (photo px) -> (outside distance per sample [N] (0 outside the
-        photo), nearest-sample distance per boundary pixel [B]), both in photo pixels."""
+        """uv [(K,) N, 2] projected samples (photo px; K: an optional batch of bodies) -> (outside
+        distance per sample [(K,) N] (0 outside the photo), nearest-sample distance per boundary
+        pixel [(K,) B]), both in photo pixels."""
         w, h = self.image_size
-        in_photo = ((uv[:, 0] >= 0) & (uv[:, 0] <= w) & (uv[:, 1] >= 0) & (uv[:, 1] <= h)).float()
+        u_, v_ = uv[..., 0], uv[..., 1]
+        in_photo = ((u_ >= 0) & (u_ <= w) & (v_ >= 0) & (v_ <= h)).float()
         gh, gw = self.grid_hw
         with torch.no_grad():
-            ix = ((uv[:, 0] - self.x0) * float(self.scale[0])).floor().long().clamp(0, gw - 1)
-            iy = ((uv[:, 1] - self.y0) * float(self.scale[1])).floor().long().clamp(0, gh - 1)
+            ix = ((u_ - self.x0) * float(self.scale[0])).floor().long().clamp(0, gw - 1)
+            iy = ((v_ - self.y0) * float(self.scale[1])).floor().long().clamp(0, gh - 1)
             val, grad = self.dt[iy, ix], self.dt_grad[iy, ix]
         # first-order expansion of the distance transform around the current samples
         d = val + ((uv - uv.detach()) * grad).sum(-1)
         # beyond the grid (but inside the photo): add the distance to the grid box
-        ox = torch.relu(self.x0 - uv[:, 0]) + torch.relu(uv[:, 0] - self.x1)
-        oy = torch.relu(self.y0 - uv[:, 1]) + torch.relu(uv[:, 1] - self.y1)
+        ox = torch.relu(self.x0 - u_) + torch.relu(u_ - self.x1)
+        oy = torch.relu(self.y0 - v_) + torch.relu(v_ - self.y1)
         outside = (d + ox + oy) * in_photo
         if self.boundary.shape[0] == 0:
-            return outside, uv.new_zeros(0)
+            return outside, uv.new_zeros(*uv.shape[:-2], 0)
         self._calls += 1
-        if self._nearest is None or self._nearest[1] != uv.shape[0] or self._calls % self.refresh == 0:
+        if self._nearest is None or self._nearest[1] != tuple(uv.shape) or self._calls % self.refresh == 0:
             with torch.no_grad():
                 u = uv.detach()
-                self._nearest = (((u * u).sum(1)[None] - 2.0 * self.boundary @ u.T).argmin(1), uv.shape[0])
-        nearest = self._nearest[0]
-        cover = (self.boundary - uv[nearest]).norm(dim=-1)
+                d2 = (u * u).sum(-1)[..., None, :] - 2.0 * self.boundary @ u.transpose(-1, -2)  # [(K,) B, N]
+                self._nearest = (d2.argmin(-1), tuple(uv.shape))
+        nearest = self._nearest[0]  # [(K,) B]
+        cover = (self.boundary - uv.gather(-2, nearest[..., None].expand(*nearest.shape, 2))).norm(dim=-1)
         return outside, cover

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import torch
@@ -45,6 +45,14 @@ class FitConfig:
     focal_mm: float | None = None  # fixed full-frame-equivalent focal; None: estimate in range
     focal_mm_range: tuple[float, float] = (35.0, 80.0)
     focal_mm_prior: float = 50.0
+    # A free focal (no caller focal, focal_mm or EXIF) is searched: the whole fit runs once per
+    # candidate (35 mm equivalents, one batched optimisation) and the focal is the minimum of the
+    # final energy over log-focal (a parabola through the best candidate and its neighbours), plus
+    # a weak prior: focal_search_prior * log(f / the grid's geometric centre)^2; the body is then
+    # refined at that focal. Empty: one fit with a free log-focal under its prior (focal_mm_prior).
+    focal_search_mm: tuple[float, ...] = (20.0, 27.0, 36.0, 48.0, 64.0, 85.0)
+    focal_search_prior: float = 0.05
+    focal_refine_iters: int = 30
     gm_sigma: tuple[float, float, float] = (0.2, 0.1, 0.05)  # Geman-McClure scale, fraction of person size
     w_kp: float = 1.0
     w_hand: float = 0.5
@@ -85,6 +93,7 @@ class SmplifyOutput:
     princpt: tuple[float, float]
     losses: dict[str, float]
     timings: dict[str, float]
+    focal_profile: dict[str, list[float]] | None = None  # the focal search: {"mm": [K], "energy": [K]}
 
 
 def _pose_weights() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -120,17 +129,31 @@ def _pose_weights() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
 
 
 def forward_kinematics(rot: Tensor, rest_joints: Tensor) -> tuple[Tensor, Tensor]:
-    """Local rotations [J, 3, 3], rest joints [J, 3] -> (world rotations [J, 3, 3], posed joints [J, 3])."""
-    frames, _ = transform_chain(rot[None], rest_joints[None], J.PARENTS)
-    return frames[0, :, :3, :3], frames[0, :, :3, 3]
+    """Local rotations [(K,) J, 3, 3], rest joints [(K,) J, 3] -> (world rotations [(K,) J, 3, 3],
+    posed joints [(K,) J, 3]); K: an optional batch of bodies (the focal search's candidates)."""
+    one = rot.dim() == 3
+    frames, _ = transform_chain(rot[None] if one else rot, rest_joints[None] if one else rest_joints, J.PARENTS)
+    frames = frames[0] if one else frames
+    return frames[..., :3, :3], frames[..., :3, 3]
 
 
 def skin(points: Tensor, weights: Tensor, rw: Tensor, pj: Tensor, rest_joints: Tensor) -> Tensor:
-    """LBS of rest points [N, 3] with weights [N, J], world rotations rw [J, 3, 3], posed joints
-    pj [J, 3] and rest joints [J, 3] -> [N, 3]."""
-    t = pj - (rw @ rest_joints[..., None])[..., 0]  # [J, 3]
-    transforms = torch.cat([torch.cat([rw, t[..., None]], -1), rw.new_tensor([0.0, 0.0, 0.0, 1.0]).expand(len(rw), 1, 4)], -2)
-    return skin_points(points[None], weights, transforms[None])[0][0]
+    """LBS of rest points [(K,) N, 3] with weights [N, J], world rotations rw [(K,) J, 3, 3], posed
+    joints pj [(K,) J, 3] and rest joints [(K,) J, 3] -> [(K,) N, 3]."""
+    one = rw.dim() == 3
+    t = pj - (rw @ rest_joints[..., None])[..., 0]  # [(K,) J, 3]
+    bottom = rw.new_tensor([0.0, 0.0, 0.0, 1.0]).expand(*rw.shape[:-2], 1, 4)
+    transforms = torch.cat([torch.cat([rw, t[..., None]], -1), bottom], -2)
+    if one:
+        return skin_points(points[None], weights, transforms[None])[0][0]
+    return skin_points(points, weights, transforms)[0]
+
+
+def _shaped(rest: Tensor, dirs: Tensor, betas: Tensor) -> Tensor:
+    """rest [N, 3] + shape directions [N, 3, S] times betas [S] or [K, S] -> [(K,) N, 3]."""
+    if betas.dim() == 1:
+        return rest + dirs @ betas
+    return rest + (dirs @ betas[:, None, :, None])[..., 0]
 
 
 class FitBody:
@@ -174,15 +197,17 @@ class FitBody:
         return np.searchsorted(self.lm_vertex, vertex_ids)
 
     def forward(self, betas: Tensor, full_pose: Tensor, trans: Tensor, silhouette: bool = False):
-        """betas [S], full_pose [J, 3], trans [3] -> (joints [J, 3], landmark vertices [L, 3],
-        silhouette samples [N, 3] or None, interpenetration (m^2, scalar)), world frame."""
-        rest_j = self.j_rest + self.j_dirs @ betas
+        """betas [(K,) S], full_pose [(K,) J, 3], trans [(K,) 3] -> (joints [(K,) J, 3], landmark
+        vertices [(K,) L, 3], silhouette samples [(K,) N, 3] or None, interpenetration [(K,)] (m^2)),
+        world frame; K: an optional batch of bodies."""
+        rest_j = _shaped(self.j_rest, self.j_dirs, betas)
         rw, pj = forward_kinematics(axis_angle_to_matrix(full_pose), rest_j)
-        lm = skin(self.lm_rest + self.lm_dirs @ betas, self.lm_w, rw, pj, rest_j) + trans
+        t = trans[..., None, :]
+        lm = skin(_shaped(self.lm_rest, self.lm_dirs, betas), self.lm_w, rw, pj, rest_j) + t
         sil = None
         if silhouette:
-            sil = skin(self.sil_rest + self.sil_dirs @ betas, self.sil_w, rw, pj, rest_j) + trans
-        return pj + trans, lm, sil, self.spheres.penetration(rw, pj)
+            sil = skin(_shaped(self.sil_rest, self.sil_dirs, betas), self.sil_w, rw, pj, rest_j) + t
+        return pj + t, lm, sil, self.spheres.penetration(rw, pj)
 
 
 class _Adam:
@@ -250,7 +275,8 @@ class _Targets:
         self.hands_found = hands_found
 
     def points(self, joints: Tensor, lm: Tensor) -> Tensor:
-        return torch.where(self.is_v[:, None], lm[self.rows_v], joints[self.rows_j])
+        """joints [(K,) J, 3], landmark vertices [(K,) L, 3] -> the targets' model points [(K,) N, 3]."""
+        return torch.where(self.is_v[:, None], lm[..., self.rows_v, :], joints[..., self.rows_j, :])
 
 
 def world_to_cam(p: Tensor) -> Tensor:
@@ -336,11 +362,11 @@ class _Variables:
     log_f: Tensor  # [1] log of focal / prior focal
 
     def full_pose(self) -> Tensor:
-        """[J, 3]: the pose groups at their joints (the face joints stay zero)."""
-        pose = torch.zeros(J.NUM_JOINTS, 3)
-        pose[0] = self.go
-        pose[BODY.joints] = self.body_pose
-        pose[list(J.HAND_JOINTS)] = self.hands
+        """[(K,) J, 3]: the pose groups at their joints (the face joints stay zero)."""
+        pose = torch.zeros(*self.go.shape[:-1], J.NUM_JOINTS, 3)
+        pose[..., 0, :] = self.go
+        pose[..., BODY.joints, :] = self.body_pose
+        pose[..., list(J.HAND_JOINTS), :] = self.hands
         return pose
 
 
@@ -352,7 +378,7 @@ class _Problem:
     obs: Observation
     cfg: FitConfig
     tg: "_Targets"
-    f_prior: float
+    f_prior: float | Tensor  # pixels; [K, 1] in the focal search (one focal per candidate)
     cx: float
     cy: float
     person_px: float  # the person's size in the photo (pixels)
@@ -374,7 +400,7 @@ class _Evaluation:
     landmarks: Tensor
     sil: Tensor | None  # silhouette points (world) or None
     pen: Tensor  # sphere interpenetration
-    f: Tensor  # focal (pixels)
+    f: Tensor  # focal (pixels) [(K,) 1]
 
 
 def _e_keypoints(p: _Problem, v: _Variables, e: _Evaluation, sigma: float) -> Tensor:
@@ -383,22 +409,22 @@ def _e_keypoints(p: _Problem, v: _Variables, e: _Evaluation, sigma: float) -> Te
     r2 = ((uv - p.tg.xy) ** 2).sum(-1) / p.person_px ** 2
     stage_w = p.torso_w if STAGES[e.stage].torso_keypoints else torch.where(p.tg.is_hand, p.cfg.w_hand, 1.0)
     wk = p.tg.conf * p.tg.weight * stage_w
-    return p.cfg.w_kp * (wk * _gm(r2, sigma)).sum() / wk.sum().clamp_min(1e-6) / KP_SCALE
+    return p.cfg.w_kp * (wk * _gm(r2, sigma)).sum(-1) / wk.sum().clamp_min(1e-6) / KP_SCALE
 
 
 def _e_pose(p: _Problem, v: _Variables, e: _Evaluation, sigma: float) -> Tensor:
     """Per-joint, per-axis L2 pose prior about the prior mean (body joints)."""
     body = slice(1, BODY.joints.stop)
-    d = e.pose[body] - p.fb.pose_mean[body]
-    out = p.cfg.w_pose * (p.fb.pose_w[body] * d ** 2).sum()
+    d = e.pose[..., body, :] - p.fb.pose_mean[body]
+    out = p.cfg.w_pose * (p.fb.pose_w[body] * d ** 2).sum((-2, -1))
     if p.obs.upper_body_only:
-        out = out + UPPER_BODY_LEGS_WEIGHT * (d[p.legs] ** 2).sum()
+        out = out + UPPER_BODY_LEGS_WEIGHT * (d[..., p.legs, :] ** 2).sum((-2, -1))
     return out
 
 
 def _e_limits(p: _Problem, v: _Variables, e: _Evaluation, sigma: float) -> Tensor:
     lim = torch.relu(p.fb.pose_lo - e.pose) + torch.relu(e.pose - p.fb.pose_hi)
-    return p.cfg.w_limits * (lim ** 2).sum() * LIMITS_SCALE
+    return p.cfg.w_limits * (lim ** 2).sum((-2, -1)) * LIMITS_SCALE
 
 
 def _e_collision(p: _Problem, v: _Variables, e: _Evaluation, sigma: float) -> Tensor:
@@ -411,19 +437,19 @@ def _e_bone3d(p: _Problem, v: _Variables, e: _Evaluation, sigma: float) -> Tenso
     if p.bones is None or p.cfg.w_bone3d <= 0:
         return None
     a, b, direction, conf = p.bones
-    d = world_to_cam(e.joints[b] - e.joints[a])
-    dz = d[:, 2] / d.norm(dim=-1).clamp_min(1e-6)
-    return (p.cfg.w_bone3d * (conf * (dz - direction[:, 2]) ** 2).sum() / conf.sum() * STAGES[e.stage].bone3d_scale
+    d = world_to_cam(e.joints[..., b, :] - e.joints[..., a, :])
+    dz = d[..., 2] / d.norm(dim=-1).clamp_min(1e-6)
+    return (p.cfg.w_bone3d * (conf * (dz - direction[:, 2]) ** 2).sum(-1) / conf.sum() * STAGES[e.stage].bone3d_scale
             * BONE3D_SCALE)
 
 
 def _e_shape(p: _Problem, v: _Variables, e: _Evaluation, sigma: float) -> Tensor:
-    return p.cfg.w_shape * (v.z_betas ** 2).sum()
+    return p.cfg.w_shape * (v.z_betas ** 2).sum(-1)
 
 
 def _e_hand_prior(p: _Problem, v: _Variables, e: _Evaluation, sigma: float) -> Tensor:
     dh = (v.hands - p.fb.hands_mean) * p.hand_mask
-    return p.cfg.w_hand_prior * (p.fb.pose_w[J.HAND_JOINTS[0]:] * dh ** 2).sum()
+    return p.cfg.w_hand_prior * (p.fb.pose_w[J.HAND_JOINTS[0]:] * dh ** 2).sum((-2, -1))
 
 
 def _e_silhouette(p: _Problem, v: _Variables, e: _Evaluation, sigma: float) -> Tensor | None:
@@ -433,15 +459,15 @@ def _e_silhouette(p: _Problem, v: _Variables, e: _Evaluation, sigma: float) -> T
     outside, cover = p.sil_target.distances(render.project_t(world_to_cam(e.sil), e.f, e.f, p.cx, p.cy))
     o2, c2 = (outside / p.person_px) ** 2, (cover / p.person_px) ** 2
     cfg = p.cfg
-    return cfg.w_sil * (_gm(o2, cfg.sil_sigma).mean() + cfg.w_cover * _gm(c2, cfg.cover_sigma).mean()) / SIL_SCALE
+    return cfg.w_sil * (_gm(o2, cfg.sil_sigma).mean(-1) + cfg.w_cover * _gm(c2, cfg.cover_sigma).mean(-1)) / SIL_SCALE
 
 
 def _e_focal(p: _Problem, v: _Variables, e: _Evaluation, sigma: float) -> Tensor:
     """Log-focal prior + a wall at the full-frame-equivalent focal range."""
     fmm = e.f * FULL_FRAME_DIAG_MM / math.hypot(*p.obs.image_size)
     lo, hi = p.cfg.focal_mm_range
-    return (p.cfg.w_focal * (v.log_f ** 2).sum()
-            + FOCAL_RANGE_WEIGHT * (torch.relu(lo - fmm) / lo + torch.relu(fmm - hi) / hi).sum() ** 2)
+    return (p.cfg.w_focal * (v.log_f ** 2).sum(-1)
+            + FOCAL_RANGE_WEIGHT * (torch.relu(lo - fmm) / lo + torch.relu(fmm - hi) / hi).sum(-1) ** 2)
 
 
 ENERGY = {"kp": _e_keypoints, "pose": _e_pose, "limits": _e_limits, "collision": _e_collision, "bone3d": _e_bone3d,
@@ -486,10 +512,14 @@ def _problem(fb: "FitBody", obs: Observation, cfg: FitConfig, focal_px: float | 
                     torso_w=torso_w)
 
 
-def _run_stage(p: _Problem, v: _Variables, stage: int, losses: dict[str, float], timings: dict[str, float]) -> None:
+def _run_stage(p: _Problem, v: _Variables, stage: int, losses: dict[str, float],
+               timings: dict[str, float]) -> dict[str, Tensor]:
+    """Optimise one stage; returns its terms at the last step (detached: [] or [K] for a batch
+    of candidates, whose energies are summed for the step and recorded in `losses` only when
+    unbatched)."""
     iters = p.cfg.iters[stage]
     if iters <= 0:
-        return
+        return {}
     ts = time.perf_counter()
     st = STAGES[stage]
     names = [n for n in st.variables if n != "hands" or p.tg.hands_found] + (["log_f"] if p.fit_focal else [])
@@ -512,12 +542,14 @@ def _run_stage(p: _Problem, v: _Variables, stage: int, losses: dict[str, float],
         loss = None
         for value in terms.values():
             loss = value if loss is None else loss + value
-        loss.backward()
+        loss.sum().backward()
         if v.hands.grad is not None:
             v.hands.grad *= p.hand_mask
         opt.step(p.cfg.lr * (0.1 + 0.45 * (1.0 + math.cos(math.pi * it / iters))))
-    losses.update({f"s{stage}_{k}": float(t.detach()) for k, t in terms.items()})
+    if v.go.dim() == 1:
+        losses.update({f"s{stage}_{k}": float(t.detach()) for k, t in terms.items()})
     timings[f"stage{stage}"] = time.perf_counter() - ts
+    return {k: t.detach() for k, t in terms.items()}
 
 
 def _fit(body: BodyModelData | FitBody, obs: Observation, cfg: FitConfig, focal_px: float | None) -> SmplifyOutput:
@@ -525,6 +557,8 @@ def _fit(body: BodyModelData | FitBody, obs: Observation, cfg: FitConfig, focal_
     fb = body if isinstance(body, FitBody) else FitBody(body, cfg.num_betas, cfg.sil_points, cfg.seed)
     torch.manual_seed(cfg.seed)
     p = _problem(fb, obs, cfg, focal_px)
+    if p.fit_focal and cfg.focal_search_mm:
+        return _fit_focal_search(fb, p, t0)
     trans0, yaw = _initial_trans(fb, obs, p.f_prior, p.cx, p.cy)
     v = _Variables(go=torch.tensor([0.0, yaw, 0.0], requires_grad=True),
                    body_pose=fb.pose_mean[BODY.joints].clone().requires_grad_(True),
@@ -546,6 +580,99 @@ def _fit(body: BodyModelData | FitBody, obs: Observation, cfg: FitConfig, focal_
             losses=losses,
             timings=timings,
         )
+    timings["total"] = time.perf_counter() - t0
+    return out
+
+
+def _candidates(fb: FitBody, p: _Problem, focals: list[float]) -> _Variables:
+    """Start variables of K candidates [K, ...], one per focal (pixels): the same initial pose, each
+    at its own initial depth."""
+    k = len(focals)
+    starts = [_initial_trans(fb, p.obs, f, p.cx, p.cy) for f in focals]
+    leaf = lambda a: a.clone().requires_grad_(True)  # noqa: E731
+    return _Variables(go=leaf(torch.tensor([[0.0, starts[0][1], 0.0]] * k)),
+                      body_pose=leaf(fb.pose_mean[BODY.joints].expand(k, -1, -1)),
+                      hands=leaf(fb.hands_mean.expand(k, -1, -1)), z_betas=leaf(torch.zeros(k, fb.num_betas)),
+                      trans=leaf(torch.tensor(np.array([t for t, _ in starts]), dtype=torch.float32)),
+                      log_f=torch.zeros(k, 1))
+
+
+def _rescaled_trans(fb: FitBody, z_betas: Tensor, trans: Tensor, ratio: float | Tensor) -> Tensor:
+    """Translation [(K,) 3] moving the body along the camera rays to `ratio` times its depth (the
+    camera is at the origin: the pelvis, at rest joint 0 + trans, is scaled)."""
+    j0 = _shaped(fb.j_rest[:1], fb.j_dirs[:1], z_betas * fb.beta_scale)[..., 0, :]
+    return ratio * (j0 + trans) - j0
+
+
+def _reseed(fb: FitBody, p: _Problem, v: _Variables, energy: Tensor, worse: float = 2.0) -> None:
+    """Candidates whose energy [K] is over `worse` times the best's are stuck in another basin
+    (a flipped turn or limb, which does not depend on the focal): they restart from the best
+    candidate's body, moved to their own focal's depth."""
+    best = int(torch.argmin(energy))
+    ratio = p.f_prior[:, 0] / p.f_prior[best, 0]  # [K]
+    with torch.no_grad():
+        redo = energy > worse * energy[best]
+        moved = _rescaled_trans(fb, v.z_betas[best], v.trans[best], ratio[:, None])
+        for name in ("go", "body_pose", "hands", "z_betas"):
+            t = getattr(v, name)
+            t[redo] = t[best].clone()
+        v.trans[redo] = moved[redo]
+
+
+def profile_minimum(mm: np.ndarray, energy: np.ndarray, reach: int = 2) -> float:
+    """The focal (mm) at the minimum of the energy over log-focal: the vertex of the least-squares
+    parabola through the best candidate and up to `reach` neighbours on each side (kept within
+    them: no extrapolation past the grid), or the best candidate where that parabola has no
+    minimum. Several neighbours average out one candidate's own local minimum."""
+    x = np.log(np.asarray(mm, np.float64))
+    e = np.asarray(energy, np.float64)
+    i = int(np.argmin(e))
+    lo, hi = max(0, i - reach), min(len(x), i + reach + 1)
+    if hi - lo >= 3:
+        a, b, _ = np.polyfit(x[lo:hi], e[lo:hi], 2)
+        if a > 0:
+            return float(np.exp(np.clip(-b / (2.0 * a), x[lo], x[hi - 1])))
+    return float(mm[i])
+
+
+def _fit_focal_search(fb: FitBody, p: _Problem, t0: float) -> SmplifyOutput:
+    """The focal search (FitConfig.focal_search_mm): all stages for every candidate focal at once,
+    the focal at the final energy's minimum, then the nearest candidate refined at that focal."""
+    cfg = p.cfg
+    W, H = p.obs.image_size
+    mm = np.asarray(cfg.focal_search_mm, np.float64)
+    focals = [focal_from_mm(m, W, H) for m in mm]
+    q = replace(p, f_prior=torch.tensor(focals, dtype=torch.float32)[:, None], fit_focal=False)
+    v = _candidates(fb, q, focals)
+    timings: dict[str, float] = {"setup": time.perf_counter() - t0}
+    terms: dict[str, Tensor] = {}
+    for stage in range(len(STAGES)):
+        terms = _run_stage(q, v, stage, {}, timings)
+        if stage == len(STAGES) - 2:
+            _reseed(fb, q, v, sum(terms.values()))
+    centre = np.exp(np.log(mm).mean())
+    energy = sum(terms.values()).numpy() + cfg.focal_search_prior * np.log(mm / centre) ** 2
+    best_mm = profile_minimum(mm, energy)
+    f = focal_from_mm(best_mm, W, H)
+    k = int(np.argmin(np.abs(np.log(mm / best_mm))))
+    with torch.no_grad():
+        leaf = lambda t: t[k].clone().requires_grad_(True)  # noqa: E731
+        one = _Variables(go=leaf(v.go), body_pose=leaf(v.body_pose), hands=leaf(v.hands), z_betas=leaf(v.z_betas),
+                         trans=_rescaled_trans(fb, v.z_betas[k], v.trans[k], f / focals[k]).requires_grad_(True),
+                         log_f=torch.zeros(1))
+    last = len(STAGES) - 1
+    iters = tuple(cfg.focal_refine_iters if i == last else 0 for i in range(len(STAGES)))
+    r = replace(p, f_prior=f, fit_focal=False, cfg=replace(cfg, iters=iters, lr=0.2 * cfg.lr))
+    losses: dict[str, float] = {}
+    _run_stage(r, one, last, losses, timings)
+    timings["refine"] = timings.pop(f"stage{last}")
+    with torch.no_grad():
+        out = SmplifyOutput(full_pose=one.full_pose().numpy().astype(np.float64),
+                            betas=(one.z_betas * fb.beta_scale).numpy().astype(np.float64),
+                            trans=one.trans.numpy().astype(np.float64), focal=float(f), princpt=(p.cx, p.cy),
+                            losses=losses, timings=timings,
+                            focal_profile={"mm": [float(m) for m in mm], "energy": [float(e) for e in energy],
+                                           "chosen_mm": best_mm})
     timings["total"] = time.perf_counter() - t0
     return out
 
