@@ -195,3 +195,24 @@ def test_the_focal_search_finds_a_wide_camera_that_the_prior_misses(free_body):
     info = fit_to_json(searched)["camera_info"]
     assert info["focal_source"] == "estimated" and len(info["focal_search"]["energy"]) == len(FitConfig().focal_search_mm)
     assert "focal_search" not in fit_to_json(single)["camera_info"]
+
+
+def test_a_clips_focal_is_the_minimum_of_its_frames_summed_energy_profiles(free_body):
+    from idol_core.fit.smplify import FitBody, FitConfig, Observation, profile_minimum
+    from idol_core.fit.synthetic import make_case
+    from idol_core.fit.temporal import fit_clip_shape
+
+    cases = [make_case(free_body, seed=s, width=300, height=400, vfov_deg=(50.0, 50.0)) for s in (11, 12)]
+    obs = [Observation(keypoints=c.detection.keypoints, mask=c.detection.mask, image_size=c.detection.image_size,
+                       world=c.detection.world) for c in cases]
+    cfg = FitConfig(iters=(10, 15, 15))
+    fb = FitBody(free_body, cfg.num_betas, cfg.sil_points, cfg.seed)
+    shape = fit_clip_shape(fb, obs, cfg)
+    from idol_core.fit.smplify import fit_smplify
+
+    profiles = [fit_smplify(fb, o, cfg).focal_profile for o in obs]  # deterministic: the same profiles again
+    summed = np.sum([p["energy"] for p in profiles], 0)
+    assert shape.focal == pytest.approx(focal_from_mm(profile_minimum(np.array(profiles[0]["mm"]), summed), 300, 400))
+    assert len(shape.per_frame_focal) == 2
+    fixed = fit_clip_shape(fb, obs, cfg, focal_px=500.0)
+    assert fixed.focal == pytest.approx(500.0)

@@ -21,10 +21,11 @@ from ..body import joints as J
 from ..body.lbs import skin_points, transform_chain
 from ..rotations import axis_angle_to_matrix
 from . import render
+from .camera import focal_from_mm
 from .landmarks import MP_BONES, MP_POSE_INDEX, MP_POSE_NAMES, POSE_TARGETS
 from .smplify import (BODY, BONE3D_SCALE, COLLISION_SCALE, KP_SCALE, LIMITS_SCALE, STAGES, UPPER_BODY_LEGS_WEIGHT, FitBody,
                       FitConfig, Observation, _Adam, _gm, _initial_trans, _metric_bones, _Problem, _run_stage, _Targets,
-                      _Variables, fit_smplify, world_to_cam)
+                      _Variables, fit_smplify, profile_minimum, world_to_cam)
 
 _LEGS = [J.JOINT_INDEX[f"{s}_{n}"] - 1 for s in ("left", "right") for n in ("hip", "knee", "ankle", "foot")]
 
@@ -73,11 +74,20 @@ class ClipShape:
 
 def fit_clip_shape(fb: FitBody, observations: list[Observation], cfg: FitConfig | None = None,
                    focal_px: float | None = None) -> ClipShape:
-    """The clip's shape and focal from a few frames (each with a person mask)."""
+    """The clip's shape and focal from a few frames (each with a person mask). A searched focal
+    (smplify's focal search) is the minimum of the frames' summed energy profiles: one frame's
+    own local minima average out; else the frames' median."""
     outs = [fit_smplify(fb, obs, cfg or FitConfig(), focal_px) for obs in observations]
     betas = np.stack([o.betas for o in outs])
     focal = np.array([o.focal for o in outs])
-    return ClipShape(betas.mean(0), float(np.median(focal)), betas, focal)
+    profiles = [o.focal_profile for o in outs]
+    if focal_px is None and profiles and all(pr is not None for pr in profiles):
+        mm = np.asarray(profiles[0]["mm"])
+        w, h = observations[0].image_size
+        clip_focal = focal_from_mm(profile_minimum(mm, np.sum([pr["energy"] for pr in profiles], 0)), w, h)
+    else:
+        clip_focal = float(np.median(focal))
+    return ClipShape(betas.mean(0), clip_focal, betas, focal)
 
 
 def _problem(fb: FitBody, obs: Observation, cfg: FitConfig, focal: float) -> _Problem:
