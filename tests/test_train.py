@@ -459,3 +459,45 @@ def test_old_training_state_resumes_with_new_keys(tmp_path):
     assert c.prior_init is False and c.loss.mv_color == 0.0 and c.model == "tiny"
     with pytest.raises(ConfigError, match="unknown"):
         config_with_defaults({**saved, "bogus": 1})
+
+
+def test_cameras_in_fit_world_see_an_estimated_fit_as_the_true_cameras_see_the_truth(free_body):
+    """`eval --fit estimated` renders the other views from the fit's own world: a fit that is the
+    truth in a turned world (its camera turned with it) projects every joint where the truth does
+    in every view; one placed twice as far along the input camera's rays is scaled back (its
+    pelvis lands on the true pelvis in every view)."""
+    from dataclasses import replace
+
+    from idol_core import quat as Q
+    from idol_core.body.params import body_vertices
+    from idol_core.fit.gravity import rotate_world
+    from idol_core.train.evaluate import cameras_in_fit_world
+    from idol_core.train.records import known_fit
+    from idol_core.train.synthetic import make_subject
+
+    rec = make_subject(free_body, 1, width=64, height=96, num_points=2000, num_views=4)
+    truth = known_fit(rec)
+    views = [1, 2, 3]
+
+    def project(cam, x):
+        m = cam.world_to_camera.double().numpy()
+        c = x @ m[:3, :3].T + m[:3, 3]
+        uv = c @ cam.K.double().numpy().T
+        return uv[:, :2] / uv[:, 2:]
+
+    _, j_true = body_vertices(free_body, truth.params)
+    r_g = Q.to_matrix(Q.from_axis_angle(np.array([0.3, -0.8, 0.2])))
+    turn = np.eye(4)
+    turn[:3, :3] = r_g
+    turned = replace(truth, params=rotate_world(free_body, truth.params, r_g), w2c=truth.w2c @ np.linalg.inv(turn))
+    _, j_turned = body_vertices(free_body, turned.params)
+    for v, cam in zip(views, cameras_in_fit_world(rec, views, turned, free_body)):
+        np.testing.assert_allclose(project(cam, j_turned), project(rec.cameras[v], j_true), atol=1e-5)
+    wf = truth.w2c
+    pelvis_cam = wf[:3, :3] @ j_true[0] + wf[:3, 3]
+    far_pelvis = wf[:3, :3].T @ (2.0 * pelvis_cam - wf[:3, 3])
+    far = replace(truth, params=replace(truth.params, transl=truth.params.transl + far_pelvis - j_true[0]))
+    _, j_far = body_vertices(free_body, far.params)
+    for v, cam in zip(views, cameras_in_fit_world(rec, views, far, free_body)):
+        np.testing.assert_allclose(project(cam, j_far[:1]), project(rec.cameras[v], j_true[:1]), atol=1e-5)
+        assert np.abs(project(cam, j_far[1:22]) - project(rec.cameras[v], j_true[1:22])).max() > 0.5  # not scaled itself

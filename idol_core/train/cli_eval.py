@@ -28,6 +28,8 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--smplx-dir")
     p.add_argument("--device", type=torch_device, default="cpu")
     p.add_argument("--seed", type=SEED, default=0)
+    p.add_argument("--fit", default="known", choices=["known", "estimated"],
+                   help="the dataset's body and cameras, or the photo fit of the input view (as on a real photo)")
     return p
 
 
@@ -48,7 +50,8 @@ def run(args: argparse.Namespace) -> int:
     refine = args.refine_models.split(",") if args.refine_models else None
     metrics = evaluate(records, models, args.output, body, views=views, refine_steps=args.refine_steps,
                        refine_models=refine, num_gaussians=args.num_gaussians, seed=args.seed,
-                       with_lpips=not args.no_lpips, grid_subjects=args.grid_subjects, device=args.device)
+                       with_lpips=not args.no_lpips, grid_subjects=args.grid_subjects, device=args.device,
+                       fit_source=args.fit)
     print(summary_table(metrics))
     print(f"wrote {args.output}/metrics.json and grid.png")
     return 0

@@ -28,6 +28,7 @@ from ..avatar.build import build_avatar
 from ..avatar.deform import AvatarDeformer
 from ..avatar.photo import baseline_avatar, network_avatar, posed_to_photo
 from ..body.model import BodyModel, BodyModelData
+from ..body.params import BodyFit
 from ..body.sampling import sample_surface_by_uv
 from ..io.atomic import write_text_atomic
 from ..render import Camera, GaussianSet, render
@@ -45,19 +46,19 @@ def untrained_network(seed: int = 0, preset: str = "tiny"):
     return IdolNet(get_preset(preset)).eval()
 
 
-def make_avatar(spec, body: BodyModelData, samples, volume, fit: KnownFit, device: str = "cpu",
+def make_avatar(spec, body: BodyModelData, samples, volume, fit: BodyFit, photo: np.ndarray, device: str = "cpu",
                 complete: bool = True) -> Avatar:
-    """One model's avatar for one subject (spec: "baseline" | "baseline:radius=R" | an IdolNet |
-    a model spec). "baseline:radius=R" is a diagnostic: the baseline's colours on Gaussians of
+    """One model's avatar for one subject from its input view `photo` [H, W, 3] and its fit
+    (spec: "baseline" | "baseline:radius=R" | an IdolNet | a model spec). "baseline:radius=R" is a diagnostic: the baseline's colours on Gaussians of
     scale (R + 1) * knn instead of 1 * knn (how much of a gap is only sharpness)."""
     if isinstance(spec, str) and spec.startswith("baseline"):
-        av = baseline_avatar(body, samples, fit, fit.crop.image, volume)
+        av = baseline_avatar(body, samples, fit, photo, volume)
         if spec.startswith("baseline:radius="):
             r = float(spec.split("=", 1)[1])
             av = build_avatar(body, samples, colors=av.colors, betas=av.betas, radius=np.full((len(samples), 3), r),
                               volume=volume, meta={**av.meta, "model": spec})
         return av
-    return network_avatar(spec, body, samples, fit, fit.crop.image, volume, device, complete=complete)
+    return network_avatar(spec, body, samples, fit, photo, volume, device, complete=complete)
 
 
 def render_avatar(avatar: Avatar, body: BodyModelData, fit: KnownFit, cameras: Sequence[Camera]) -> torch.Tensor:
@@ -66,6 +67,43 @@ def render_avatar(avatar: Avatar, body: BodyModelData, fit: KnownFit, cameras: S
     g = GaussianSet.from_arrays(p)
     with torch.no_grad():
         return render(g, list(cameras), antialias=True).image.clamp(0, 1)
+
+
+FIT_SOURCES = ("known", "estimated")
+
+
+def estimated_fit(rec: SubjectRecord, body: BodyModelData):
+    """The photo fit (fit/api.fit_image: detection, focal search, clothing layer) of the subject's
+    input view, as on a real photo: the avatar then lives with the fit's errors. -> FitResult."""
+    from ..fit.api import FIT_THREADS, fit_image
+
+    return fit_image(np.ascontiguousarray(rec.view(rec.front_view), np.float32), body, threads=FIT_THREADS)
+
+
+def cameras_in_fit_world(rec: SubjectRecord, views: Sequence[int], fit, body: BodyModelData) -> list[Camera]:
+    """The subject's cameras `views` seen from an estimated fit's world: each view's pose relative
+    to the input camera, put on the fit's own camera, after one scale along the camera's rays
+    (the fitted pelvis at the true pelvis depth; the projection does not change with it). The
+    fit's errors in focal, depth, turn and lean stay in the renders, as on a real capture."""
+    from ..body.params import body_vertices
+
+    front = rec.cameras[rec.front_view]
+    wf = front.world_to_camera.double().numpy()
+    we = np.asarray(fit.world_to_camera, np.float64)
+    _, j_true = body_vertices(body, params_from_record(rec))
+    _, j_fit = body_vertices(body, fit.params)
+    scale = (wf[:3, :3] @ j_true[0] + wf[:3, 3])[2] / (we[:3, :3] @ j_fit[0] + we[:3, 3])[2]
+    out = []
+    for v in views:
+        cam = rec.cameras[v]
+        wv = cam.world_to_camera.double().numpy()
+        rel = wv[:3, :3] @ wf[:3, :3].T  # input camera -> view camera
+        m = np.eye(4)
+        m[:3, :3] = rel @ we[:3, :3]
+        m[:3, 3] = rel @ we[:3, 3] + (wv[:3, 3] - rel @ wf[:3, 3]) / scale
+        out.append(Camera(K=cam.K, world_to_camera=torch.as_tensor(m), width=cam.width, height=cam.height,
+                          near=cam.near / scale, far=cam.far / scale))
+    return out
 
 
 def _views(rec: SubjectRecord, views: Optional[Sequence[int]]) -> list[int]:
@@ -81,8 +119,12 @@ def _azimuth(rec: SubjectRecord, v: int) -> float:
 def evaluate(records: Sequence[SubjectRecord], models: Sequence[str], out_dir, body: BodyModelData,
              views: Optional[Sequence[int]] = None, refine_steps: int = 0, refine_models: Optional[Sequence[str]] = None,
              num_gaussians: int = 50_000, seed: int = 0, with_lpips: bool = True, grid_subjects: int = 3,
-             device: str = "cpu", log=print) -> dict:
-    """Score `models` on `records`; write metrics.json + grid.png into out_dir. Returns the metrics."""
+             device: str = "cpu", fit_source: str = "known", log=print) -> dict:
+    """Score `models` on `records`; write metrics.json + grid.png into out_dir. Returns the metrics.
+    fit_source: "known" (the dataset's body and cameras) or "estimated" (the photo fit of the input
+    view, the other views seen from its world: cameras_in_fit_world)."""
+    if fit_source not in FIT_SOURCES:
+        raise ValueError(f"fit_source must be one of {FIT_SOURCES}, got {fit_source!r}")
     from ..model.inference import load_model
     from .forward import cached_weight_volume
 
@@ -106,21 +148,29 @@ def evaluate(records: Sequence[SubjectRecord], models: Sequence[str], out_dir, b
     per: dict[str, list[dict]] = {r: [] for r in rows}
     grids, t0 = [], time.perf_counter()
     for si, rec in enumerate(records):
-        fit = known_fit(rec)
         vs = _views(rec, views)
         gt = torch.as_tensor(np.stack([rec.view(v) for v in vs]))
-        cams = [rec.cameras[v] for v in vs]
+        if fit_source == "known":
+            fit = known_fit(rec)
+            cams = [rec.cameras[v] for v in vs + [rec.front_view]]
+        else:
+            fit = estimated_fit(rec, body)
+            front = rec.cameras[rec.front_view]
+            cams = cameras_in_fit_world(rec, vs, fit, body) + [
+                Camera(K=torch.as_tensor(fit.intrinsics), world_to_camera=torch.as_tensor(fit.world_to_camera),
+                       width=front.width, height=front.height)]
         gviews = [min(vs, key=lambda v: abs(_azimuth(rec, v) - a)) for a in GRID_VIEWS_DEG]
-        grid_rows = [[fit.crop.image] + [rec.view(v) for v in gviews]]
+        grid_rows = [[rec.view(rec.front_view)] + [rec.view(v) for v in gviews]]
         avatars: dict[str, Avatar] = {}
         for r in rows:
             if r.endswith("+refine"):
                 from ..avatar.refine import refine_avatar
 
-                avatars[r] = refine_avatar(avatars[r[:-7]], body, fit, fit.crop.image, refine_steps)
+                avatars[r] = refine_avatar(avatars[r[:-7]], body, fit, rec.view(rec.front_view), refine_steps)
             else:
-                avatars[r] = make_avatar(nets[r], body, samples, volume, fit, device, complete=not r.endswith(":raw"))
-            pred = render_avatar(avatars[r], body, fit, cams + [rec.cameras[rec.front_view]])
+                avatars[r] = make_avatar(nets[r], body, samples, volume, fit, rec.view(rec.front_view), device,
+                                         complete=not r.endswith(":raw"))
+            pred = render_avatar(avatars[r], body, fit, cams)
             m = image_metrics(pred[:-1], gt, lp)
             for i, v in enumerate(vs):
                 per[r].append({"subject": rec.name, "view": v, "azimuth": _azimuth(rec, v),
@@ -132,7 +182,8 @@ def evaluate(records: Sequence[SubjectRecord], models: Sequence[str], out_dir, b
         log(f"[{si + 1}/{len(records)}] {rec.name}: " + ", ".join(
             f"{r} {mean([x['psnr'] for x in per[r] if x['subject'] == rec.name]):.2f} dB" for r in rows)
             + f" ({time.perf_counter() - t0:.0f}s)")
-    metrics = {"models": {}, "subjects": [r.name for r in records], "views": "all but the front" if views is None else list(views),
+    metrics = {"models": {}, "subjects": [r.name for r in records], "fit": fit_source,
+               "views": "all but the front" if views is None else list(views),
                "num_gaussians": num_gaussians, "refine_steps": refine_steps, "lpips": with_lpips}
     for r in rows:
         items = per[r]
