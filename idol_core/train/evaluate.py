@@ -82,9 +82,10 @@ def estimated_fit(rec: SubjectRecord, body: BodyModelData):
 
 def cameras_in_fit_world(rec: SubjectRecord, views: Sequence[int], fit, body: BodyModelData) -> list[Camera]:
     """The subject's cameras `views` seen from an estimated fit's world: each view's pose relative
-    to the input camera, put on the fit's own camera, after one scale along the camera's rays
-    (the fitted pelvis at the true pelvis depth; the projection does not change with it). The
-    fit's errors in focal, depth, turn and lean stay in the renders, as on a real capture."""
+    to the input camera, put on the fit's own camera, with the fitted body moved along the input
+    camera's ray through its pelvis to the true pelvis depth (one photo cannot tell the depth;
+    the fit's depth follows its focal). The fit's errors in turn, lean, pose, shape and focal
+    (the perspective of the input view) stay in the renders."""
     from ..body.params import body_vertices
 
     front = rec.cameras[rec.front_view]
@@ -92,7 +93,8 @@ def cameras_in_fit_world(rec: SubjectRecord, views: Sequence[int], fit, body: Bo
     we = np.asarray(fit.world_to_camera, np.float64)
     _, j_true = body_vertices(body, params_from_record(rec))
     _, j_fit = body_vertices(body, fit.params)
-    scale = (wf[:3, :3] @ j_true[0] + wf[:3, 3])[2] / (we[:3, :3] @ j_fit[0] + we[:3, 3])[2]
+    pelvis = we[:3, :3] @ j_fit[0] + we[:3, 3]  # in the input camera
+    shift = ((wf[:3, :3] @ j_true[0] + wf[:3, 3])[2] / pelvis[2] - 1.0) * pelvis
     out = []
     for v in views:
         cam = rec.cameras[v]
@@ -100,9 +102,9 @@ def cameras_in_fit_world(rec: SubjectRecord, views: Sequence[int], fit, body: Bo
         rel = wv[:3, :3] @ wf[:3, :3].T  # input camera -> view camera
         m = np.eye(4)
         m[:3, :3] = rel @ we[:3, :3]
-        m[:3, 3] = rel @ we[:3, 3] + (wv[:3, 3] - rel @ wf[:3, 3]) / scale
+        m[:3, 3] = rel @ (we[:3, 3] + shift) + wv[:3, 3] - rel @ wf[:3, 3]
         out.append(Camera(K=cam.K, world_to_camera=torch.as_tensor(m), width=cam.width, height=cam.height,
-                          near=cam.near / scale, far=cam.far / scale))
+                          near=cam.near, far=cam.far))
     return out
 
 
@@ -122,7 +124,7 @@ def evaluate(records: Sequence[SubjectRecord], models: Sequence[str], out_dir, b
              device: str = "cpu", fit_source: str = "known", log=print) -> dict:
     """Score `models` on `records`; write metrics.json + grid.png into out_dir. Returns the metrics.
     fit_source: "known" (the dataset's body and cameras) or "estimated" (the photo fit of the input
-    view, the other views seen from its world: cameras_in_fit_world)."""
+    view, the other views seen from its world, its pelvis at the true depth: cameras_in_fit_world)."""
     if fit_source not in FIT_SOURCES:
         raise ValueError(f"fit_source must be one of {FIT_SOURCES}, got {fit_source!r}")
     from ..model.inference import load_model
