@@ -62,7 +62,7 @@ class FitResult:
     metrics: dict[str, float] = field(default_factory=dict)  # reprojection px, mask IoU (body, body + clothing)
     focal_source: str = "estimated"  # camera.FocalChoice.source: given, user, exif:<tag> or estimated
     world: np.ndarray | None = None  # [33, 3] the detection's metric landmarks (fit/multi.py refits with them)
-    focal_profile: dict[str, list[float]] | None = None  # the focal search: {"mm": [K], "energy": [K], "chosen_mm"}
+    focal_profile: dict | None = None  # the focal search (smplify.SmplifyOutput.focal_profile)
 
     @property
     def clothing(self) -> np.ndarray | None:

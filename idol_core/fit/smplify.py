@@ -93,7 +93,7 @@ class SmplifyOutput:
     princpt: tuple[float, float]
     losses: dict[str, float]
     timings: dict[str, float]
-    focal_profile: dict[str, list[float]] | None = None  # the focal search: {"mm": [K], "energy": [K]}
+    focal_profile: dict | None = None  # the focal search: {"mm": [K], "energy": [K] (+ prior), "chosen_mm"}
 
 
 def _pose_weights() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -664,8 +664,9 @@ def _fit_focal_search(fb: FitBody, p: _Problem, t0: float) -> SmplifyOutput:
     iters = tuple(cfg.focal_refine_iters if i == last else 0 for i in range(len(STAGES)))
     r = replace(p, f_prior=f, fit_focal=False, cfg=replace(cfg, iters=iters, lr=0.2 * cfg.lr))
     losses: dict[str, float] = {}
-    _run_stage(r, one, last, losses, timings)
-    timings["refine"] = timings.pop(f"stage{last}")
+    refine: dict[str, float] = {}  # its own: the batched stages' timings stay as they are
+    _run_stage(r, one, last, losses, refine)
+    timings["refine"] = refine[f"stage{last}"]
     with torch.no_grad():
         out = SmplifyOutput(full_pose=one.full_pose().numpy().astype(np.float64),
                             betas=(one.z_betas * fb.beta_scale).numpy().astype(np.float64),

@@ -49,8 +49,9 @@ def untrained_network(seed: int = 0, preset: str = "tiny"):
 def make_avatar(spec, body: BodyModelData, samples, volume, fit: BodyFit, photo: np.ndarray, device: str = "cpu",
                 complete: bool = True) -> Avatar:
     """One model's avatar for one subject from its input view `photo` [H, W, 3] and its fit
-    (spec: "baseline" | "baseline:radius=R" | an IdolNet | a model spec). "baseline:radius=R" is a diagnostic: the baseline's colours on Gaussians of
-    scale (R + 1) * knn instead of 1 * knn (how much of a gap is only sharpness)."""
+    (spec: "baseline" | "baseline:radius=R" | an IdolNet | a model spec). "baseline:radius=R" is
+    a diagnostic: the baseline's colours on Gaussians of scale (R + 1) * knn instead of 1 * knn
+    (how much of a gap is only sharpness)."""
     if isinstance(spec, str) and spec.startswith("baseline"):
         av = baseline_avatar(body, samples, fit, photo, volume)
         if spec.startswith("baseline:radius="):
@@ -61,7 +62,7 @@ def make_avatar(spec, body: BodyModelData, samples, volume, fit: BodyFit, photo:
     return network_avatar(spec, body, samples, fit, photo, volume, device, complete=complete)
 
 
-def render_avatar(avatar: Avatar, body: BodyModelData, fit: KnownFit, cameras: Sequence[Camera]) -> torch.Tensor:
+def render_avatar(avatar: Avatar, body: BodyModelData, fit: BodyFit, cameras: Sequence[Camera]) -> torch.Tensor:
     """The avatar in the subject's pose, seen by `cameras` -> [V, H, W, 3] (white background)."""
     p = posed_to_photo(avatar, AvatarDeformer(avatar, BodyModel(body)), fit)
     g = GaussianSet.from_arrays(p)
@@ -72,12 +73,12 @@ def render_avatar(avatar: Avatar, body: BodyModelData, fit: KnownFit, cameras: S
 FIT_SOURCES = ("known", "estimated")
 
 
-def estimated_fit(rec: SubjectRecord, body: BodyModelData):
-    """The photo fit (fit/api.fit_image: detection, focal search, clothing layer) of the subject's
-    input view, as on a real photo: the avatar then lives with the fit's errors. -> FitResult."""
+def estimated_fit(photo: np.ndarray, body: BodyModelData):
+    """The photo fit (fit/api.fit_image: detection, focal search, clothing layer) of a subject's
+    input view [H, W, 3], as on a real photo: the avatar then lives with the fit's errors. -> FitResult."""
     from ..fit.api import FIT_THREADS, fit_image
 
-    return fit_image(np.ascontiguousarray(rec.view(rec.front_view), np.float32), body, threads=FIT_THREADS)
+    return fit_image(np.ascontiguousarray(photo, np.float32), body, threads=FIT_THREADS)
 
 
 def cameras_in_fit_world(rec: SubjectRecord, views: Sequence[int], fit, body: BodyModelData) -> list[Camera]:
@@ -152,26 +153,26 @@ def evaluate(records: Sequence[SubjectRecord], models: Sequence[str], out_dir, b
     for si, rec in enumerate(records):
         vs = _views(rec, views)
         gt = torch.as_tensor(np.stack([rec.view(v) for v in vs]))
+        photo = rec.view(rec.front_view)  # the input view, decoded once for every model
         if fit_source == "known":
             fit = known_fit(rec)
             cams = [rec.cameras[v] for v in vs + [rec.front_view]]
         else:
-            fit = estimated_fit(rec, body)
+            fit = estimated_fit(photo, body)
             front = rec.cameras[rec.front_view]
             cams = cameras_in_fit_world(rec, vs, fit, body) + [
                 Camera(K=torch.as_tensor(fit.intrinsics), world_to_camera=torch.as_tensor(fit.world_to_camera),
                        width=front.width, height=front.height)]
         gviews = [min(vs, key=lambda v: abs(_azimuth(rec, v) - a)) for a in GRID_VIEWS_DEG]
-        grid_rows = [[rec.view(rec.front_view)] + [rec.view(v) for v in gviews]]
+        grid_rows = [[photo] + [rec.view(v) for v in gviews]]
         avatars: dict[str, Avatar] = {}
         for r in rows:
             if r.endswith("+refine"):
                 from ..avatar.refine import refine_avatar
 
-                avatars[r] = refine_avatar(avatars[r[:-7]], body, fit, rec.view(rec.front_view), refine_steps)
+                avatars[r] = refine_avatar(avatars[r[:-7]], body, fit, photo, refine_steps)
             else:
-                avatars[r] = make_avatar(nets[r], body, samples, volume, fit, rec.view(rec.front_view), device,
-                                         complete=not r.endswith(":raw"))
+                avatars[r] = make_avatar(nets[r], body, samples, volume, fit, photo, device, complete=not r.endswith(":raw"))
             pred = render_avatar(avatars[r], body, fit, cams)
             m = image_metrics(pred[:-1], gt, lp)
             for i, v in enumerate(vs):
