@@ -214,10 +214,7 @@ def _window_energy(fb: FitBody, bt: _Batch, cfg: TemporalConfig, focal: float, z
                                                                                         * dp[:, _LEGS] ** 2).sum()
     lim = torch.relu(fb.pose_lo - pose) + torch.relu(pose - fb.pose_hi)
     e_lim = fc.w_limits * (lim ** 2).sum() * LIMITS_SCALE
-    sp = fb.spheres
-    c = (1.0 - sp.t) * joints[:, sp.ja] + sp.t * joints[:, sp.jb] + (rw[:, sp.ja] @ sp.lateral[..., None])[..., 0]
-    gap = (c[:, sp.pair_a] - c[:, sp.pair_b]).norm(dim=-1)
-    e_col = fc.w_collision * (torch.relu(sp.radius[sp.pair_a] + sp.radius[sp.pair_b] - gap) ** 2).sum() * COLLISION_SCALE
+    e_col = fc.w_collision * fb.spheres.penetration(rw, joints).sum() * COLLISION_SCALE  # [B] per frame
     seq_p, seq_t = pose, trans
     if anchor is not None:
         seq_p, seq_t = torch.cat([anchor[0][None], pose]), torch.cat([anchor[1][None], trans])
