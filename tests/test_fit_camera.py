@@ -132,7 +132,8 @@ def test_gravity_step_finds_a_camera_looking_down(free_body):
     true_pitch = tilt_angles_deg(case.camera_r)[0]
     found = fit_to_json(upright)["camera_info"]["pitch_deg"]
     assert found > 0 and abs(found - true_pitch) < 0.5 * true_pitch  # the level camera's error is true_pitch
-    assert root_angle_deg(upright.params, case.params) < root_angle_deg(level.params, case.params) - 5.0
+    # the torso's metric depth no longer leans the level fit (landmarks.BONE_DEPTH): 22.7 -> 18.3 deg here
+    assert root_angle_deg(upright.params, case.params) < root_angle_deg(level.params, case.params) - 3.0
     np.testing.assert_allclose(upright.camera["R"] @ upright.camera["R"].T, np.eye(3), atol=1e-9)
 
 

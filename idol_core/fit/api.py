@@ -22,7 +22,7 @@ import numpy as np
 import torch
 
 from ..body import joints as J
-from ..body.model import BodyModelData
+from ..body.model import BodyModel, BodyModelData
 from ..body.params import BodyParams, body_vertices
 from ..errors import FitFileError, ImageError
 from ..io.atomic import write_text_atomic
@@ -85,14 +85,20 @@ class FitResult:
         return self.params.pose_tensor()
 
 
-def model_keypoints(body: BodyModelData, verts: np.ndarray, joints: np.ndarray) -> np.ndarray:
-    """[33, 3] world positions of the mediapipe pose landmarks on the posed body."""
+def model_keypoints(body: BodyModelData, params: BodyParams) -> np.ndarray:
+    """[33, 3] world positions of the mediapipe pose landmarks on the posed body (joint targets
+    with their offsets carried by their bones, as the fit sees them)."""
+    with torch.no_grad():
+        out = BodyModel(body)(betas=params.betas_tensor(), full_pose=params.pose_tensor(), transl=params.transl_tensor())
+    verts, joints = out.vertices[0].double().numpy(), out.joints[0].double().numpy()
+    rot = out.joint_frames[0, :, :3, :3].double().numpy()  # [J, 3, 3] world rotations
     vl = vertex_landmarks(body)
-    out = []
+    pts = []
     for n in MP_POSE_NAMES:
         t = POSE_TARGETS[n]
-        out.append(verts[vl[t.name]] if t.kind == "vertex" else joints[J.JOINT_INDEX[t.name]])
-    return np.array(out)
+        j = J.JOINT_INDEX.get(t.name, 0)
+        pts.append(verts[vl[t.name]] if t.kind == "vertex" else joints[j] + rot[j] @ np.asarray(t.offset))
+    return np.array(pts)
 
 
 def _to_image(image) -> tuple[np.ndarray, np.ndarray | None, str, dict[str, float]]:
@@ -235,7 +241,7 @@ def evaluate_fit(res: FitResult, body: BodyModelData) -> dict[str, float]:
         return render.rasterize_silhouette(render.project(cam, k), body.faces, w, h, cam[:, 2])
 
     sil = silhouette(verts)
-    kp3 = model_keypoints(body, verts, joints) @ res.camera["R"].T + res.camera["t"]
+    kp3 = model_keypoints(body, res.params) @ res.camera["R"].T + res.camera["t"]
     uv = render.project(kp3, k)
     ok = res.keypoints[:, 2] > 0.5
     err = np.linalg.norm(uv - res.keypoints[:, :2], axis=1)
@@ -259,7 +265,7 @@ def preview_image(res: FitResult, body: BodyModelData, photo: np.ndarray, max_si
     the body and the photo's camera seen from the side (side_view_image), to the right."""
     verts, joints = body_vertices(body, res.params)
     cam = verts @ res.camera["R"].T + res.camera["t"]
-    kp3 = model_keypoints(body, verts, joints) @ res.camera["R"].T + res.camera["t"]
+    kp3 = model_keypoints(body, res.params) @ res.camera["R"].T + res.camera["t"]
     fitted = render.project(kp3, res.intrinsics)[res.keypoints[:, 2] > 0.5]
     outline = None
     if res.clothing is not None:

@@ -37,13 +37,25 @@ class Target:
     kind: str  # "joint" (an SMPL-X joint name) or "vertex" (a vertex_landmarks name)
     name: str
     weight: float  # relative trust in this correspondence
+    offset: tuple[float, float, float] = (0.0, 0.0, 0.0)  # joints: metres in the rest frame, carried by the joint's bone
+
+
+# Where mediapipe puts its joint landmarks relative to the body model's joints (rest frame, metres:
+# +x the body's left, +y up, +z front), carried by the joint's own bone. Mediapipe's hips sit below
+# the SMPL-X hip joints and its knees below the knee joints. Least squares over the 2-D keypoints
+# of synthetic renders with known bodies and cameras: scripts/calibrate_landmarks.py (which says
+# how the numbers were made and what they gain on held-out renders).
+JOINT_OFFSETS: dict[str, tuple[float, float, float]] = {
+    **{f"{side}_hip": (sign * -0.011, -0.003, 0.0) for side, sign in (("left", 1.0), ("right", -1.0))},
+    **{f"{side}_knee": (sign * -0.009, -0.014, 0.0) for side, sign in (("left", 1.0), ("right", -1.0))},
+    **{f"{side}_ankle": (sign * -0.004, 0.018, 0.0) for side, sign in (("left", 1.0), ("right", -1.0))}}
 
 
 def _pose_targets() -> dict[str, Target]:
     t: dict[str, Target] = {}
     for s in ("left", "right"):
         for part in ("shoulder", "elbow", "wrist", "hip", "knee", "ankle"):
-            t[f"{s}_{part}"] = Target("joint", f"{s}_{part}", 1.0)
+            t[f"{s}_{part}"] = Target("joint", f"{s}_{part}", 1.0, JOINT_OFFSETS.get(f"{s}_{part}", (0.0, 0.0, 0.0)))
         # pose's hand points are rough: knuckles of index/pinky, thumb's second joint
         t[f"{s}_index"] = Target("joint", f"{s}_index1", 0.3)
         t[f"{s}_pinky"] = Target("joint", f"{s}_pinky1", 0.3)
@@ -77,6 +89,71 @@ MP_BONES: tuple[tuple[str, str], ...] = tuple(
     (f"{s}_{a}", f"{s}_{b}") for s in ("left", "right")
     for a, b in (("shoulder", "elbow"), ("elbow", "wrist"), ("hip", "knee"), ("knee", "ankle"), ("shoulder", "hip"))
 ) + (("right_shoulder", "left_shoulder"), ("right_hip", "left_hip"))
+
+# How far to believe the metric landmarks' bones, by bone kind: (bias, trust). bias: mediapipe's
+# mean error of the bone's unit direction along the body's backward direction (on people facing
+# the camera it reports knees and ankles set back and wrists forward), removed from its
+# directions in the body's frame. trust: the depth term's weight (0: mediapipe's depth of that
+# bone does not follow the truth, slope 0.34 and -0.08 against it: the upper arms and the torso
+# sides, which leaned the body). Measured on front views of synthetic renders with known bodies:
+# scripts/calibrate_landmarks.py.
+BONE_DEPTH: dict[str, tuple[float, float]] = {
+    "elbow-wrist": (-0.119, 1.0), "hip-knee": (0.104, 1.0), "knee-ankle": (0.150, 1.0),
+    "shoulder-shoulder": (0.064, 1.0), "hip-hip": (0.042, 1.0), "shoulder-elbow": (0.0, 0.0), "shoulder-hip": (0.0, 0.0)}
+MIN_BONE_CONF = 0.5  # both ends' keypoint confidence for a bone to count
+
+
+def bone_kind(bone: tuple[str, str]) -> str:
+    return bone[0].split("_", 1)[1] + "-" + bone[1].split("_", 1)[1]
+
+
+def body_backward(world: np.ndarray) -> np.ndarray:
+    """[3] the body's backward direction (unit, camera-aligned: +z for a person facing the camera)
+    from metric landmarks [33, 3]: its up (hips -> shoulders) crossed with its left."""
+    g = lambda n: world[MP_POSE_INDEX[n]]  # noqa: E731
+    left = (g("left_hip") - g("right_hip")) + (g("left_shoulder") - g("right_shoulder"))
+    up = 0.5 * (g("left_shoulder") + g("right_shoulder") - g("left_hip") - g("right_hip"))
+    back = np.cross(up, left)
+    n = float(np.linalg.norm(back))
+    return back / n if n > 1e-9 else np.array([0.0, 0.0, 1.0])
+
+
+def with_depth_bias(world: np.ndarray) -> np.ndarray:
+    """Exact metric landmarks [33, 3] (camera-aligned) -> as mediapipe reports them, to first
+    order: each bone's BONE_DEPTH bias (x its length, along the body's backward direction) added
+    to its child and carried down the limb. For synthetic detections (fit/synthetic.py)."""
+    out = np.array(world, np.float64)
+    ix = MP_POSE_INDEX
+    shift = np.zeros(len(out))
+    for pair in (("right_shoulder", "left_shoulder"), ("right_hip", "left_hip")):
+        a, b = ix[pair[0]], ix[pair[1]]
+        half = 0.5 * BONE_DEPTH[bone_kind(pair)][0] * np.linalg.norm(out[b] - out[a])
+        shift[a], shift[b] = -half, half
+    for s in ("left", "right"):
+        for a, b, carried in (("shoulder", "elbow", ()), ("elbow", "wrist", ("pinky", "index", "thumb")),
+                              ("hip", "knee", ()), ("knee", "ankle", ("heel", "foot_index"))):
+            ia, ib = ix[f"{s}_{a}"], ix[f"{s}_{b}"]
+            shift[ib] = shift[ia] + BONE_DEPTH[f"{a}-{b}"][0] * np.linalg.norm(out[ib] - out[ia])
+            for c in carried:
+                shift[ix[f"{s}_{c}"]] = shift[ib]
+    return out + shift[:, None] * body_backward(out)
+
+
+def metric_bone_depths(world: np.ndarray | None, keypoints: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Depth targets of MP_BONES from mediapipe's metric landmarks world [33, 3] (camera-aligned)
+    and the 2-D keypoints' confidences [33, 3] -> (z of each bone's unit direction, BONE_DEPTH's
+    bias removed [M]; weight = confidence x trust, 0 where unusable [M])."""
+    if world is None:
+        return np.zeros(len(MP_BONES)), np.zeros(len(MP_BONES))
+    world = np.asarray(world, np.float64)
+    ia = [MP_POSE_INDEX[a] for a, _ in MP_BONES]
+    ib = [MP_POSE_INDEX[b] for _, b in MP_BONES]
+    d = world[ib] - world[ia]
+    n = np.linalg.norm(d, axis=-1)
+    bias, trust = np.array([BONE_DEPTH[bone_kind(b)] for b in MP_BONES]).T
+    dz = np.clip(d[:, 2] / np.maximum(n, 1e-9) - bias * body_backward(world)[2], -1.0, 1.0)
+    c = np.minimum(keypoints[ia, 2], keypoints[ib, 2])
+    return dz, np.where((n > 1e-3) & (c > MIN_BONE_CONF), c * trust, 0.0)
 
 
 def _near(v: np.ndarray, cand: np.ndarray, target: np.ndarray) -> int:
@@ -153,10 +230,16 @@ class Correspondence:
     is_vertex: np.ndarray  # [K] bool
     index: np.ndarray  # [K] joint index or vertex index
     weight: np.ndarray  # [K] relative weights
+    offset: np.ndarray  # [K, 3] joint targets' rest-frame offsets (m), carried by the joint's bone; 0 for vertices
+
+    def is_joint_point(self, i: int) -> bool:
+        """Entry i is a joint with an offset: a point rigidly carried by that joint's bone."""
+        return not self.is_vertex[i] and bool(np.any(self.offset[i] != 0.0))
 
 
 def correspondence(body: BodyModelData, targets: list[Target]) -> Correspondence:
     vl = vertex_landmarks(body)
     is_v = np.array([t.kind == "vertex" for t in targets])
     idx = np.array([vl[t.name] if t.kind == "vertex" else J.JOINT_INDEX[t.name] for t in targets], dtype=np.int64)
-    return Correspondence(is_vertex=is_v, index=idx, weight=np.array([t.weight for t in targets]))
+    off = np.array([t.offset if t.kind == "joint" else (0.0, 0.0, 0.0) for t in targets], dtype=np.float64).reshape(-1, 3)
+    return Correspondence(is_vertex=is_v, index=idx, weight=np.array([t.weight for t in targets]), offset=off)

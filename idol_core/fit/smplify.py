@@ -30,7 +30,8 @@ from . import render
 from .camera import FULL_FRAME_DIAG_MM, focal_from_mm
 from .collision import SphereProxies
 from .silhouette import SilhouetteTarget
-from .landmarks import MP_BONES, MP_HAND_NAMES, MP_POSE_INDEX, MP_POSE_NAMES, POSE_TARGETS, correspondence, hand_targets
+from .landmarks import (MP_BONES, MP_HAND_NAMES, MP_POSE_INDEX, MP_POSE_NAMES, POSE_TARGETS, Correspondence, correspondence,
+                        hand_targets, metric_bone_depths)
 
 CAM_R = np.diag([1.0, -1.0, -1.0])  # world -> camera rotation of the fitting camera
 BODY = J.POSE_GROUP["body_pose"]
@@ -175,9 +176,18 @@ class FitBody:
         self.hands_mean = t(hm).reshape(-1, 3)  # [30, 3]
         self.pose_corr = correspondence(body, [POSE_TARGETS[n] for n in MP_POSE_NAMES])
         self.hand_corr = {side: correspondence(body, [hand_targets(side)[n] for n in MP_HAND_NAMES]) for side in ("left", "right")}
-        vidx = sorted({int(i) for c in [self.pose_corr, *self.hand_corr.values()] for i in c.index[c.is_vertex]})
-        self.lm_vertex = np.array(vidx, dtype=np.int64)
-        self.lm_rest, self.lm_dirs, self.lm_w = t(v[vidx]), t(sd[vidx]), t(body.lbs_weights[vidx])
+        # Landmark points: the vertex targets, then the joint targets with an offset (rigidly on their bone).
+        corrs = [self.pose_corr, *self.hand_corr.values()]
+        vidx = sorted({int(i) for c in corrs for i in c.index[c.is_vertex]})
+        jpts = sorted({(int(c.index[i]), tuple(c.offset[i])) for c in corrs for i in range(len(c.index)) if c.is_joint_point(i)})
+        self._lm_rows = {("v", i): r for r, i in enumerate(vidx)} | {("j", j, *o): len(vidx) + r for r, (j, o) in enumerate(jpts)}
+        jrest = jreg @ v
+        jdirs = np.einsum("jv,vcs->jcs", jreg, sd)
+        onehot = np.eye(body.lbs_weights.shape[1])
+        jj, jo = np.array([j for j, _ in jpts], np.int64), np.array([o for _, o in jpts], np.float64).reshape(-1, 3)
+        self.lm_rest = t(np.concatenate([v[vidx], jrest[jj] + jo]))
+        self.lm_dirs = t(np.concatenate([sd[vidx], jdirs[jj]]))
+        self.lm_w = t(np.concatenate([np.asarray(body.lbs_weights)[vidx], onehot[jj]]))
         # Area-uniform surface samples for the silhouette term.
         rng = np.random.default_rng(seed)
         tri = v[body.faces]
@@ -193,8 +203,13 @@ class FitBody:
         self.pose_mean, self.pose_w, self.pose_lo, self.pose_hi = t(mean), t(pw), t(lo), t(hi)
         self.spheres = SphereProxies(body)
 
-    def lm_row(self, vertex_ids: np.ndarray) -> np.ndarray:
-        return np.searchsorted(self.lm_vertex, vertex_ids)
+    def lm_row(self, corr: Correspondence, i: int) -> int | None:
+        """The landmark-point row of correspondence entry i; None for a plain joint."""
+        if corr.is_vertex[i]:
+            return self._lm_rows[("v", int(corr.index[i]))]
+        if corr.is_joint_point(i):
+            return self._lm_rows[("j", int(corr.index[i]), *tuple(corr.offset[i]))]
+        return None
 
     def forward(self, betas: Tensor, full_pose: Tensor, trans: Tensor, silhouette: bool = False):
         """betas [(K,) S], full_pose [(K,) J, 3], trans [(K,) 3] -> (joints [(K,) J, 3], landmark
@@ -257,9 +272,10 @@ class _Targets:
                     wt = 0.0  # the hand detector's points replace the pose's rough hand points
                 if name != "pose":
                     self.hand_rows.append(len(xy))
-                is_v.append(bool(corr.is_vertex[i]))
-                rows_j.append(int(corr.index[i]) if not corr.is_vertex[i] else 0)
-                rows_v.append(int(fb.lm_row(np.array([corr.index[i]]))[0]) if corr.is_vertex[i] else 0)
+                row = fb.lm_row(corr, i)
+                is_v.append(row is not None)
+                rows_j.append(int(corr.index[i]) if row is None else 0)
+                rows_v.append(0 if row is None else row)
                 xy.append(kp[i, :2])
                 c = kp[i, 2] if kp[i, 2] > 0.2 else 0.0
                 conf.append(c)
@@ -384,7 +400,7 @@ class _Problem:
     person_px: float  # the person's size in the photo (pixels)
     fit_focal: bool
     hand_mask: Tensor  # [30, 1] 1 where that hand was detected
-    bones: tuple[Tensor, Tensor, Tensor, Tensor] | None  # joint a, joint b, metric direction, confidence
+    bones: tuple[Tensor, Tensor, Tensor, Tensor] | None  # joint a, joint b, metric depth target, weight
     sil_target: SilhouetteTarget | None
     legs: list[int]  # body_pose rows of the legs
     torso_w: Tensor  # per-keypoint weights of stage 0
@@ -436,10 +452,10 @@ def _e_bone3d(p: _Problem, v: _Variables, e: _Evaluation, sigma: float) -> Tenso
     keypoints' job)."""
     if p.bones is None or p.cfg.w_bone3d <= 0:
         return None
-    a, b, direction, conf = p.bones
+    a, b, target_dz, conf = p.bones
     d = world_to_cam(e.joints[..., b, :] - e.joints[..., a, :])
     dz = d[..., 2] / d.norm(dim=-1).clamp_min(1e-6)
-    return (p.cfg.w_bone3d * (conf * (dz - direction[:, 2]) ** 2).sum(-1) / conf.sum() * STAGES[e.stage].bone3d_scale
+    return (p.cfg.w_bone3d * (conf * (dz - target_dz) ** 2).sum(-1) / conf.sum() * STAGES[e.stage].bone3d_scale
             * BONE3D_SCALE)
 
 
@@ -475,20 +491,15 @@ ENERGY = {"kp": _e_keypoints, "pose": _e_pose, "limits": _e_limits, "collision":
 
 
 def _metric_bones(obs: Observation) -> tuple[Tensor, Tensor, Tensor, Tensor] | None:
-    """The confident bones of the metric landmarks: (joint a, joint b, unit direction, confidence)."""
-    world = np.zeros((33, 3)) if obs.world is None else np.asarray(obs.world, np.float64)
-    bones = []
-    for a, b in MP_BONES:
-        ia, ib = MP_POSE_INDEX[a], MP_POSE_INDEX[b]
-        d = world[ib] - world[ia]
-        c = min(obs.keypoints[ia, 2], obs.keypoints[ib, 2])
-        if np.linalg.norm(d) > 1e-3 and c > 0.5:
-            bones.append((J.JOINT_INDEX[POSE_TARGETS[a].name], J.JOINT_INDEX[POSE_TARGETS[b].name], d / np.linalg.norm(d), c))
-    if not bones:
+    """The usable bones of the metric landmarks: (joint a, joint b, depth target, weight)."""
+    dz, w = metric_bone_depths(obs.world, np.asarray(obs.keypoints, np.float64))
+    use = np.nonzero(w > 0)[0]
+    if not use.size:
         return None
-    return (torch.tensor([b[0] for b in bones], dtype=torch.long), torch.tensor([b[1] for b in bones], dtype=torch.long),
-            torch.tensor(np.array([b[2] for b in bones]).reshape(-1, 3), dtype=torch.float32),
-            torch.tensor([b[3] for b in bones], dtype=torch.float32))
+    joint = lambda name: J.JOINT_INDEX[POSE_TARGETS[name].name]  # noqa: E731
+    return (torch.tensor([joint(MP_BONES[k][0]) for k in use], dtype=torch.long),
+            torch.tensor([joint(MP_BONES[k][1]) for k in use], dtype=torch.long),
+            torch.tensor(dz[use], dtype=torch.float32), torch.tensor(w[use], dtype=torch.float32))
 
 
 def _problem(fb: "FitBody", obs: Observation, cfg: FitConfig, focal_px: float | None) -> _Problem:

@@ -1,6 +1,6 @@
 """Synthetic fitting inputs with known answers: a body in a random A-pose-like pose and shape,
 seen by a known camera; the "detection" is the exact silhouette plus projected landmarks
-(with pixel noise). Used by tests/test_fit.py and benchmarks/fit_bench.py."""
+(with pixel noise) and metric landmarks with mediapipe's measured depth biases (plus noise). Used by tests/test_fit.py and benchmarks/fit_bench.py."""
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
@@ -14,7 +14,7 @@ from ..body.params import BodyParams, body_vertices
 from . import render
 from .api import model_keypoints
 from .detect import Detection
-from .landmarks import MP_HAND_NAMES, hand_targets, vertex_landmarks
+from .landmarks import MP_HAND_NAMES, hand_targets, vertex_landmarks, with_depth_bias
 from .camera import focal_from_mm
 from .gravity import rotate_world
 from .smplify import CAM_R
@@ -92,12 +92,12 @@ def make_case(body: BodyModelData, seed: int = 0, width: int = 720, height: int 
     cam = verts @ CAM_R.T
     uv = render.project(cam, k)
     mask = render.rasterize_silhouette(uv, body.faces, width, height, cam[:, 2])
-    kp3 = model_keypoints(body, verts, joints) @ CAM_R.T
+    kp3 = model_keypoints(body, params) @ CAM_R.T
     kp = render.project(kp3, k)
     person_px = tall * f / dist
     kp = kp + rng.normal(0.0, kp_noise * person_px, kp.shape)
     keypoints = np.concatenate([kp, np.full((len(kp), 1), 0.95)], axis=1)
-    world = kp3 - 0.5 * (kp3[23] + kp3[24])  # hip-centred, camera-aligned, like mediapipe
+    world = with_depth_bias(kp3 - 0.5 * (kp3[23] + kp3[24]))  # hip-centred, camera-aligned, biased like mediapipe
     world = world + rng.normal(0.0, world_noise, world.shape)
     hands = {"left": None, "right": None}
     if with_hands:

@@ -22,7 +22,7 @@ from ..body.lbs import skin_points, transform_chain
 from ..rotations import axis_angle_to_matrix
 from . import render
 from .camera import focal_from_mm
-from .landmarks import MP_BONES, MP_POSE_INDEX, MP_POSE_NAMES, POSE_TARGETS
+from .landmarks import MP_BONES, MP_POSE_NAMES, POSE_TARGETS, metric_bone_depths
 from .smplify import (BODY, BONE3D_SCALE, COLLISION_SCALE, KP_SCALE, LIMITS_SCALE, STAGES, UPPER_BODY_LEGS_WEIGHT, FitBody,
                       FitConfig, Observation, _Adam, _gm, _initial_trans, _metric_bones, _Problem, _run_stage, _Targets,
                       _Variables, fit_smplify, profile_minimum, world_to_cam)
@@ -166,17 +166,11 @@ class _Batch:
             kp = o.keypoints[o.keypoints[:, 2] > 0.3, :2]
             size.append(max(np.ptp(kp[:, 1]), np.ptp(kp[:, 0]), 8.0) if len(kp) > 1 else max(o.image_size))
         self.person_px = torch.tensor(size, dtype=torch.float32)  # [B]
-        ia = [MP_POSE_INDEX[a] for a, _ in MP_BONES]
-        ib = [MP_POSE_INDEX[b] for _, b in MP_BONES]
         self.bone_a = torch.tensor([J.JOINT_INDEX[POSE_TARGETS[a].name] for a, _ in MP_BONES])
         self.bone_b = torch.tensor([J.JOINT_INDEX[POSE_TARGETS[b].name] for _, b in MP_BONES])
-        world = np.stack([np.zeros((33, 3)) if o.world is None else np.asarray(o.world, np.float64) for o in observations])
-        d = world[:, ib] - world[:, ia]  # [B, M, 3]
-        n = np.linalg.norm(d, axis=-1, keepdims=True)
-        c = np.minimum(np.stack([o.keypoints[ia, 2] for o in observations]), np.stack([o.keypoints[ib, 2] for o in observations]))
-        c = np.where((n[..., 0] > 1e-3) & (c > 0.5), c, 0.0)
-        self.bone_dz = torch.tensor(d[..., 2] / np.maximum(n[..., 0], 1e-9), dtype=torch.float32)  # [B, M]
-        self.bone_c = torch.tensor(c, dtype=torch.float32)
+        dz, c = zip(*(metric_bone_depths(o.world, np.asarray(o.keypoints, np.float64)) for o in observations))
+        self.bone_dz = torch.tensor(np.stack(dz), dtype=torch.float32)  # [B, M]
+        self.bone_c = torch.tensor(np.stack(c), dtype=torch.float32)
         self.upper = torch.tensor([o.upper_body_only for o in observations], dtype=torch.float32)  # [B]
         self.cx, self.cy = observations[0].image_size[0] / 2.0, observations[0].image_size[1] / 2.0
 

@@ -1,0 +1,135 @@
+"""Where mediapipe puts its joint landmarks, and which of its metric-landmark bone depths to
+believe: measured on the runner's renders (known bodies and cameras), for fit/landmarks.py's
+JOINT_OFFSETS and BONE_DEPTH_TRUST (issue #20). Not run by tests: it prints the tables.
+
+  python -m idol_blender.runner dataset --out CAL --num-subjects 120 --resolution 320x448 \
+      --supersample 1 --num-shards 120 --shard K          # K = 0..39 (calibration)
+  ... the same with --out HELD --shard K                   # K = 100..119 (held out)
+  python scripts/calibrate_landmarks.py --cal CAL --held-out HELD
+
+Leg offsets (hips, knees, ankles): least squares of the 2-D reprojection of joint + R_bone @ o
+(o in the rest frame, x and y: depth offsets are not observable in one view) against mediapipe's
+keypoints, mirrored left/right. Shoulders, elbows and wrists are left at the joints: their
+offsets did not hold on the held-out renders. Bone depths: for each bone kind, the slope of the
+truth's unit-direction z against mediapipe's (the table keeps a bone when it is >= 0.5 or the bone
+is a shoulder / hip line) and the mean difference.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+import torch
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from idol_core.body import joints as J  # noqa: E402
+from idol_core.body import load_body  # noqa: E402
+from idol_core.body.model import BodyModel  # noqa: E402
+from idol_core.fit.detect import detect_upright  # noqa: E402
+from idol_core.fit.landmarks import MP_BONES, MP_POSE_INDEX, bone_kind  # noqa: E402
+from idol_core.train.datasets import open_dataset  # noqa: E402
+from idol_core.train.records import params_from_record  # noqa: E402
+
+LEGS = ("hip", "knee", "ankle")
+NAMES = [f"{s}_{p}" for s in ("left", "right") for p in LEGS]
+
+
+def collect(roots: str, body) -> list[dict]:
+    """Per render: mediapipe keypoints / metric landmarks and the true joints / rotations / camera."""
+    model = BodyModel(body)
+    out = []
+    for root in roots.split(","):
+        for rec in open_dataset(root, "all", 0, "free", cache_views=False):
+            try:
+                det, _ = detect_upright(np.ascontiguousarray(rec.view(rec.front_view), np.float32), None, name=rec.name)
+            except Exception as e:  # noqa: BLE001 - a render without a detection is skipped, and said
+                print(f"{rec.name}: skipped ({e})")
+                continue
+            p = params_from_record(rec)
+            with torch.no_grad():
+                o = model(betas=p.betas_tensor(), full_pose=p.pose_tensor(), transl=p.transl_tensor())
+            cam = rec.cameras[rec.front_view]
+            out.append({"kp": det.keypoints, "world": det.world, "joints": o.joints[0].double().numpy(),
+                        "rot": o.joint_frames[0, :, :3, :3].double().numpy(),
+                        "K": cam.K.double().numpy(), "W": cam.world_to_camera.double().numpy()})
+            print(f"{rec.name}: detected", flush=True)
+    return out
+
+
+def _leg_arrays(data: list[dict]):
+    ji = [J.JOINT_INDEX[n] for n in NAMES]
+    stack = lambda f: torch.tensor(np.stack([f(d) for d in data]))  # noqa: E731
+    kp = stack(lambda d: d["kp"][[MP_POSE_INDEX[n] for n in NAMES]])
+    torso = stack(lambda d: np.linalg.norm(d["kp"][[11, 12], :2].mean(0) - d["kp"][[23, 24], :2].mean(0)))
+    return kp, stack(lambda d: d["joints"][ji]), stack(lambda d: d["rot"][ji]), stack(lambda d: d["K"]), stack(lambda d: d["W"]), torso
+
+
+def _residual(o_left: torch.Tensor, arrays) -> tuple[torch.Tensor, torch.Tensor]:
+    """Reprojection residuals [N, 6, 2] in torso lengths for left-side offsets [3, 2] (x, y), mirrored."""
+    kp, jt, rot, k, w, torso = arrays
+    o = torch.cat([o_left, o_left * torch.tensor([-1.0, 1.0], dtype=o_left.dtype)])
+    o3 = torch.cat([o, torch.zeros(len(o), 1, dtype=o.dtype)], 1)
+    x = jt + (rot @ o3[None, :, :, None])[..., 0]
+    pc = (w[:, None, :3, :3] @ x[..., None])[..., 0] + w[:, None, :3, 3]
+    uv = pc[..., :2] / pc[..., 2:] * torch.stack([k[:, 0, 0], k[:, 1, 1]], -1)[:, None] + k[:, None, :2, 2]
+    return (uv - kp[..., :2]) / torso[:, None, None], (kp[..., 2] > 0.5).double()
+
+
+def leg_offsets(cal: list[dict], held: list[dict]) -> None:
+    arrays = _leg_arrays(cal)
+    o = torch.zeros(3, 2, dtype=torch.float64, requires_grad=True)
+    opt = torch.optim.LBFGS([o], max_iter=200, line_search_fn="strong_wolfe")
+
+    def closure():
+        opt.zero_grad()
+        r, m = _residual(o, arrays)
+        loss = (m[..., None] * torch.nn.functional.huber_loss(r, torch.zeros_like(r), reduction="none", delta=0.1)).sum() / m.sum()
+        loss.backward()
+        return loss
+
+    opt.step(closure)
+    with torch.no_grad():
+        for tag, d in (("calibration", cal), ("held out", held)):
+            a = _leg_arrays(d)
+            (r0, m), (r1, _) = _residual(torch.zeros_like(o), a), _residual(o, a)
+            e0, e1 = ((r.norm(dim=-1) * m).sum() / m.sum() for r in (r0, r1))
+            print(f"leg keypoint residual, {tag} ({len(d)} renders): {e0:.4f} -> {e1:.4f} torso lengths")
+    for part, (x, y) in zip(LEGS, o.detach().numpy()):
+        print(f"  {part:6s} offset (left side, m): x {x:+.4f}  y {y:+.4f}")
+
+
+def bone_depths(cal: list[dict]) -> None:
+    rows: dict[str, list[tuple[float, float]]] = {}
+    for d in cal:
+        jc = d["joints"] @ d["W"][:3, :3].T + d["W"][:3, 3]
+        for a, b in MP_BONES:
+            ia, ib = MP_POSE_INDEX[a], MP_POSE_INDEX[b]
+            if min(d["kp"][ia, 2], d["kp"][ib, 2]) < 0.5:
+                continue
+            dm, dt = d["world"][ib] - d["world"][ia], jc[J.JOINT_INDEX[b]] - jc[J.JOINT_INDEX[a]]
+            rows.setdefault(bone_kind((a, b)), []).append((dm[2] / np.linalg.norm(dm), dt[2] / np.linalg.norm(dt)))
+    print("metric-landmark bone depth (unit-direction z) against the truth:")
+    for kind, v in rows.items():
+        v = np.array(v)
+        slope = np.polyfit(v[:, 0], v[:, 1], 1)[0]
+        print(f"  {kind:18s} n {len(v):3d}  slope {slope:+.3f}  mean difference {np.mean(v[:, 0] - v[:, 1]):+.3f}  "
+              f"rmse {np.sqrt(np.mean((v[:, 0] - v[:, 1]) ** 2)):.3f}")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--cal", required=True, help="runner dataset folder(s) to calibrate on, comma-separated")
+    ap.add_argument("--held-out", required=True, help="runner dataset folder(s) to check on, comma-separated")
+    args = ap.parse_args()
+    body = load_body("free")
+    cal, held = collect(args.cal, body), collect(args.held_out, body)
+    leg_offsets(cal, held)
+    bone_depths(cal)
+
+
+if __name__ == "__main__":
+    main()
