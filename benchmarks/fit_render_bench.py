@@ -10,7 +10,11 @@ Compared in each input camera's frame:
   the body's up direction about the camera's x axis, + = the top leans away from the camera),
   camera pitch error (deg), focal error (%), pelvis depth error (%), seconds per fit.
 
-    python benchmarks/fit_render_bench.py --data DIR[,DIR2] [--split test] [--max 0]
+    python benchmarks/fit_render_bench.py --data DIR[,DIR2] [--split test] [--max 0] [--widen 1,2]
+
+--widen LO,HI pads each render (white, centred) by a random factor in [LO, HI] (log-uniform,
+seeded by the subject): the same person from the same place through a wider lens, so that the
+focal search meets other focals than the runner's one (44 mm equivalent at factor 1; 22 mm at 2).
 """
 from __future__ import annotations
 
@@ -18,6 +22,7 @@ import argparse
 import json
 import sys
 import time
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -29,6 +34,7 @@ from idol_core import quat as Q  # noqa: E402
 from idol_core.body import load_body  # noqa: E402
 from idol_core.body.params import body_vertices  # noqa: E402
 from idol_core.fit.api import FIT_THREADS, fit_image  # noqa: E402
+from idol_core.fit.camera import mm_from_focal  # noqa: E402
 from idol_core.fit.gravity import body_up, tilt_angles_deg  # noqa: E402
 from idol_core.fit.smplify import FitBody, FitConfig  # noqa: E402
 from idol_core.train.datasets import open_dataset  # noqa: E402
@@ -40,9 +46,22 @@ def lean_deg(up_cam: np.ndarray) -> float:
     return float(np.degrees(np.arctan2(up_cam[2], -up_cam[1])))
 
 
-def score(body, rec, res) -> dict:
+def widened(photo: np.ndarray, k: np.ndarray, factor: float) -> tuple[np.ndarray, np.ndarray]:
+    """The photo [H, W, 3] padded with white to factor x its size (centred), and its intrinsics."""
+    h, w = photo.shape[:2]
+    nh, nw = 2 * round(h * factor / 2), 2 * round(w * factor / 2)
+    y0, x0 = (nh - h) // 2, (nw - w) // 2
+    out = np.ones((nh, nw, 3), np.float32)
+    out[y0:y0 + h, x0:x0 + w] = photo
+    k = k.copy()
+    k[0, 2] += x0
+    k[1, 2] += y0
+    return out, k
+
+
+def score(body, rec, res, k: np.ndarray) -> dict:
     cam = rec.cameras[rec.front_view]
-    wt, k = cam.world_to_camera.double().numpy(), cam.K.double().numpy()
+    wt = cam.world_to_camera.double().numpy()
     we = res.world_to_camera
     truth = params_from_record(rec)
     _, jt = body_vertices(body, truth)
@@ -65,23 +84,28 @@ def main() -> None:
     ap.add_argument("--split", default="all", help="train | test | all (default)")
     ap.add_argument("--max", type=int, default=0, help="at most this many subjects per folder (0: all)")
     ap.add_argument("--json", default="", help="also write the rows here")
+    ap.add_argument("--widen", default="1,1", help="LO,HI: pad each render by a random factor (a wider lens)")
     args = ap.parse_args()
     body = load_body("free")
     cfg = FitConfig()
     fb = FitBody(body, cfg.num_betas, cfg.sil_points, cfg.seed)
+    lo, hi = (float(v) for v in args.widen.split(","))
     rows = []
-    print(f"{'subject':12s} {'MPJPE':>6s} {'root':>5s} {'lean':>6s} {'pitch':>6s} {'focal%':>6s} {'depth%':>6s} {'s':>5s}")
+    print(f"{'subject':12s} {'mm':>4s} {'MPJPE':>6s} {'root':>5s} {'lean':>6s} {'pitch':>6s} {'focal%':>6s} {'depth%':>6s} {'s':>5s}")
     for root in args.data.split(","):
         for rec in open_dataset(root, args.split, args.max, "free", cache_views=False):
-            photo = np.ascontiguousarray(rec.view(rec.front_view), np.float32)
+            factor = float(np.exp(np.random.default_rng(zlib.crc32(rec.name.encode())).uniform(np.log(lo), np.log(hi))))
+            photo, k = widened(np.ascontiguousarray(rec.view(rec.front_view), np.float32),
+                               rec.cameras[rec.front_view].K.double().numpy(), factor)
             t = time.perf_counter()
             res = fit_image(photo, body, cfg, make_crop=False, evaluate=False, fit_body=fb, clothing=False,
                             threads=FIT_THREADS)
-            row = {"subject": rec.name, **score(body, rec, res), "seconds": time.perf_counter() - t}
+            row = {"subject": rec.name, "focal_mm": mm_from_focal(k[0, 0], photo.shape[1], photo.shape[0]),
+                   **score(body, rec, res, k), "seconds": time.perf_counter() - t}
             rows.append(row)
-            print(f"{row['subject']:12s} {row['mpjpe']:6.1f} {row['root']:5.1f} {row['lean']:+6.1f} {row['pitch']:+6.1f} "
+            print(f"{row['subject']:12s} {row['focal_mm']:4.0f} {row['mpjpe']:6.1f} {row['root']:5.1f} {row['lean']:+6.1f} {row['pitch']:+6.1f} "
                   f"{row['focal']:6.1f} {row['depth']:6.1f} {row['seconds']:5.2f}", flush=True)
-    a = {k: np.array([r[k] for r in rows]) for k in rows[0] if k != "subject"}
+    a = {key: np.array([r[key] for r in rows]) for key in rows[0] if key != "subject"}
     print(f"\n{len(rows)} subjects        mean   median")
     for key, name in (("mpjpe", "MPJPE (mm)"), ("root", "root orientation (deg)"), ("focal", "focal error (%)"),
                       ("depth", "depth error (%)"), ("seconds", "seconds per fit")):
