@@ -40,11 +40,12 @@ class Target:
     offset: tuple[float, float, float] = (0.0, 0.0, 0.0)  # joints: metres in the rest frame, carried by the joint's bone
 
 
-# Where mediapipe puts its joint landmarks relative to the body model's joints (rest frame, metres:
-# +x the body's left, +y up, +z front), carried by the joint's own bone. Mediapipe's hips sit below
-# the SMPL-X hip joints and its knees below the knee joints. Least squares over the 2-D keypoints
-# of synthetic renders with known bodies and cameras: scripts/calibrate_landmarks.py (which says
-# how the numbers were made and what they gain on held-out renders).
+# Where mediapipe puts its leg landmarks relative to the body model's joints (rest frame, metres:
+# +x the body's left, +y up, +z front), carried by the joint's own bone: its hips ~1.1 cm inside
+# the hip joints, its knees 1.4 cm below the knee joints, its ankles 1.8 cm above the ankle joints.
+# Least squares over the 2-D keypoints of renders of the free body (SMPL-X's joint layout) with
+# known poses and cameras, mirrored left / right: scripts/calibrate_landmarks.py (how the numbers
+# were made and what they gain on held-out renders; the arms' offsets did not hold there).
 JOINT_OFFSETS: dict[str, tuple[float, float, float]] = {
     **{f"{side}_hip": (sign * -0.011, -0.003, 0.0) for side, sign in (("left", 1.0), ("right", -1.0))},
     **{f"{side}_knee": (sign * -0.009, -0.014, 0.0) for side, sign in (("left", 1.0), ("right", -1.0))},

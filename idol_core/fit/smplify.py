@@ -169,8 +169,8 @@ class FitBody:
         v = np.asarray(body.v_template, np.float64)
         sd = np.asarray(body.shapedirs[..., :s], np.float64)
         jreg = np.asarray(body.j_regressor, np.float64)
-        self.j_rest = t(jreg @ v)  # [J, 3]
-        self.j_dirs = t(np.einsum("jv,vcs->jcs", jreg, sd))  # [J, 3, S]
+        jrest, jdirs = jreg @ v, np.einsum("jv,vcs->jcs", jreg, sd)
+        self.j_rest, self.j_dirs = t(jrest), t(jdirs)  # [J, 3], [J, 3, S]
         self.beta_scale = t(body.shape_std[:s] if body.shape_std is not None else np.ones(s))
         hm = body.hands_mean if body.hands_mean is not None else np.zeros(J.HAND_POSE_SIZE)
         self.hands_mean = t(hm).reshape(-1, 3)  # [30, 3]
@@ -181,8 +181,6 @@ class FitBody:
         vidx = sorted({int(i) for c in corrs for i in c.index[c.is_vertex]})
         jpts = sorted({(int(c.index[i]), tuple(c.offset[i])) for c in corrs for i in range(len(c.index)) if c.is_joint_point(i)})
         self._lm_rows = {("v", i): r for r, i in enumerate(vidx)} | {("j", j, *o): len(vidx) + r for r, (j, o) in enumerate(jpts)}
-        jrest = jreg @ v
-        jdirs = np.einsum("jv,vcs->jcs", jreg, sd)
         onehot = np.eye(body.lbs_weights.shape[1])
         jj, jo = np.array([j for j, _ in jpts], np.int64), np.array([o for _, o in jpts], np.float64).reshape(-1, 3)
         self.lm_rest = t(np.concatenate([v[vidx], jrest[jj] + jo]))
