@@ -6,7 +6,8 @@ the free body with a random shape, turned by a random yaw, in front of a static 
 with PyAV, then read back by extract_motion (the `idol motion` pipeline) and scored against the
 truth in the camera's world:
 
-- MPJPE: the 22 body joints, pelvis-aligned (mm; target <= 60);
+- MPJPE: the 22 body joints, pelvis-aligned (mm; target <= 60); also after one scale per clip
+  (what is left once the person's stature, which one video does not tell, is given);
 - root: mean pelvis position error after removing the mean offset, % of the distance the
   pelvis travelled (target <= 10 %);
 - foot sliding: mean horizontal ankle speed of the estimate over the truth's contact frames
@@ -73,6 +74,9 @@ def main() -> None:
         est = joint_positions(m, body) @ m.camera["R"].T @ CAM_R  # the estimate seen from the truth's level camera
         gt = clip.joints
         mpjpe = 1000 * np.linalg.norm((est[:, :22] - est[:, :1]) - (gt[:, :22] - gt[:, :1]), axis=-1).mean()
+        ea, ga = est[:, :22] - est[:, :1], gt[:, :22] - gt[:, :1]
+        size = float((ea * ga).sum() / (ea * ea).sum())  # one scale for the clip: the person's stature
+        mpjpe_scaled = 1000 * np.linalg.norm(size * ea - ga, axis=-1).mean()
         pe, pg = est[:, 0] - est[:, 0].mean(0), gt[:, 0] - gt[:, 0].mean(0)
         travelled = float(np.linalg.norm(np.diff(gt[:, 0], axis=0), axis=1).sum())
         root = 100 * float(np.linalg.norm(pe - pg, axis=1).mean()) / max(travelled, 1e-6)
@@ -82,7 +86,7 @@ def main() -> None:
             slide.append(100 * sliding(est[:, a], contact, fps))
         jit = mean_acceleration(est[:, :22], fps) / max(mean_acceleration(gt[:, :22], fps), 1e-9)
         rows.append((c, start, yaw, m.num_frames, mpjpe, root, travelled, float(np.mean(slide)), jit, spf, t_render / n,
-                     m.status.count("filled"), cpu_spf))
+                     m.status.count("filled"), cpu_spf, mpjpe_scaled, size))
         print(f"clip {c}: frames {start}..{start + n} of CMU 01_01, yaw {yaw:+.0f} deg, timings {m.report['timings']}",
               flush=True)
     print(f"\n{args.clips} clips x {n} frames ({args.seconds:g} s at {fps:g} fps), {args.size}x{args.size} px, free body")
@@ -94,6 +98,9 @@ def main() -> None:
     a = np.array([r[4:11] + (r[12],) for r in rows], float)
     print(f"| mean | | {a[:, 0].mean():.1f} | {a[:, 1].mean():.1f} | {a[:, 2].mean():.2f} | {a[:, 3].mean():.2f} | "
           f"{a[:, 4].mean():.2f} | {a[:, 5].mean():.3f} | {a[:, 7].mean():.3f} | |")
+    print("MPJPE after one scale per clip (one video does not tell the person's stature): "
+          + ", ".join(f"clip {r[0]} {r[13]:.1f} mm (scale {r[14]:.3f})" for r in rows)
+          + f"; mean {np.mean([r[13] for r in rows]):.1f} mm")
     print(f"ratios to the targets (<= 1 meets it): MPJPE {a[:, 0].mean() / 60:.2f}, root {a[:, 1].mean() / 10:.2f}, "
           f"sliding {a[:, 3].mean() / 2:.2f}, jitter {a[:, 4].mean() / 1.5:.2f}, speed {a[:, 5].mean() / 0.5:.2f}; "
           f"rendering the clips took {a[:, 6].mean():.2f} s/frame (not counted)")
