@@ -133,7 +133,7 @@ def cmd_dataset(args: argparse.Namespace) -> int:
         num_shards=args.num_shards, seed=args.seed, renderer=args.renderer, num_views=args.num_views,
         contact_sheet=args.contact_sheet, texture_size=args.texture_size, apose_fraction=args.apose_fraction,
         shape_range=args.shape_range, motion=args.motion, offsets=not args.no_offsets, samples=args.samples,
-        supersample=args.supersample, views_format=args.views_format, limit=args.limit)
+        supersample=args.supersample, views_format=args.views_format, lens_scale=args.lens_scale, limit=args.limit)
     summary = run_dataset(s)
     if args.json:
         print(json.dumps(summary))
@@ -355,6 +355,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--motion", default=None, help="motion file for the varied poses (default: examples/motion/cmu_01_01.bvh)")
     p.add_argument("--no-offsets", action="store_true", help="no geometry offsets for loose clothing")
     p.add_argument("--views-format", choices=("png", "mp4", "both"), default="png", help="views as PNGs and/or an mp4")
+    p.add_argument("--lens-scale", type=float, default=1.0,
+                   help="the ring's focal and radius times this: another lens from another distance, the person the "
+                        "same size (default 1: HuGe100K's camera, 44 mm equivalent at 320x448)")
     p.add_argument("--limit", type=int, default=None, help="stop after rendering this many subjects")
     p.set_defaults(func=cmd_dataset)
 

@@ -76,6 +76,20 @@ def test_ring_scaled_resolutions():
         CAM.parse_resolution("320 by 448")
 
 
+def test_ring_lens_scale_keeps_the_person_size_and_changes_the_perspective():
+    """Another lens from another distance: the focal and the radius scale together, so a point
+    on the plane through the ring's axis lands on the same pixel; one nearer the camera does not."""
+    base, long = CAM.huge100k_ring(320, 448), CAM.huge100k_ring(320, 448, lens_scale=2.0)
+    assert np.allclose(long.intrinsics[0], [1120, 1120, 160, 224])
+    assert np.allclose(np.linalg.norm(long.centers()[:, [0, 2]], axis=1), 2 * np.linalg.norm(base.centers()[:, [0, 2]], axis=1))
+    plane = np.array([[0.3, 0.2, 0.0], [-0.2, -1.2, 0.0]])
+    assert np.allclose(long.project(plane, 0)[0], base.project(plane, 0)[0])
+    near = np.array([[0.3, 0.2, 0.4]])  # 40 cm towards the front camera: bigger through the wide lens
+    assert base.project(near, 0)[0][0, 0] > long.project(near, 0)[0][0, 0] > 160
+    with pytest.raises(ValueError, match="lens_scale"):
+        CAM.huge100k_ring(lens_scale=0.0)
+
+
 def test_front_view_frames_the_body(body, model):
     """The zero-shape body fills ~82 % of the height; sampled subjects (any shape within the height
     range, A-poses and motion poses, centred by their transl) stay inside the 640 x 896 frame."""

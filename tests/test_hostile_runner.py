@@ -38,6 +38,8 @@ CASES = {
     "resolution-ss-over-64mp": (["--resolution", "8192x8192", "--supersample", "2"], ["64 MP"]),
     "shape-range-nan": (["--shape-range", "nan"], ["--shape-range"]),
     "apose-nan": (["--apose-fraction", "nan"], ["--apose-fraction"]),
+    "lens-scale-nan": (["--lens-scale", "nan"], ["--lens-scale"]),
+    "lens-scale-10": (["--lens-scale", "10"], ["--lens-scale"]),
     "seed-negative": (["--seed", "-1"], ["--seed"]),
     "limit-0": (["--limit", "0"], ["--limit"]),
     "motion-missing": (["--motion", "{tmp}/none.bvh"], ["--motion"]),

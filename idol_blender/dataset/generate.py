@@ -32,7 +32,8 @@ from idol_core.io.images import read_image, write_image
 TMP_PREFIX = ".tmp-"
 # settings that must agree between runs writing into the same root
 _SETTINGS_THAT_MUST_MATCH = ("seed", "resolution", "num_views", "renderer", "texture_size", "apose_fraction",
-                             "shape_range", "motion", "offsets", "recipe_version", "body", "views_format", "supersample")
+                             "shape_range", "motion", "offsets", "recipe_version", "body", "views_format", "supersample",
+                             "lens_scale")
 
 
 @dataclass(frozen=True)
@@ -54,6 +55,7 @@ class DatasetSettings:
     samples: int = 8
     supersample: int = 0  # 0 = the renderer's default (Workbench 2, Cycles 1)
     views_format: str = "png"
+    lens_scale: float = 1.0  # the ring's focal and radius times this (1: HuGe100K's camera)
     limit: int | None = None  # stop after rendering this many subjects (tests, benchmarks)
 
     def __post_init__(self) -> None:
@@ -78,6 +80,8 @@ class DatasetSettings:
             raise IdolError(f"--renderer must be workbench or cycles, got {self.renderer!r}")
         if not 0.0 <= self.apose_fraction <= 1.0:  # (also false for NaN)
             raise IdolError("--apose-fraction must be in [0, 1]")
+        if not 0.25 <= self.lens_scale <= 4.0:  # (also false for NaN)
+            raise IdolError(f"--lens-scale must be in [0.25, 4], got {self.lens_scale}")
 
     @property
     def ss(self) -> int:
@@ -88,7 +92,8 @@ class DatasetSettings:
         return {"seed": self.seed, "resolution": list(self.resolution), "num_views": self.num_views,
                 "renderer": self.renderer, "texture_size": self.texture_size, "apose_fraction": self.apose_fraction,
                 "shape_range": self.shape_range, "motion": self.motion, "offsets": self.offsets,
-                "recipe_version": RECIPE_VERSION, "body": "free", "views_format": self.views_format, "supersample": self.ss}
+                "recipe_version": RECIPE_VERSION, "body": "free", "views_format": self.views_format, "supersample": self.ss,
+                **({"lens_scale": self.lens_scale} if self.lens_scale != 1.0 else {})}  # (datasets made before it match)
 
 
 def check_render_settings(resolution, renderer: str, num_views: int, samples: int, supersample: int, out: str) -> None:
@@ -215,8 +220,8 @@ def run_dataset(s: DatasetSettings, log: Callable[[str], None] | None = None) ->
         cfg = RecipeConfig(shape_range=s.shape_range, apose_fraction=s.apose_fraction, motion=s.motion,
                            texture_size=s.texture_size, offsets=s.offsets)
         w, h = s.resolution
-        ring = huge100k_ring(w, h, s.num_views)
-        scene = RenderScene(huge100k_ring(w * s.ss, h * s.ss, s.num_views), s.renderer, samples=s.samples,
+        ring = huge100k_ring(w, h, s.num_views, lens_scale=s.lens_scale)
+        scene = RenderScene(huge100k_ring(w * s.ss, h * s.ss, s.num_views, lens_scale=s.lens_scale), s.renderer, samples=s.samples,
                             workbench_aa="OFF" if s.ss > 1 else "FXAA")
         for done, k in enumerate(todo, 1):
             if s.limit is not None and summary["rendered"] >= s.limit:

@@ -94,11 +94,16 @@ def scaled_intrinsics(width: int, height: int, focal: float = HUGE100K_FOCAL,
 
 def huge100k_ring(width: int = HUGE100K_SIZE[0], height: int = HUGE100K_SIZE[1], num_views: int = NUM_VIEWS,
                   radius: float = RING_RADIUS, camera_height: float = RING_HEIGHT,
-                  start_deg: float = 0.0) -> CameraRing:
+                  start_deg: float = 0.0, lens_scale: float = 1.0) -> CameraRing:
     """The HuGe100K ring scaled to W x H. num_views cameras 360 / num_views degrees apart
-    (24 -> 15 degrees); view 0 at `start_deg` (0 = in front of the body)."""
+    (24 -> 15 degrees); view 0 at `start_deg` (0 = in front of the body). lens_scale: the focal
+    and the ring's radius both times this (another lens from another distance: the person keeps
+    their size in the image, the perspective changes; 1 = HuGe100K's)."""
     if num_views < 1:
         raise ValueError("num_views must be >= 1")
+    if not 0.1 <= lens_scale <= 10.0:
+        raise ValueError(f"lens_scale must be in [0.1, 10], got {lens_scale}")
+    radius = radius * lens_scale
     if width < 1 or height < 1:
         raise ValueError(f"bad resolution {width}x{height}")
     az = start_deg + np.arange(num_views) * (360.0 / num_views)
@@ -106,7 +111,7 @@ def huge100k_ring(width: int = HUGE100K_SIZE[0], height: int = HUGE100K_SIZE[1],
     eyes = np.stack([radius * np.sin(a), np.full_like(a, camera_height), radius * np.cos(a)], -1)
     target = np.array([0.0, camera_height, 0.0])
     w2c = np.stack([look_at_opencv(e, target) for e in eyes])
-    k = np.tile(scaled_intrinsics(width, height), (num_views, 1))
+    k = np.tile(scaled_intrinsics(width, height) * np.array([lens_scale, lens_scale, 1.0, 1.0]), (num_views, 1))
     return CameraRing(world_to_camera=w2c, intrinsics=k, azimuth_deg=az, width=int(width), height=int(height))
 
 
