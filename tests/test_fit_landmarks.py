@@ -13,7 +13,7 @@ from idol_core.fit.landmarks import (BONE_DEPTH, JOINT_OFFSETS, MP_BONES, MP_POS
 def test_leg_targets_are_offset_points_carried_by_their_bone(free_body):
     """The optimiser's target points (FitBody's skinned landmark points) are the posed joint plus
     the joint's world rotation times the rest-frame offset, as model_keypoints puts them, in any pose."""
-    from idol_core.body.params import BodyParams
+    from idol_core.body.params import BodyParams, posed_body
     from idol_core.fit.api import model_keypoints
     from idol_core.fit.smplify import FitBody, Observation, _Targets
 
@@ -29,7 +29,8 @@ def test_leg_targets_are_offset_points_carried_by_their_bone(free_body):
         joints, lm, _, _ = fb.forward(torch.tensor(betas, dtype=torch.float32), torch.tensor(pose, dtype=torch.float32),
                                       torch.tensor(trans, dtype=torch.float32))
         pts = tg.points(joints, lm)[:33].double().numpy()
-    expected = model_keypoints(free_body, BodyParams(full_pose=pose, betas=betas, transl=trans, expression=np.zeros(10)))
+    expected = model_keypoints(free_body, *posed_body(free_body, BodyParams(full_pose=pose, betas=betas, transl=trans,
+                                                                           expression=np.zeros(10))))
     np.testing.assert_allclose(pts, expected, atol=2e-4)
     knee = MP_POSE_INDEX["left_knee"]
     assert np.linalg.norm(pts[knee] - joints[J.JOINT_INDEX["left_knee"]].double().numpy()) > 0.01  # not the joint itself
@@ -54,12 +55,13 @@ def test_metric_depths_drop_the_untrusted_bones_and_remove_the_bias():
 def test_synthetic_bias_is_what_the_fit_removes(free_body):
     """with_depth_bias (synthetic detections) adds, to first order, what metric_bone_depths takes off:
     exact landmarks of a person facing the camera come back within a few hundredths."""
+    from idol_core.body.params import posed_body
     from idol_core.fit.api import model_keypoints
     from idol_core.fit.smplify import CAM_R
     from idol_core.fit.synthetic import make_case
 
     case = make_case(free_body, seed=3, world_noise=0.0)
-    exact = model_keypoints(free_body, case.params) @ CAM_R.T
+    exact = model_keypoints(free_body, *posed_body(free_body, case.params)) @ CAM_R.T
     back = body_backward(exact)
     assert back[2] > 0.5  # facing the camera: the body's back points away from it
     dz, w = metric_bone_depths(with_depth_bias(exact - exact[23:25].mean(0)), case.detection.keypoints)

@@ -79,12 +79,19 @@ class BodyParams:
                    clothing=None if cl is None else cl["vertex_offsets"])
 
 
-def body_vertices(body: BodyModelData | BodyModel, params: BodyParams) -> tuple[np.ndarray, np.ndarray]:
-    """Posed vertices [V, 3] and joints [J, 3] (world, float64) for body parameters."""
+def posed_body(body: BodyModelData | BodyModel, params: BodyParams) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Posed vertices [V, 3], joints [J, 3] and the joints' world rotations [J, 3, 3] (float64)."""
     model = body if isinstance(body, BodyModel) else BodyModel(body)
     with torch.no_grad():
         out = model(betas=params.betas_tensor(), full_pose=params.pose_tensor(), transl=params.transl_tensor())
-    return out.vertices[0].numpy().astype(np.float64), out.joints[0].numpy().astype(np.float64)
+    return (out.vertices[0].numpy().astype(np.float64), out.joints[0].numpy().astype(np.float64),
+            out.joint_frames[0, :, :3, :3].numpy().astype(np.float64))
+
+
+def body_vertices(body: BodyModelData | BodyModel, params: BodyParams) -> tuple[np.ndarray, np.ndarray]:
+    """Posed vertices [V, 3] and joints [J, 3] (world, float64) for body parameters."""
+    verts, joints, _ = posed_body(body, params)
+    return verts, joints
 
 
 class BodyFit(Protocol):

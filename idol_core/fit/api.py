@@ -22,8 +22,8 @@ import numpy as np
 import torch
 
 from ..body import joints as J
-from ..body.model import BodyModel, BodyModelData
-from ..body.params import BodyParams, body_vertices
+from ..body.model import BodyModelData
+from ..body.params import BodyParams, body_vertices, posed_body
 from ..errors import FitFileError, ImageError
 from ..io.atomic import write_text_atomic
 from ..io.images import LoadedImage, as_rgb, read_image
@@ -85,19 +85,19 @@ class FitResult:
         return self.params.pose_tensor()
 
 
-def model_keypoints(body: BodyModelData, params: BodyParams) -> np.ndarray:
-    """[33, 3] world positions of the mediapipe pose landmarks on the posed body (joint targets
-    with their offsets carried by their bones, as the fit sees them)."""
-    with torch.no_grad():
-        out = BodyModel(body)(betas=params.betas_tensor(), full_pose=params.pose_tensor(), transl=params.transl_tensor())
-    verts, joints = out.vertices[0].double().numpy(), out.joints[0].double().numpy()
-    rot = out.joint_frames[0, :, :3, :3].double().numpy()  # [J, 3, 3] world rotations
+def model_keypoints(body: BodyModelData, verts: np.ndarray, joints: np.ndarray, rotations: np.ndarray) -> np.ndarray:
+    """[33, 3] world positions of the mediapipe pose landmarks on a posed body (body.params.posed_body:
+    vertices [V, 3], joints [J, 3], joint rotations [J, 3, 3]); joint targets with their offsets
+    carried by their bones, as the fit sees them."""
     vl = vertex_landmarks(body)
     pts = []
     for n in MP_POSE_NAMES:
         t = POSE_TARGETS[n]
-        j = J.JOINT_INDEX.get(t.name, 0)
-        pts.append(verts[vl[t.name]] if t.kind == "vertex" else joints[j] + rot[j] @ np.asarray(t.offset))
+        if t.kind == "vertex":
+            pts.append(verts[vl[t.name]])
+        else:
+            j = J.JOINT_INDEX[t.name]
+            pts.append(joints[j] + rotations[j] @ np.asarray(t.offset))
     return np.array(pts)
 
 
@@ -232,7 +232,7 @@ def evaluate_fit(res: FitResult, body: BodyModelData) -> dict[str, float]:
     """Keypoint reprojection error (px, confidence > 0.5, visible targets) and the IoU of the
     rendered fitted body against the mask (inside the photo); with a clothing layer also the IoU
     of body + clothing and the layer's mean / max offset (mm)."""
-    verts, joints = body_vertices(body, res.params)
+    verts, joints, rotations = posed_body(body, res.params)
     k = res.intrinsics
     w, h = res.image_size
 
@@ -241,7 +241,7 @@ def evaluate_fit(res: FitResult, body: BodyModelData) -> dict[str, float]:
         return render.rasterize_silhouette(render.project(cam, k), body.faces, w, h, cam[:, 2])
 
     sil = silhouette(verts)
-    kp3 = model_keypoints(body, res.params) @ res.camera["R"].T + res.camera["t"]
+    kp3 = model_keypoints(body, verts, joints, rotations) @ res.camera["R"].T + res.camera["t"]
     uv = render.project(kp3, k)
     ok = res.keypoints[:, 2] > 0.5
     err = np.linalg.norm(uv - res.keypoints[:, :2], axis=1)
@@ -263,9 +263,9 @@ def preview_image(res: FitResult, body: BodyModelData, photo: np.ndarray, max_si
     """The fitted body shaded over the photo, detected (red) and fitted (green) keypoints, the
     mask (yellow) and, with a clothing layer, the clothed silhouette (cyan). side_view: also
     the body and the photo's camera seen from the side (side_view_image), to the right."""
-    verts, joints = body_vertices(body, res.params)
+    verts, joints, rotations = posed_body(body, res.params)
     cam = verts @ res.camera["R"].T + res.camera["t"]
-    kp3 = model_keypoints(body, res.params) @ res.camera["R"].T + res.camera["t"]
+    kp3 = model_keypoints(body, verts, joints, rotations) @ res.camera["R"].T + res.camera["t"]
     fitted = render.project(kp3, res.intrinsics)[res.keypoints[:, 2] > 0.5]
     outline = None
     if res.clothing is not None:

@@ -1,6 +1,7 @@
 """Synthetic fitting inputs with known answers: a body in a random A-pose-like pose and shape,
 seen by a known camera; the "detection" is the exact silhouette plus projected landmarks
-(with pixel noise) and metric landmarks with mediapipe's measured depth biases (plus noise). Used by tests/test_fit.py and benchmarks/fit_bench.py."""
+(with pixel noise) and metric landmarks with mediapipe's measured depth biases (plus noise).
+Used by tests/test_fit.py and benchmarks/fit_bench.py."""
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
@@ -10,7 +11,7 @@ import numpy as np
 from .. import quat as Q
 from ..body import joints as J
 from ..body.model import BodyModelData
-from ..body.params import BodyParams, body_vertices
+from ..body.params import BodyParams, body_vertices, posed_body
 from . import render
 from .api import model_keypoints
 from .detect import Detection
@@ -88,11 +89,11 @@ def make_case(body: BodyModelData, seed: int = 0, width: int = 720, height: int 
     dist = f * tall / (rng.uniform(0.65, 0.85) * height)
     centre = 0.5 * (verts.max(0) + verts.min(0))
     params = replace(params, transl=params.transl + np.array([rng.normal(0, 0.05), 0.0, -dist]) - centre)
-    verts, joints = body_vertices(body, params)
+    verts, joints, rotations = posed_body(body, params)
     cam = verts @ CAM_R.T
     uv = render.project(cam, k)
     mask = render.rasterize_silhouette(uv, body.faces, width, height, cam[:, 2])
-    kp3 = model_keypoints(body, params) @ CAM_R.T
+    kp3 = model_keypoints(body, verts, joints, rotations) @ CAM_R.T
     kp = render.project(kp3, k)
     person_px = tall * f / dist
     kp = kp + rng.normal(0.0, kp_noise * person_px, kp.shape)

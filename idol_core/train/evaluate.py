@@ -28,7 +28,7 @@ from ..avatar.build import build_avatar
 from ..avatar.deform import AvatarDeformer
 from ..avatar.photo import baseline_avatar, network_avatar, posed_to_photo
 from ..body.model import BodyModel, BodyModelData
-from ..body.params import BodyFit
+from ..body.params import BodyFit, body_vertices
 from ..body.sampling import sample_surface_by_uv
 from ..io.atomic import write_text_atomic
 from ..render import Camera, GaussianSet, render
@@ -87,8 +87,6 @@ def cameras_in_fit_world(rec: SubjectRecord, views: Sequence[int], fit, body: Bo
     camera's ray through its pelvis to the true pelvis depth (one photo cannot tell the depth;
     the fit's depth follows its focal). The fit's errors in turn, lean, pose, shape and focal
     (the perspective of the input view) stay in the renders."""
-    from ..body.params import body_vertices
-
     front = rec.cameras[rec.front_view]
     wf = front.world_to_camera.double().numpy()
     we = np.asarray(fit.world_to_camera, np.float64)
