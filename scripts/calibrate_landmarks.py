@@ -29,6 +29,7 @@ sys.path.insert(0, str(ROOT))
 from idol_core.body import joints as J  # noqa: E402
 from idol_core.body import load_body  # noqa: E402
 from idol_core.body.model import BodyModel  # noqa: E402
+from idol_core.body.params import posed_body  # noqa: E402
 from idol_core.fit.detect import detect_upright  # noqa: E402
 from idol_core.fit.landmarks import MP_BONES, MP_POSE_INDEX, bone_kind  # noqa: E402
 from idol_core.train.datasets import open_dataset  # noqa: E402
@@ -49,12 +50,9 @@ def collect(roots: str, body) -> list[dict]:
             except Exception as e:  # noqa: BLE001 - a render without a detection is skipped, and said
                 print(f"{rec.name}: skipped ({e})")
                 continue
-            p = params_from_record(rec)
-            with torch.no_grad():
-                o = model(betas=p.betas_tensor(), full_pose=p.pose_tensor(), transl=p.transl_tensor())
+            _, joints, rot = posed_body(model, params_from_record(rec))
             cam = rec.cameras[rec.front_view]
-            out.append({"kp": det.keypoints, "world": det.world, "joints": o.joints[0].double().numpy(),
-                        "rot": o.joint_frames[0, :, :3, :3].double().numpy(),
+            out.append({"kp": det.keypoints, "world": det.world, "joints": joints, "rot": rot,
                         "K": cam.K.double().numpy(), "W": cam.world_to_camera.double().numpy()})
             print(f"{rec.name}: detected", flush=True)
     return out
