@@ -104,6 +104,74 @@ def test_smoothing_reduces_jitter_and_keeps_a_steady_rotation():
     assert np.allclose(gaussian_filter(short, 3.0).mean(0), short.mean(0), atol=0.3) and gaussian_filter(short, 3.0).shape == (4, 3)
 
 
+def _walking_legs(n=40, fps=30.0):
+    """Image keypoints [T, 33, 3] of a person seen side-on (100 px tall): the left foot planted
+    for the first half while the right one swings past it, then the other way round."""
+    kp = np.zeros((n, 33, 3))
+    kp[:, :, 2] = 0.9
+    kp[:, :, 1] = np.linspace(100, 200, 33)  # a 100 px tall person
+    t = np.arange(n)
+    left_x = np.where(t < n // 2, 100.0, 100.0 + 3.0 * (t - n // 2))  # planted, then moving at 3 px a frame
+    right_x = np.where(t < n // 2, 70.0 + 3.0 * t, 70.0 + 3.0 * (n // 2))
+    for side, x in (("left", left_x), ("right", right_x)):
+        from idol_core.fit.landmarks import MP_POSE_INDEX
+
+        for part, dy in (("hip", 50.0), ("knee", 75.0), ("ankle", 96.0), ("heel", 98.0), ("foot_index", 100.0)):
+            kp[:, MP_POSE_INDEX[f"{side}_{part}"], 0] = x if part != "hip" else 85.0 + (10.0 if side == "left" else -10.0)
+            kp[:, MP_POSE_INDEX[f"{side}_{part}"], 1] = 100.0 + dy
+    return kp
+
+
+def test_consistent_legs_undoes_a_swap_of_the_legs():
+    from idol_core.fit.landmarks import MP_POSE_INDEX
+    from idol_core.video.track import LEG_LEFT, LEG_RIGHT, FrameDetection, consistent_legs
+
+    kp = _walking_legs()
+    dets = [FrameDetection(k.copy(), k.copy(), np.zeros(4), "tracked", 0.9) for k in kp]
+    same, n = consistent_legs(dets)
+    assert n == 0 and all(np.array_equal(a.keypoints, b.keypoints) for a, b in zip(same, dets))
+    wrong = [FrameDetection(d.keypoints.copy(), d.world.copy(), d.box, d.status, d.quality) for d in dets]
+    for t in range(5, 9):  # mediapipe reads four frames the other way round (the feet 45-57 px apart)
+        for k in (wrong[t].keypoints, wrong[t].world):
+            k[list(LEG_LEFT + LEG_RIGHT)] = k[list(LEG_RIGHT + LEG_LEFT)]
+    wrong[20] = FrameDetection(np.zeros((33, 3)), np.zeros((33, 3)), np.zeros(4), "lost", 0.0)
+    fixed, n = consistent_legs(wrong)
+    assert n == 4
+    ankle = MP_POSE_INDEX["left_ankle"]
+    for t in range(len(kp)):
+        if t != 20:
+            assert np.array_equal(fixed[t].keypoints, kp[t]) and fixed[t].world[ankle, 0] == kp[t, ankle, 0]
+
+
+def test_video_contacts_read_planted_feet_from_the_image():
+    """The fitted left ankle slides (0.6 m/s: the fit got the leg's pose wrong, as seen side-on)
+    where the image shows the foot still for the first half: that is a contact, the swinging
+    foot is not."""
+    from idol_core.fit.smplify import CAM_R
+    from idol_core.video.motion import VideoMotionOptions, video_contacts
+
+    n, fps, focal = 40, 30.0, 500.0
+    kp = _walking_legs(n, fps)
+    pos = np.zeros((n, 55, 3))
+    pos[:, :, 2] = -5.0  # 5 m in front of the camera (CAM_R: the camera looks along -z)
+    from idol_core.body import joints as J
+
+    for side in ("left", "right"):
+        x = (kp[:, 27 if side == "left" else 28, 0] - 85.0) * 5.0 / focal
+        pos[:, J.JOINT_INDEX[f"{side}_ankle"], 0] = x
+    pos[:, J.JOINT_INDEX["left_ankle"], 0] += 0.6 * np.arange(n) / fps
+    opt = VideoMotionOptions()
+    from_3d = video_contacts(pos, CAM_R, fps, opt)
+    from_image = video_contacts(pos, CAM_R, fps, opt, kp, focal)
+    assert from_image["left"][: n // 2 - 3].all() and not from_image["left"][n // 2 + 6:].any()
+    assert not from_image["right"][: n // 2 - 6].any()
+    assert from_3d["left"][: n // 2 - 3].mean() < 0.5  # the 3-D path alone misses it
+    hidden = kp.copy()
+    hidden[:, :, 2] = 0.0  # no landmark in the frame: the 3-D paths decide
+    for side in ("left", "right"):
+        assert np.array_equal(video_contacts(pos, CAM_R, fps, opt, hidden, focal)[side], from_3d[side])
+
+
 def test_fill_gaps_interpolates_and_holds():
     q = Q.from_axis_angle(np.array([[[0.0, 0.0, 0.0]], [[9, 9, 9]], [[9, 9, 9]], [[0.0, 0.9, 0.0]], [[9, 9, 9]]]))
     p = np.array([[0.0, 0, 0], [9, 9, 9], [9, 9, 9], [3.0, 0, 0], [9, 9, 9]])

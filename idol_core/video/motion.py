@@ -32,12 +32,15 @@ from ..motion.smplx_rig import rest_joints_of, smplx_skeleton
 from ..progress import Progress
 from .decode import VideoError, planned_frames, probe_video, read_frames
 from .smooth import fill_gaps, smooth_rotations, gaussian_filter
-from .track import FrameDetection, PersonTracker
+from .track import FrameDetection, PersonTracker, consistent_legs
 
 FORMAT = "idol_video_motion"
 VERSION = 1
 DEPTH_TRUST = 0.3  # contact detection: ankle motion along the line of sight counts this much
 FILLED_WEIGHT = 0.01  # smoothing weight of a filled frame (a tracked frame: its detection quality)
+FOOT_LANDMARKS = {"left": (27, 29, 31), "right": (28, 30, 32)}  # mediapipe's ankle, heel and toe of each foot
+CONTACT_2D_SIGMA_S = 0.05  # contact detection: the foot landmarks' image paths low-passed this much
+CONTACT_2D_MEDIAN_S = 0.17  # ... and their speed median-filtered over this window
 
 
 @dataclass
@@ -179,7 +182,8 @@ def _fit_track(track: ClipTrack, body: BodyModelData, options: VideoMotionOption
     opt = options or VideoMotionOptions()
     report = progress or (lambda stage, frac: None)
     stop = cancelled or (lambda: False)
-    dets, size, fps = track.detections, track.size, track.fps
+    dets, relabelled = consistent_legs(track.detections)
+    size, fps = track.size, track.fps
     timings: dict[str, float] = {"detect": track.seconds}
     t_count = len(dets)
     valid = np.array([d.status != "lost" for d in dets])
@@ -246,7 +250,9 @@ def _fit_track(track: ClipTrack, body: BodyModelData, options: VideoMotionOption
     feet = {}
     if opt.foot_cleanup and t_count >= 3:
         _, pos = fk(skel, local, pelvis)
-        contacts = video_contacts(pos, cam_r, fps, opt)
+        keypoints = np.stack([d.keypoints for d in dets])
+        keypoints[~valid, :, 2] = 0.0  # filled frames: the 3-D fallback
+        contacts = video_contacts(pos, cam_r, fps, opt, keypoints, focal)
         pelvis = lock_root(pos, pelvis, contacts, opt.root_sigma_s * fps)
         local, pelvis, feet = clean_feet(local, pelvis, rest, fps, contacts=contacts)
     timings["smooth"] = time.perf_counter() - t0
@@ -257,7 +263,8 @@ def _fit_track(track: ClipTrack, body: BodyModelData, options: VideoMotionOption
         warnings.append(f"{track.num_people} people at the start; following person {opt.person} (0 = the largest)")
     if (~valid).any():
         warnings.append(f"{int((~valid).sum())} of {t_count} frames without the person: filled in (status 'filled')")
-    out = {"people_at_start": track.num_people, "redetections": track.redetections, "timings": timings,
+    out = {"people_at_start": track.num_people, "redetections": track.redetections, "legs_relabelled": relabelled,
+           "timings": timings,
            "shape_frames": shape_idx, "focal_per_frame": shape.per_frame_focal.tolist(), "feet": feet,
            "warnings": warnings, "seconds_per_frame": sum(timings.values()) / t_count}
     return VideoMotion(fps=fps, full_pose=Q.to_axis_angle(local), transl=pelvis - rest[0], betas=betas,
@@ -267,18 +274,29 @@ def _fit_track(track: ClipTrack, body: BodyModelData, options: VideoMotionOption
                        body_name=body.name, source=track.source, report=out)
 
 
-def video_contacts(pos: np.ndarray, cam_r: np.ndarray, fps: float, opt: VideoMotionOptions) -> dict[str, np.ndarray]:
-    """Foot contacts of a fitted clip [T, 55, 3]: an ankle is planted where it is slow
-    (< contact_speed) and low (within contact_height of the lower ankle's minimum over the
-    second around it), for at least 3 frames. Unlike footcontact.detect_contacts (mocap), on
-    the ankle paths low-passed (contact_sigma_s: fitted ankles jitter by ~1 cm a frame, i.e.
-    0.3 m/s), with their motion along the camera's line of sight (the least certain direction
-    of a monocular fit: the whole body's depth breathes with the person's image size) scaled
-    by DEPTH_TRUST, and a local floor (a depth error of 10 % moves the feet of a person seen
-    from 1.3 m up by ~13 cm in height)."""
-    from scipy.ndimage import minimum_filter1d
+def video_contacts(pos: np.ndarray, cam_r: np.ndarray, fps: float, opt: VideoMotionOptions,
+                   keypoints: np.ndarray | None = None, focal: float | None = None) -> dict[str, np.ndarray]:
+    """Foot contacts of a fitted clip [T, 55, 3]: an ankle is planted where the foot is slow
+    (< contact_speed) for at least 3 frames; each run is widened by contact_grow_s at both ends.
 
-    look = np.asarray(cam_r)[2]  # the camera's viewing direction in the world
+    The speed is read from the IMAGE where the video gives it (keypoints [T, 33, 3] of the
+    followed person, in frame pixels, and the focal in pixels): with a static camera a planted
+    foot stands still in the frame, whatever the monocular fit makes of its depth. Per frame the
+    median of the 2-D speeds of the foot's ankle, heel and toe landmarks (their paths low-passed
+    by CONTACT_2D_SIGMA_S), in metres per second at the ankle's fitted depth, then a running
+    median over CONTACT_2D_MEDIAN_S (a landmark's one-frame jump is not a step). Measured on 12
+    synthetic clips (benchmarks/video_motion_bench.py, docs/VIDEO.md): this finds 97 % of the
+    true contact frames where the fit's 3-D ankle paths found 94 %, at a higher precision.
+
+    Frames without the foot in view (lost or filled, or its landmarks outside the frame) fall
+    back to the fit's 3-D ankle paths: low-passed (contact_sigma_s: fitted ankles jitter by ~1 cm a
+    frame, i.e. 0.3 m/s), their motion along the camera's line of sight (the least certain
+    direction of a monocular fit) scaled by DEPTH_TRUST, and low (within contact_height of a
+    local floor: a depth error of 10 % moves the feet of a person seen from 1.3 m up by ~13 cm)."""
+    from scipy.ndimage import median_filter, minimum_filter1d
+
+    cam_r = np.asarray(cam_r)
+    look = cam_r[2]  # the camera's viewing direction in the world
     paths = {}
     for side in ("left", "right"):
         ankle = gaussian_filter(pos[:, J.JOINT_INDEX[f"{side}_ankle"]], opt.contact_sigma_s * fps)
@@ -289,10 +307,19 @@ def video_contacts(pos: np.ndarray, cam_r: np.ndarray, fps: float, opt: VideoMot
     for side, p in paths.items():
         speed = np.linalg.norm(np.gradient(p, axis=0), axis=1) * fps if len(p) > 1 else np.zeros(len(p))
         mask = (speed < opt.contact_speed) & (p[:, 1] < floor + opt.contact_height)
+        if keypoints is not None and focal and len(p) > 1:
+            ids = list(FOOT_LANDMARKS[side])
+            seen = (keypoints[:, ids, 2] > 0).all(1)  # [T] the foot's landmarks in the frame
+            xy = gaussian_filter(keypoints[:, ids, :2], CONTACT_2D_SIGMA_S * fps, seen.astype(float))  # [T, 3, 2]
+            px = np.median(np.linalg.norm(np.gradient(xy, axis=0), axis=-1), axis=1)  # [T] pixels a frame
+            depth = gaussian_filter((pos[:, J.JOINT_INDEX[f"{side}_ankle"]] @ cam_r.T)[:, 2], opt.root_sigma_s * fps)
+            image_speed = median_filter(px * np.maximum(depth, 0.1) / focal * fps,
+                                        max(1, int(round(CONTACT_2D_MEDIAN_S * fps))) | 1, mode="nearest")
+            mask = np.where(seen, image_speed < opt.contact_speed, mask)
         d = np.diff(np.concatenate([[0], mask.astype(int), [0]]))
         runs = [(a, b) for a, b in zip(np.nonzero(d == 1)[0], np.nonzero(d == -1)[0]) if b - a >= 3]
         mask = np.zeros_like(mask)
-        grow = int(round(opt.contact_grow_s * fps))  # the low-pass blurs a landing: runs start late, end early
+        grow = int(round(opt.contact_grow_s * fps))  # low-passed speeds blur a landing: runs start late, end early
         for a, b in runs:
             mask[max(0, a - grow):b + grow] = True
         out[side] = mask
