@@ -11,10 +11,15 @@ Compared in each input camera's frame:
   camera pitch error (deg), focal error (%), pelvis depth error (%), seconds per fit.
 
     python benchmarks/fit_render_bench.py --data DIR[,DIR2] [--split test] [--max 0] [--widen 1,2]
+        [--views 0,3,6,9,12,15,18,21]
 
 --widen LO,HI pads each render (white, centred) by a random factor in [LO, HI] (log-uniform,
 seeded by the subject): the same person from the same place through a wider lens, so that the
 focal search meets other focals than the runner's one (44 mm equivalent at factor 1; 22 mm at 2).
+
+--views fits each subject from these ring views (default: its front view only): the same person
+seen from other sides (the runner's 24 views are 15 degrees apart; 12 = from behind), for the
+issue's "random yaw" target; the table then also gives the figures per view.
 """
 from __future__ import annotations
 
@@ -35,7 +40,7 @@ from idol_core.body import load_body  # noqa: E402
 from idol_core.body.params import body_vertices  # noqa: E402
 from idol_core.fit.api import FIT_THREADS, fit_image  # noqa: E402
 from idol_core.fit.camera import mm_from_focal  # noqa: E402
-from idol_core.fit.gravity import body_up, tilt_angles_deg  # noqa: E402
+from idol_core.fit.gravity import body_up  # noqa: E402
 from idol_core.fit.smplify import FitBody, FitConfig  # noqa: E402
 from idol_core.train.datasets import open_dataset  # noqa: E402
 from idol_core.train.records import params_from_record  # noqa: E402
@@ -59,8 +64,16 @@ def widened(photo: np.ndarray, k: np.ndarray, factor: float) -> tuple[np.ndarray
     return out, k
 
 
-def score(body, rec, res, k: np.ndarray) -> dict:
-    cam = rec.cameras[rec.front_view]
+def pitch_deg(world_to_camera: np.ndarray) -> float:
+    """How far the camera looks down (deg): its optical axis (the world -> camera rotation's
+    last row) against the horizontal plane of a +y-up world, whatever its heading
+    (gravity.tilt_angles_deg measures from the level camera diag(1, -1, -1): a camera turned
+    to the side reads +-180 there)."""
+    return float(np.degrees(np.arcsin(np.clip(-world_to_camera[2, 1], -1.0, 1.0))))
+
+
+def score(body, rec, res, k: np.ndarray, view: int) -> dict:
+    cam = rec.cameras[view]
     wt = cam.world_to_camera.double().numpy()
     we = res.world_to_camera
     truth = params_from_record(rec)
@@ -73,7 +86,7 @@ def score(body, rec, res, k: np.ndarray) -> dict:
     return {"mpjpe": float(1000 * np.linalg.norm((ce - ce[:1]) - (ct - ct[:1]), axis=1).mean()),
             "root": float(np.degrees(np.arccos(cos))),
             "lean": lean_deg(we[:3, :3] @ body_up(je)) - lean_deg(wt[:3, :3] @ body_up(jt)),
-            "pitch": tilt_angles_deg(we[:3, :3])[0] - tilt_angles_deg(wt[:3, :3])[0],
+            "pitch": pitch_deg(we[:3, :3]) - pitch_deg(wt[:3, :3]),
             "focal": 100 * abs(res.intrinsics[0, 0] / k[0, 0] - 1.0),
             "depth": 100 * abs(ce[0, 2] / ct[0, 2] - 1.0)}
 
@@ -85,28 +98,38 @@ def main() -> None:
     ap.add_argument("--max", type=int, default=0, help="at most this many subjects per folder (0: all)")
     ap.add_argument("--json", default="", help="also write the rows here")
     ap.add_argument("--widen", default="1,1", help="LO,HI: pad each render by a random factor (a wider lens)")
+    ap.add_argument("--views", default="", help="ring views to fit each subject from (default: its front view)")
     args = ap.parse_args()
     body = load_body("free")
     cfg = FitConfig()
     fb = FitBody(body, cfg.num_betas, cfg.sil_points, cfg.seed)
     lo, hi = (float(v) for v in args.widen.split(","))
     rows = []
-    print(f"{'subject':12s} {'mm':>4s} {'MPJPE':>6s} {'root':>5s} {'lean':>6s} {'pitch':>6s} {'focal%':>6s} {'depth%':>6s} {'s':>5s}")
+    print(f"{'subject':12s} {'v':>2s} {'mm':>4s} {'MPJPE':>6s} {'root':>5s} {'lean':>6s} {'pitch':>6s} {'focal%':>6s} {'depth%':>6s} {'s':>5s}")
     for root in args.data.split(","):
         for rec in open_dataset(root, args.split, args.max, "free", cache_views=False):
             factor = float(np.exp(np.random.default_rng(zlib.crc32(rec.name.encode())).uniform(np.log(lo), np.log(hi))))
-            photo, k = widened(np.ascontiguousarray(rec.view(rec.front_view), np.float32),
-                               rec.cameras[rec.front_view].K.double().numpy(), factor)
-            t = time.perf_counter()
-            res = fit_image(photo, body, cfg, make_crop=False, evaluate=False, fit_body=fb, clothing=False,
-                            threads=FIT_THREADS)
-            row = {"subject": rec.name, "focal_mm": mm_from_focal(k[0, 0], photo.shape[1], photo.shape[0]),
-                   **score(body, rec, res, k), "seconds": time.perf_counter() - t}
-            rows.append(row)
-            print(f"{row['subject']:12s} {row['focal_mm']:4.0f} {row['mpjpe']:6.1f} {row['root']:5.1f} {row['lean']:+6.1f} {row['pitch']:+6.1f} "
-                  f"{row['focal']:6.1f} {row['depth']:6.1f} {row['seconds']:5.2f}", flush=True)
+            for view in ([int(v) for v in args.views.split(",")] if args.views else [rec.front_view]):
+                photo, k = widened(np.ascontiguousarray(rec.view(view), np.float32),
+                                   rec.cameras[view].K.double().numpy(), factor)
+                t = time.perf_counter()
+                res = fit_image(photo, body, cfg, make_crop=False, evaluate=False, fit_body=fb, clothing=False,
+                                threads=FIT_THREADS)
+                row = {"subject": rec.name, "view": view, "focal_mm": mm_from_focal(k[0, 0], photo.shape[1], photo.shape[0]),
+                       **score(body, rec, res, k, view), "seconds": time.perf_counter() - t}
+                rows.append(row)
+                print(f"{row['subject']:12s} {view:2d} {row['focal_mm']:4.0f} {row['mpjpe']:6.1f} {row['root']:5.1f} {row['lean']:+6.1f} "
+                      f"{row['pitch']:+6.1f} {row['focal']:6.1f} {row['depth']:6.1f} {row['seconds']:5.2f}", flush=True)
     a = {key: np.array([r[key] for r in rows]) for key in rows[0] if key != "subject"}
-    print(f"\n{len(rows)} subjects        mean   median")
+    views = sorted({r["view"] for r in rows})
+    if len(views) > 1:
+        print("\nper view (mean; root: also the share of fits more than 90 degrees off, turned round)")
+        print("view  MPJPE   root  >90deg  focal%  depth%")
+        for v in views:
+            m = a["view"] == v
+            print(f"{v:4d} {a['mpjpe'][m].mean():6.1f} {a['root'][m].mean():6.1f} {(a['root'][m] > 90).mean():6.2f} "
+                  f"{a['focal'][m].mean():7.1f} {a['depth'][m].mean():7.1f}")
+    print(f"\n{len(rows)} fits             mean   median")
     for key, name in (("mpjpe", "MPJPE (mm)"), ("root", "root orientation (deg)"), ("focal", "focal error (%)"),
                       ("depth", "depth error (%)"), ("seconds", "seconds per fit")):
         print(f"{name:24s} {a[key].mean():6.1f} {np.median(a[key]):6.1f}")
