@@ -171,6 +171,32 @@ def test_vertex_landmarks_on_the_free_body(free_body):
         assert lm[f"{s}_heel"][1] < ankle[1]
 
 
+@pytest.mark.parametrize("yaw", [90.0, -90.0])
+def test_a_person_seen_side_on_is_fitted_side_on(free_body, yaw):
+    """Started frontal, the fit turned side-on people 3-8 degrees short of the truth, towards the
+    camera (the 2-D keypoints hardly change with the heading there): smplify._initial_trans now
+    starts them side-on, on the side the nose points to."""
+    from dataclasses import replace
+
+    from idol_core import quat as Q
+    from idol_core.fit.api import fit_image
+    from idol_core.fit.synthetic import make_case, random_params
+
+    person = random_params(free_body, np.random.default_rng(1))
+    pose = person.full_pose.copy()
+    pose[0] = Q.to_axis_angle(Q.from_axis(1, np.radians(yaw)))
+    case = make_case(free_body, seed=1, width=480, height=640, params=replace(person, full_pose=pose))
+    res = fit_image(case.image, free_body, focal_px=float(case.k[0, 0]), detection=case.detection, make_crop=False,
+                    evaluate=False, clothing=False)
+
+    def heading(world_to_camera, root):  # of the body's forward axis about the camera's vertical, degrees
+        r = world_to_camera @ Q.to_matrix(Q.from_axis_angle(root))
+        return np.degrees(np.arctan2(r[0, 2], -r[2, 2]))
+
+    err = heading(res.world_to_camera[:3, :3], res.params.full_pose[0]) - heading(case.camera_r, case.params.full_pose[0])
+    assert abs((err + 180.0) % 360.0 - 180.0) < 2.5, err  # (started frontal: 3.3 and 5.2 degrees)
+
+
 @pytest.fixture(scope="module")
 def synthetic_fit(free_body):
     from idol_core.fit.api import fit_image

@@ -73,6 +73,8 @@ class FitConfig:
     seed: int = 0
 
 
+SIDE_ON_RATIO = 0.6  # _initial_trans: shoulders this close across the image (of their width): started side-on
+
 @dataclass
 class Observation:
     """What the optimiser fits to, all in photo pixels."""
@@ -297,9 +299,14 @@ def world_to_cam(p: Tensor) -> Tensor:
     return p * torch.tensor([1.0, -1.0, -1.0], dtype=p.dtype)
 
 
-def _initial_trans(fb: FitBody, obs: Observation, f: float, cx: float, cy: float) -> tuple[np.ndarray, float]:
-    """Translation placing the rest torso in front of the camera, and a yaw (0 or pi) for
-    a person seen from the back (their left shoulder on the image's left)."""
+def _initial_trans(fb: FitBody, obs: Observation, f: float, cx: float, cy: float,
+                   side_on: bool = True) -> tuple[np.ndarray, float]:
+    """Translation placing the rest torso in front of the camera, and its heading (yaw about +y):
+    0, or pi for a person seen from the back (their left shoulder on the image's left), or, with
+    side_on, for a person seen side-on (the shoulders closer across the image than SIDE_ON_RATIO
+    of their width at the torso's scale), the heading whose cosine is that ratio, turned to the
+    side the nose points to. (Started frontal, the optimiser turned side-on people only ~80 of
+    the 90 degrees: the 2-D keypoints hardly change with the heading there; docs/FIT.md.)"""
     kp = obs.keypoints
     g = lambda n: kp[MP_POSE_INDEX[n]]  # noqa: E731
     jr = fb.j_rest.numpy()
@@ -308,20 +315,28 @@ def _initial_trans(fb: FitBody, obs: Observation, f: float, cx: float, cy: float
     hp = [g("left_hip"), g("right_hip")]
     sh3 = 0.5 * (jr[ji["left_shoulder"]] + jr[ji["right_shoulder"]])
     hp3 = 0.5 * (jr[ji["left_hip"]] + jr[ji["right_hip"]])
+    width_m = np.linalg.norm(jr[ji["left_shoulder"]] - jr[ji["right_shoulder"]])
+    turned = None
     if min(p[2] for p in sh + hp) > 0.3:
         anchor2 = 0.25 * sum(p[:2] for p in sh + hp)
         anchor3 = 0.5 * (sh3 + hp3)
         size_px = np.linalg.norm(0.5 * (sh[0][:2] + sh[1][:2]) - 0.5 * (hp[0][:2] + hp[1][:2]))
         size_m = np.linalg.norm(sh3 - hp3)
+        ratio = float((sh[0][0] - sh[1][0]) / max(size_px * width_m / size_m, 1.0))
+        nose_dx = g("nose")[0] - 0.5 * (sh[0][0] + sh[1][0])
+        if side_on and abs(ratio) < SIDE_ON_RATIO and g("nose")[2] > 0.3 and abs(nose_dx) > 0.05 * size_px:
+            turned = math.copysign(math.acos(ratio), nose_dx)
     else:
         anchor2, anchor3 = 0.5 * (sh[0][:2] + sh[1][:2]), sh3
         size_px = max(np.linalg.norm(sh[0][:2] - sh[1][:2]), 1.0)
-        size_m = np.linalg.norm(jr[ji["left_shoulder"]] - jr[ji["right_shoulder"]])
+        size_m = width_m
     d = float(np.clip(f * size_m / max(size_px, 1.0), 0.5, 60.0))
     p_cam = np.array([(anchor2[0] - cx) / f * d, (anchor2[1] - cy) / f * d, d])
     yaw = math.pi if sh[0][0] < sh[1][0] - 0.1 * max(size_px, 1.0) else 0.0
-    if yaw:
-        anchor3 = anchor3 * np.array([-1.0, 1.0, -1.0])
+    if turned is not None:
+        yaw = turned
+    c, s_ = math.cos(yaw), math.sin(yaw)
+    anchor3 = np.array([[c, 0.0, s_], [0.0, 1.0, 0.0], [-s_, 0.0, c]]) @ anchor3  # the rest anchor turned by the heading
     return CAM_R.T @ p_cam - anchor3, yaw
 
 
@@ -595,9 +610,12 @@ def _fit(body: BodyModelData | FitBody, obs: Observation, cfg: FitConfig, focal_
 
 def _candidates(fb: FitBody, p: _Problem, focals: list[float]) -> _Variables:
     """Start variables of K candidates [K, ...], one per focal (pixels): the same initial pose, each
-    at its own initial depth."""
+    at its own initial depth. Frontal or from the back, never side-on: started side-on, the
+    candidates of a side view end in different basins and the focal's energy profile turns to
+    noise (on 40 side views of the runner's renders: root 12.3 -> 8.9 degrees, but focal error
+    38 -> 49 %, docs/FIT.md)."""
     k = len(focals)
-    starts = [_initial_trans(fb, p.obs, f, p.cx, p.cy) for f in focals]
+    starts = [_initial_trans(fb, p.obs, f, p.cx, p.cy, side_on=False) for f in focals]
     leaf = lambda a: a.clone().requires_grad_(True)  # noqa: E731
     return _Variables(go=leaf(torch.tensor([[0.0, starts[0][1], 0.0]] * k)),
                       body_pose=leaf(fb.pose_mean[BODY.joints].expand(k, -1, -1)),
