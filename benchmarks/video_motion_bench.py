@@ -16,6 +16,10 @@ truth in the camera's world:
 - seconds per frame of extract_motion (decode + detect + shape + fit + smoothing; target <= 0.5).
 
     OMP_NUM_THREADS=1 python benchmarks/video_motion_bench.py [--clips 2] [--seconds 5] [--size 320]
+        [--seed 0 | --seeds 0,1,2,3]
+
+--seeds runs --clips clips for each seed (the same clips as --seed S for each S) into one table:
+`--seeds 0,1,2,3 --clips 3 --seconds 6` gives the 12 clips of docs/VIDEO.md (~15 min here).
 """
 from __future__ import annotations
 
@@ -36,6 +40,7 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=5.0)
     ap.add_argument("--size", type=int, default=320)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--seeds", default="", help="comma-separated seeds, --clips clips each (default: --seed)")
     ap.add_argument("--estimate-focal", action="store_true",
                     help="let the fit estimate the focal (default: told the camera's, --focal-mm)")
     args = ap.parse_args()
@@ -53,10 +58,13 @@ def main() -> None:
     anim = read_motion(ROOT / "examples/motion/cmu_01_01.bvh")
     fps = 30.0
     n = int(round(args.seconds * fps))
-    rng = np.random.default_rng(args.seed)
     rows = []
     tmp = Path(tempfile.mkdtemp(prefix="video_bench_"))
-    for c in range(args.clips):
+    seeds = [int(v) for v in args.seeds.split(",")] if args.seeds else [args.seed]
+    clips = [(seed, c) for seed in seeds for c in range(args.clips)]
+    rngs = {seed: np.random.default_rng(seed) for seed in seeds}
+    for seed, c in clips:
+        rng = rngs[seed]
         betas = rng.normal(0.0, 0.8, 10) * body.shape_std[:10]
         res = retarget(anim, body, fps=fps, betas=betas, foot_cleanup=True)
         start = int(rng.integers(0, res.num_frames - n))
@@ -66,7 +74,7 @@ def main() -> None:
         t = time.perf_counter()
         clip = render_clip(body, fp, tr, betas, fps, (args.size, args.size), FOCAL_MM)
         t_render = time.perf_counter() - t
-        video = write_video(tmp / f"clip{c}.mp4", clip.frames, fps)
+        video = write_video(tmp / f"clip{seed}_{c}.mp4", clip.frames, fps)
         t, cpu = time.perf_counter(), time.process_time()
         m = extract_motion(video, body, VideoMotionOptions(focal_mm=None if args.estimate_focal else FOCAL_MM))
         spf = (time.perf_counter() - t) / m.num_frames
@@ -85,11 +93,11 @@ def main() -> None:
             contact = detect_contacts(gt[:, a], fps)
             slide.append(100 * sliding(est[:, a], contact, fps))
         jit = mean_acceleration(est[:, :22], fps) / max(mean_acceleration(gt[:, :22], fps), 1e-9)
-        rows.append((c, start, yaw, m.num_frames, mpjpe, root, travelled, float(np.mean(slide)), jit, spf, t_render / n,
+        rows.append((f"{seed}/{c}" if args.seeds else c, start, yaw, m.num_frames, mpjpe, root, travelled, float(np.mean(slide)), jit, spf, t_render / n,
                      m.status.count("filled"), cpu_spf, mpjpe_scaled, size))
-        print(f"clip {c}: frames {start}..{start + n} of CMU 01_01, yaw {yaw:+.0f} deg, timings {m.report['timings']}",
+        print(f"clip {rows[-1][0]}: frames {start}..{start + n} of CMU 01_01, yaw {yaw:+.0f} deg, timings {m.report['timings']}",
               flush=True)
-    print(f"\n{args.clips} clips x {n} frames ({args.seconds:g} s at {fps:g} fps), {args.size}x{args.size} px, free body")
+    print(f"\n{len(rows)} clips x {n} frames ({args.seconds:g} s at {fps:g} fps), {args.size}x{args.size} px, free body")
     print("| clip | frames | MPJPE mm (<=60) | root % of travel (<=10) | travel m | foot slide cm/s (<=2) | jitter x truth (<=1.5) "
           "| s/frame (<=0.5) | CPU s/frame | filled |")
     print("|---|---|---|---|---|---|---|---|---|---|")
