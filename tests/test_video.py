@@ -166,10 +166,11 @@ def test_video_contacts_read_planted_feet_from_the_image():
     assert from_image["left"][: n // 2 - 3].all() and not from_image["left"][n // 2 + 6:].any()
     assert not from_image["right"][: n // 2 - 6].any()
     assert from_3d["left"][: n // 2 - 3].mean() < 0.5  # the 3-D path alone misses it
-    hidden = kp.copy()
-    hidden[:, :, 2] = 0.0  # no landmark in the frame: the 3-D paths decide
-    for side in ("left", "right"):
-        assert np.array_equal(video_contacts(pos, CAM_R, fps, opt, hidden, focal)[side], from_3d[side])
+    for visibility in (0.0, 0.2):  # no landmark in the frame, or the foot hidden: the 3-D paths decide
+        hidden = kp.copy()
+        hidden[:, :, 2] = visibility
+        for side in ("left", "right"):
+            assert np.array_equal(video_contacts(pos, CAM_R, fps, opt, hidden, focal)[side], from_3d[side])
 
 
 def test_fill_gaps_interpolates_and_holds():

@@ -41,6 +41,7 @@ FILLED_WEIGHT = 0.01  # smoothing weight of a filled frame (a tracked frame: its
 FOOT_LANDMARKS = {"left": (27, 29, 31), "right": (28, 30, 32)}  # mediapipe's ankle, heel and toe of each foot
 CONTACT_2D_SIGMA_S = 0.05  # contact detection: the foot landmarks' image paths low-passed this much
 CONTACT_2D_MEDIAN_S = 0.17  # ... and their speed median-filtered over this window
+FOOT_VISIBLE = 0.3  # ... where their mean visibility is above this (a hidden foot's landmarks are mediapipe's guesses)
 
 
 @dataclass
@@ -288,8 +289,9 @@ def video_contacts(pos: np.ndarray, cam_r: np.ndarray, fps: float, opt: VideoMot
     synthetic clips (benchmarks/video_motion_bench.py, docs/VIDEO.md): this finds 97 % of the
     true contact frames where the fit's 3-D ankle paths found 94 %, at a higher precision.
 
-    Frames without the foot in view (lost or filled, or its landmarks outside the frame) fall
-    back to the fit's 3-D ankle paths: low-passed (contact_sigma_s: fitted ankles jitter by ~1 cm a
+    Frames without the foot in view (lost or filled, its landmarks outside the frame, or hidden:
+    their mean visibility <= FOOT_VISIBLE, e.g. the far foot seen side-on) fall back to the fit's
+    3-D ankle paths: low-passed (contact_sigma_s: fitted ankles jitter by ~1 cm a
     frame, i.e. 0.3 m/s), their motion along the camera's line of sight (the least certain
     direction of a monocular fit) scaled by DEPTH_TRUST, and low (within contact_height of a
     local floor: a depth error of 10 % moves the feet of a person seen from 1.3 m up by ~13 cm)."""
@@ -309,7 +311,8 @@ def video_contacts(pos: np.ndarray, cam_r: np.ndarray, fps: float, opt: VideoMot
         mask = (speed < opt.contact_speed) & (p[:, 1] < floor + opt.contact_height)
         if keypoints is not None and focal and len(p) > 1:
             ids = list(FOOT_LANDMARKS[side])
-            seen = (keypoints[:, ids, 2] > 0).all(1)  # [T] the foot's landmarks in the frame
+            vis = keypoints[:, ids, 2]
+            seen = (vis > 0).all(1) & (vis.mean(1) > FOOT_VISIBLE)  # [T] in the frame, not hidden
             xy = gaussian_filter(keypoints[:, ids, :2], CONTACT_2D_SIGMA_S * fps, seen.astype(float))  # [T, 3, 2]
             px = np.median(np.linalg.norm(np.gradient(xy, axis=0), axis=-1), axis=1)  # [T] pixels a frame
             depth = gaussian_filter((pos[:, J.JOINT_INDEX[f"{side}_ankle"]] @ cam_r.T)[:, 2], opt.root_sigma_s * fps)
