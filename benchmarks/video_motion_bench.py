@@ -81,8 +81,8 @@ def main() -> None:
         cpu_spf = (time.process_time() - cpu) / m.num_frames
         est = joint_positions(m, body) @ m.camera["R"].T @ CAM_R  # the estimate seen from the truth's level camera
         gt = clip.joints
-        mpjpe = 1000 * np.linalg.norm((est[:, :22] - est[:, :1]) - (gt[:, :22] - gt[:, :1]), axis=-1).mean()
-        ea, ga = est[:, :22] - est[:, :1], gt[:, :22] - gt[:, :1]
+        ea, ga = est[:, :22] - est[:, :1], gt[:, :22] - gt[:, :1]  # pelvis-aligned body joints
+        mpjpe = 1000 * np.linalg.norm(ea - ga, axis=-1).mean()
         size = float((ea * ga).sum() / (ea * ea).sum())  # one scale for the clip: the person's stature
         mpjpe_scaled = 1000 * np.linalg.norm(size * ea - ga, axis=-1).mean()
         pe, pg = est[:, 0] - est[:, 0].mean(0), gt[:, 0] - gt[:, 0].mean(0)

@@ -104,9 +104,11 @@ def test_smoothing_reduces_jitter_and_keeps_a_steady_rotation():
     assert np.allclose(gaussian_filter(short, 3.0).mean(0), short.mean(0), atol=0.3) and gaussian_filter(short, 3.0).shape == (4, 3)
 
 
-def _walking_legs(n=40, fps=30.0):
+def _walking_legs(n=40):
     """Image keypoints [T, 33, 3] of a person seen side-on (100 px tall): the left foot planted
     for the first half while the right one swings past it, then the other way round."""
+    from idol_core.fit.landmarks import MP_POSE_INDEX
+
     kp = np.zeros((n, 33, 3))
     kp[:, :, 2] = 0.9
     kp[:, :, 1] = np.linspace(100, 200, 33)  # a 100 px tall person
@@ -114,8 +116,6 @@ def _walking_legs(n=40, fps=30.0):
     left_x = np.where(t < n // 2, 100.0, 100.0 + 3.0 * (t - n // 2))  # planted, then moving at 3 px a frame
     right_x = np.where(t < n // 2, 70.0 + 3.0 * t, 70.0 + 3.0 * (n // 2))
     for side, x in (("left", left_x), ("right", right_x)):
-        from idol_core.fit.landmarks import MP_POSE_INDEX
-
         for part, dy in (("hip", 50.0), ("knee", 75.0), ("ankle", 96.0), ("heel", 98.0), ("foot_index", 100.0)):
             kp[:, MP_POSE_INDEX[f"{side}_{part}"], 0] = x if part != "hip" else 85.0 + (10.0 if side == "left" else -10.0)
             kp[:, MP_POSE_INDEX[f"{side}_{part}"], 1] = 100.0 + dy
@@ -147,15 +147,14 @@ def test_video_contacts_read_planted_feet_from_the_image():
     """The fitted left ankle slides (0.6 m/s: the fit got the leg's pose wrong, as seen side-on)
     where the image shows the foot still for the first half: that is a contact, the swinging
     foot is not."""
+    from idol_core.body import joints as J
     from idol_core.fit.smplify import CAM_R
     from idol_core.video.motion import VideoMotionOptions, video_contacts
 
     n, fps, focal = 40, 30.0, 500.0
-    kp = _walking_legs(n, fps)
+    kp = _walking_legs(n)
     pos = np.zeros((n, 55, 3))
     pos[:, :, 2] = -5.0  # 5 m in front of the camera (CAM_R: the camera looks along -z)
-    from idol_core.body import joints as J
-
     for side in ("left", "right"):
         x = (kp[:, 27 if side == "left" else 28, 0] - 85.0) * 5.0 / focal
         pos[:, J.JOINT_INDEX[f"{side}_ankle"], 0] = x

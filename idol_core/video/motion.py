@@ -24,6 +24,7 @@ from ..body.model import BodyModelData
 from ..fit.api import torch_threads
 from ..fit.camera import focal_from_mm
 from ..fit.gravity import body_up, gravity_rotation
+from ..fit.landmarks import MP_POSE_INDEX
 from ..fit.smplify import CAM_R, FitBody, FitConfig, Observation
 from ..fit.temporal import FramePose, TemporalConfig, fit_clip_shape, fit_frame, fit_window
 from ..motion.footcontact import clean_feet
@@ -38,7 +39,8 @@ FORMAT = "idol_video_motion"
 VERSION = 1
 DEPTH_TRUST = 0.3  # contact detection: ankle motion along the line of sight counts this much
 FILLED_WEIGHT = 0.01  # smoothing weight of a filled frame (a tracked frame: its detection quality)
-FOOT_LANDMARKS = {"left": (27, 29, 31), "right": (28, 30, 32)}  # mediapipe's ankle, heel and toe of each foot
+FOOT_LANDMARKS = {side: tuple(MP_POSE_INDEX[f"{side}_{n}"] for n in ("ankle", "heel", "foot_index"))
+                  for side in ("left", "right")}  # mediapipe's ankle, heel and toe of each foot
 CONTACT_2D_SIGMA_S = 0.05  # contact detection: the foot landmarks' image paths low-passed this much
 CONTACT_2D_MEDIAN_S = 0.17  # ... and their speed median-filtered over this window
 FOOT_VISIBLE = 0.3  # ... where their mean visibility is above this (a hidden foot's landmarks are mediapipe's guesses)

@@ -8,8 +8,9 @@ landmarks (detect.pose.roi_from_landmarks; the detector is skipped). When that f
 box jumps away from the last box (another person, a false find), the detector searches the
 whole frame again and the person whose box best matches the last one (IoU, centre distance,
 size ratio; the gate widens while the person stays lost) is taken; none: the frame is lost.
-Afterwards `consistent_legs` relabels the frames where mediapipe read the legs the other way
-round (seen side-on, the far leg hides behind the near one).
+`consistent_legs` (run by video.motion's fit_track on the followed detections) relabels the
+frames where mediapipe read the legs the other way round (seen side-on, the far leg hides behind
+the near one).
 """
 from __future__ import annotations
 
