@@ -471,7 +471,7 @@ def test_cameras_in_fit_world_see_an_estimated_fit_as_the_true_cameras_see_the_t
     from idol_core import quat as Q
     from idol_core.body.params import body_vertices
     from idol_core.fit.gravity import rotate_world
-    from idol_core.train.evaluate import cameras_in_fit_world
+    from idol_core.train.fitted import cameras_in_fit_world
     from idol_core.train.records import known_fit
     from idol_core.train.synthetic import make_subject
 

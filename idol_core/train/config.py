@@ -29,6 +29,11 @@ class DataConfig:
     color_jitter: float = 0.0  # 0 = no augmentation (see records.py)
     max_subjects: int = 0  # 0 = all subjects of the split
     cache_views: bool = True  # keep decoded views in memory (uint8)
+    # the body and cameras the network is trained on: "known" (the dataset's) or "estimated" (the
+    # photo fit of each input view, as a real photo gets it: train/fitted.py), the fits cached in
+    # fit_cache ("" = OUT_DIR/estimated_fits)
+    fit: str = "known"
+    fit_cache: str = ""
 
     def __post_init__(self) -> None:
         _check(1 <= self.supervise_views <= 64 and 1 <= self.view_bins <= 64,
@@ -45,6 +50,7 @@ class DataConfig:
                 raise ConfigError(f"data.root: {e}") from None
         _check(0 <= self.color_jitter < 1, "data.color_jitter must be in [0, 1)")
         _check(self.split in ("train", "val", "test", "all"), f"data.split must be train|val|test|all, got {self.split!r}")
+        _check(self.fit in ("known", "estimated"), f"data.fit must be known|estimated, got {self.fit!r}")
 
 
 @dataclass(frozen=True)

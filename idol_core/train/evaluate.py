@@ -28,12 +28,13 @@ from ..avatar.build import build_avatar
 from ..avatar.deform import AvatarDeformer
 from ..avatar.photo import baseline_avatar, network_avatar, posed_to_photo
 from ..body.model import BodyModel, BodyModelData
-from ..body.params import BodyFit, body_vertices
+from ..body.params import BodyFit
 from ..body.sampling import sample_surface_by_uv
 from ..io.atomic import write_text_atomic
 from ..render import Camera, GaussianSet, render
 from .losses import image_metrics, mean
 from .plots import grid_image, label_grid
+from .fitted import FIT_SOURCES, cameras_in_fit_world, fit_camera  # noqa: F401 (re-exported)
 from .records import KnownFit, SubjectRecord, known_fit, params_from_record, person_mask  # noqa: F401 (re-exported)
 
 GRID_VIEWS_DEG = (45, 90, 180, 270)
@@ -70,41 +71,12 @@ def render_avatar(avatar: Avatar, body: BodyModelData, fit: BodyFit, cameras: Se
         return render(g, list(cameras), antialias=True).image.clamp(0, 1)
 
 
-FIT_SOURCES = ("known", "estimated")
-
-
 def estimated_fit(photo: np.ndarray, body: BodyModelData):
     """The photo fit (fit/api.fit_image: detection, focal search, clothing layer) of a subject's
     input view [H, W, 3], as on a real photo: the avatar then lives with the fit's errors. -> FitResult."""
     from ..fit.api import FIT_THREADS, fit_image
 
     return fit_image(np.ascontiguousarray(photo, np.float32), body, threads=FIT_THREADS)
-
-
-def cameras_in_fit_world(rec: SubjectRecord, views: Sequence[int], fit, body: BodyModelData) -> list[Camera]:
-    """The subject's cameras `views` seen from an estimated fit's world: each view's pose relative
-    to the input camera, put on the fit's own camera, with the fitted body moved along the input
-    camera's ray through its pelvis to the true pelvis depth (one photo cannot tell the depth;
-    the fit's depth follows its focal). The fit's errors in turn, lean, pose, shape and focal
-    (the perspective of the input view) stay in the renders."""
-    front = rec.cameras[rec.front_view]
-    wf = front.world_to_camera.double().numpy()
-    we = np.asarray(fit.world_to_camera, np.float64)
-    _, j_true = body_vertices(body, params_from_record(rec))
-    _, j_fit = body_vertices(body, fit.params)
-    pelvis = we[:3, :3] @ j_fit[0] + we[:3, 3]  # in the input camera
-    shift = ((wf[:3, :3] @ j_true[0] + wf[:3, 3])[2] / pelvis[2] - 1.0) * pelvis
-    out = []
-    for v in views:
-        cam = rec.cameras[v]
-        wv = cam.world_to_camera.double().numpy()
-        rel = wv[:3, :3] @ wf[:3, :3].T  # input camera -> view camera
-        m = np.eye(4)
-        m[:3, :3] = rel @ we[:3, :3]
-        m[:3, 3] = rel @ (we[:3, 3] + shift) + wv[:3, 3] - rel @ wf[:3, 3]
-        out.append(Camera(K=cam.K, world_to_camera=torch.as_tensor(m), width=cam.width, height=cam.height,
-                          near=cam.near, far=cam.far))
-    return out
 
 
 def _views(rec: SubjectRecord, views: Optional[Sequence[int]]) -> list[int]:
@@ -157,10 +129,7 @@ def evaluate(records: Sequence[SubjectRecord], models: Sequence[str], out_dir, b
             cams = [rec.cameras[v] for v in vs + [rec.front_view]]
         else:
             fit = estimated_fit(photo, body)
-            front = rec.cameras[rec.front_view]
-            cams = cameras_in_fit_world(rec, vs, fit, body) + [
-                Camera(K=torch.as_tensor(fit.intrinsics), world_to_camera=torch.as_tensor(fit.world_to_camera),
-                       width=front.width, height=front.height)]
+            cams = cameras_in_fit_world(rec, vs, fit, body) + [fit_camera(rec, fit)]
         gviews = [min(vs, key=lambda v: abs(_azimuth(rec, v) - a)) for a in GRID_VIEWS_DEG]
         grid_rows = [[photo] + [rec.view(v) for v in gviews]]
         avatars: dict[str, Avatar] = {}

@@ -62,6 +62,7 @@ class SubjectBatch:
     cameras: list[list[Camera]]  # B lists of V cameras (OpenCV, H x W)
     names: list[str]
     color_prior: Optional[Tensor] = None  # [B, N, 4] projected input-view RGB + visible (color_prior nets)
+    layer: Optional[Tensor] = None  # [B, N, 3] canonical offsets onto each subject's clothing layer (ClothingLayers)
 
     def __len__(self) -> int:
         return self.image.shape[0]
@@ -70,19 +71,22 @@ class SubjectBatch:
         t = lambda x: None if x is None else x.to(device)  # noqa: E731
         return SubjectBatch(t(self.image), t(self.betas), t(self.full_pose), t(self.transl), t(self.targets),
                             [[c.to(device) for c in cams] for cams in self.cameras], list(self.names),
-                            t(self.color_prior))
+                            t(self.color_prior), t(self.layer))
 
     def slice(self, i: int, j: int) -> "SubjectBatch":
         return SubjectBatch(self.image[i:j], self.betas[i:j], self.full_pose[i:j], self.transl[i:j],
                             self.targets[i:j], self.cameras[i:j], self.names[i:j],
-                            None if self.color_prior is None else self.color_prior[i:j])
+                            None if self.color_prior is None else self.color_prior[i:j],
+                            None if self.layer is None else self.layer[i:j])
 
     @staticmethod
     def cat(parts: Sequence["SubjectBatch"]) -> "SubjectBatch":
         c = lambda name: torch.cat([getattr(p, name) for p in parts])  # noqa: E731
         prior = c("color_prior") if all(p.color_prior is not None for p in parts) else None
+        layer = c("layer") if all(p.layer is not None for p in parts) else None
         return SubjectBatch(c("image"), c("betas"), c("full_pose"), c("transl"), c("targets"),
-                            [cams for p in parts for cams in p.cameras], [n for p in parts for n in p.names], prior)
+                            [cams for p in parts for cams in p.cameras], [n for p in parts for n in p.names], prior,
+                            layer)
 
 
 @dataclass
@@ -153,10 +157,12 @@ class GaussianTemplate(nn.Module):
     def num_points(self) -> int:
         return self.uv.shape[0]
 
-    def canonical(self, attrs: GaussianAttributes) -> CanonicalGaussians:
-        """GaussianAttributes [B, N, *] -> canonical Gaussians (hand offsets clamped to 2 cm)."""
+    def canonical(self, attrs: GaussianAttributes, layer: Optional[Tensor] = None) -> CanonicalGaussians:
+        """GaussianAttributes [B, N, *] (+ clothing-layer offsets [B, N, 3]) -> canonical Gaussians
+        (the hands' total offsets clamped to 2 cm, as build_avatar)."""
         off = attrs.offsets
-        clamped = torch.where(self.hand[None, :, None], off.clamp(-HAND_OFFSET_CLAMP, HAND_OFFSET_CLAMP), off)
+        total = off if layer is None else off + layer
+        clamped = torch.where(self.hand[None, :, None], total.clamp(-HAND_OFFSET_CLAMP, HAND_OFFSET_CLAMP), total)
         means = self.points[None] + clamped
         q = quat_multiply(self.frames[None].expand(off.shape[0], -1, -1), axis_angle_to_quat(attrs.rotation_aa))
         return CanonicalGaussians(means=means, quats=q, colors=attrs.colors, radius=attrs.radius, offsets=off)
@@ -199,6 +205,27 @@ class ColorPriors:
         return torch.stack([self.cache[r.name] for r in records])
 
 
+class ClothingLayers:
+    """Per-subject canonical offsets [N, 3] of the template's samples onto each record's clothing
+    layer (avatar.photo.clothing_offsets: where the product's avatar puts its Gaussians), zeros
+    for a record without one; computed once per subject."""
+
+    def __init__(self, template: "GaussianTemplate") -> None:
+        self.template, self.cache = template, {}
+
+    def __call__(self, records) -> Tensor:
+        """records (SubjectRecord) -> [B, N, 3]."""
+        from ..avatar.photo import clothing_offsets
+        from .records import known_fit
+
+        t = self.template
+        for r in records:
+            if r.name not in self.cache:
+                off = clothing_offsets(t.data, t.samples, known_fit(r)) if r.clothing is not None else None
+                self.cache[r.name] = torch.zeros(t.num_points, 3) if off is None else torch.as_tensor(off, dtype=torch.float32)
+        return torch.stack([self.cache[r.name] for r in records])
+
+
 def render_subjects(means: Tensor, quats: Tensor, scales: Tensor, colors: Tensor,
                     cameras: Sequence[Sequence[Camera]], background=WHITE, antialias: bool = True) -> tuple[Tensor, Tensor]:
     """Per subject b: Gaussians means/quats/scales/colors [B, N, *] seen by cameras[b] (V each)
@@ -220,7 +247,7 @@ def training_forward(net: nn.Module, template: GaussianTemplate, batch: SubjectB
     with torch.autocast("cuda", dtype=torch.bfloat16, enabled=autocast_bf16 and dev.type == "cuda"):
         attrs = net(batch.image, template.uv, color_prior=batch.color_prior).attributes
     attrs = GaussianAttributes(*(t.float() for t in (attrs.offsets, attrs.colors, attrs.radius, attrs.rotation_aa)))
-    canon = template.canonical(attrs)
+    canon = template.canonical(attrs, batch.layer)
     posed, quats, scales = template.pose(canon, batch.betas, batch.full_pose, batch.transl)
     images, alpha = render_subjects(posed, quats, scales, canon.colors, batch.cameras, antialias=antialias)
     return ForwardOutput(images=images, alpha=alpha, canonical=canon, posed_means=posed)

@@ -25,7 +25,7 @@ from ..model.config import get_preset
 from ..model.network import IdolNet
 from .checkpoint import latest_checkpoint, load_train_checkpoint, save_train_checkpoint
 from .config import TrainConfig, lr_factor
-from .forward import ColorPriors, GaussianTemplate, SubjectBatch, training_forward
+from .forward import ClothingLayers, ColorPriors, GaussianTemplate, SubjectBatch, training_forward
 from .losses import mv_color_active, training_loss
 from .records import SubjectRecord, make_batch, published_views
 
@@ -59,8 +59,9 @@ def init_distributed(device: Optional[str] = None) -> DistInfo:
 
 
 def sample_batch(records: Sequence[SubjectRecord], config: TrainConfig, step: int, rank: int = 0,
-                 priors: Optional[ColorPriors] = None) -> SubjectBatch:
-    """Batch `step` of process `rank` (deterministic); with `priors`, their colour priors."""
+                 priors: Optional[ColorPriors] = None, layers: Optional[ClothingLayers] = None) -> SubjectBatch:
+    """Batch `step` of process `rank` (deterministic); with `priors`, their colour priors; with
+    `layers`, the clothing layers of records that have one (estimated fits)."""
     d = config.data
     rng = np.random.default_rng([config.seed, rank, step])
     idx = rng.integers(len(records), size=config.optim.batch_size)
@@ -71,6 +72,8 @@ def sample_batch(records: Sequence[SubjectRecord], config: TrainConfig, step: in
         if d.input_factor != 1 or d.color_jitter > 0:
             raise ValueError("the colour prior needs data.input_factor 1 and no colour jitter")
         batch.color_prior = priors(recs)
+    if layers is not None and any(r.clothing is not None for r in recs):
+        batch.layer = layers(recs)
     return batch
 
 
@@ -143,6 +146,8 @@ def train(config: TrainConfig, records: Optional[Sequence[SubjectRecord]] = None
     from ..body import load_body
 
     body = load_body(config.body, config.smplx_dir or None)
+    if config.data.fit == "estimated":
+        records = _estimated(records, body, config, dist_info, out, log)
     template = GaussianTemplate(body, config.num_gaussians, config.sample_seed).to(dev)
     net = build_network(config, dev)
     if config.prior_init and not config.init_from:
@@ -172,6 +177,7 @@ def train(config: TrainConfig, records: Optional[Sequence[SubjectRecord]] = None
         mv = MultiViewTargets(body, template.samples)
         by_name = {r.name: r for r in records}
     priors = ColorPriors(template) if net.config.color_prior else None
+    layers = ClothingLayers(template)
     end = min(o.max_steps, stop_at) if stop_at is not None else o.max_steps
     last: dict = {}
     log_f = open(out / "log.jsonl", "a") if dist_info.is_main else None
@@ -182,7 +188,7 @@ def train(config: TrainConfig, records: Optional[Sequence[SubjectRecord]] = None
                 lr = o.lr * lr_factor(step, o)
                 for g in opt.param_groups:
                     g["lr"] = lr
-                batch = sample_batch(records, config, step, dist_info.rank, priors).to(dev)
+                batch = sample_batch(records, config, step, dist_info.rank, priors, layers).to(dev)
                 fwd = training_forward(model, template, batch, config.bf16, config.antialias)
                 extra = {}
                 if mv is not None and mv_color_active(config.loss, step):
@@ -223,6 +229,25 @@ def train(config: TrainConfig, records: Optional[Sequence[SubjectRecord]] = None
 
         plot_losses(out / "log.jsonl", out / "loss.png")
     return {"step": last.get("step", start), "out_dir": str(out), "last": last}
+
+
+def _estimated(records, body, config: TrainConfig, info: DistInfo, out: Path, log) -> list[SubjectRecord]:
+    """The records in their estimated fits' worlds (train/fitted.py); the main process fits what
+    the cache lacks, the others then read it."""
+    from .fitted import estimated_records
+
+    cache = Path(config.data.fit_cache) if config.data.fit_cache else out / "estimated_fits"
+    if info.is_main:
+        recs = estimated_records(records, body, cache, log)
+    _barrier(info)
+    if not info.is_main:
+        recs = estimated_records(records, body, cache, log)
+    if not recs:
+        from .datasets import DatasetError
+
+        raise DatasetError(f"no training subject has an estimated fit (see {cache})")
+    log(f"training on {len(recs)} of {len(records)} subjects with their estimated fits")
+    return recs
 
 
 def _barrier(info: DistInfo) -> None:

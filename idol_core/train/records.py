@@ -31,6 +31,7 @@ class SubjectRecord:
     full_pose: np.ndarray  # [J, 3] axis-angle (hand mean included)
     transl: np.ndarray  # [3]
     front_view: int = FRONT
+    clothing: Optional[np.ndarray] = None  # [V] clothing-layer offsets along the vertex normals (estimated fits)
 
     @property
     def num_views(self) -> int:
@@ -120,8 +121,9 @@ class KnownFit:
 
 
 def params_from_record(rec: SubjectRecord) -> BodyParams:
-    """full pose [J, 3] + betas + transl -> BodyParams (expression zero)."""
-    return BodyParams(full_pose=rec.full_pose, betas=rec.betas, transl=rec.transl, expression=np.zeros(10))
+    """full pose [J, 3] + betas + transl (+ clothing layer) -> BodyParams (expression zero)."""
+    return BodyParams(full_pose=rec.full_pose, betas=rec.betas, transl=rec.transl, expression=np.zeros(10),
+                      clothing=rec.clothing)
 
 
 def person_mask(img: np.ndarray, tol: float = 0.03) -> np.ndarray:
