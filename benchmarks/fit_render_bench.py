@@ -99,9 +99,11 @@ def main() -> None:
     ap.add_argument("--json", default="", help="also write the rows here")
     ap.add_argument("--widen", default="1,1", help="LO,HI: pad each render by a random factor (a wider lens)")
     ap.add_argument("--views", default="", help="ring views to fit each subject from (default: its front view)")
+    ap.add_argument("--fit-set", action="append", default=[], metavar="KEY=VALUE",
+                    help="a FitConfig field for this run (repeatable; numbers only), e.g. w_gmm=0.05")
     args = ap.parse_args()
     body = load_body("free")
-    cfg = FitConfig()
+    cfg = FitConfig(**{k: float(v) for k, v in (kv.split("=", 1) for kv in args.fit_set)})
     fb = FitBody(body, cfg.num_betas, cfg.sil_points, cfg.seed)
     lo, hi = (float(v) for v in args.widen.split(","))
     rows = []

@@ -63,6 +63,7 @@ class FitConfig:
     sil_sigma: float = 0.05  # Geman-McClure scale of silhouette distances, fraction of person size
     cover_sigma: float = 0.03  # the same for the coverage half: mask far outside the body (clothes) stops pulling
     w_pose: float = 0.02
+    w_gmm: float = 0.0  # the pose prior learned from motion capture (pose_prior.py); 0 = off
     w_limits: float = 5.0
     w_shape: float = 0.05  # with w_cover / cover_sigma: loose clothes do not inflate the body (docs/FIT.md)
     w_hand_prior: float = 0.01
@@ -362,9 +363,9 @@ class Stage:
 # hands and the silhouette (cfg.iters[i] and cfg.gm_sigma[i] per stage).
 STAGES: tuple[Stage, ...] = (
     Stage(("go", "trans"), ("kp",), torso_keypoints=True),
-    Stage(("go", "trans", "body_pose"), ("kp", "pose", "limits", "collision", "bone3d")),
+    Stage(("go", "trans", "body_pose"), ("kp", "pose", "gmm", "limits", "collision", "bone3d")),
     Stage(("go", "trans", "body_pose", "z_betas", "hands"),
-          ("kp", "pose", "limits", "collision", "bone3d", "shape", "hand_prior", "sil"), bone3d_scale=0.5),
+          ("kp", "pose", "gmm", "limits", "collision", "bone3d", "shape", "hand_prior", "sil"), bone3d_scale=0.5),
 )
 
 # Fixed scalings that put the terms on one scale: keypoint and silhouette residuals are squared
@@ -451,6 +452,15 @@ def _e_pose(p: _Problem, v: _Variables, e: _Evaluation, sigma: float) -> Tensor:
     return out
 
 
+def _e_gmm(p: _Problem, v: _Variables, e: _Evaluation, sigma: float) -> Tensor:
+    """The mixture pose prior learned from motion capture (pose_prior.py), in nats."""
+    if p.cfg.w_gmm <= 0:
+        return e.pose.new_zeros(e.pose.shape[:-2])
+    from .pose_prior import load_prior
+
+    return p.cfg.w_gmm * load_prior().energy(e.pose)
+
+
 def _e_limits(p: _Problem, v: _Variables, e: _Evaluation, sigma: float) -> Tensor:
     lim = torch.relu(p.fb.pose_lo - e.pose) + torch.relu(e.pose - p.fb.pose_hi)
     return p.cfg.w_limits * (lim ** 2).sum((-2, -1)) * LIMITS_SCALE
@@ -499,7 +509,7 @@ def _e_focal(p: _Problem, v: _Variables, e: _Evaluation, sigma: float) -> Tensor
             + FOCAL_RANGE_WEIGHT * (torch.relu(lo - fmm) / lo + torch.relu(fmm - hi) / hi).sum(-1) ** 2)
 
 
-ENERGY = {"kp": _e_keypoints, "pose": _e_pose, "limits": _e_limits, "collision": _e_collision, "bone3d": _e_bone3d,
+ENERGY = {"kp": _e_keypoints, "pose": _e_pose, "gmm": _e_gmm, "limits": _e_limits, "collision": _e_collision, "bone3d": _e_bone3d,
           "shape": _e_shape, "hand_prior": _e_hand_prior, "sil": _e_silhouette, "focal": _e_focal}
 
 
