@@ -37,16 +37,20 @@ PRIOR_PARTS: tuple[tuple[str, tuple[str, ...]], ...] = (
 NUM_FEATURES = 3 * len(PRIOR_PARTS)
 
 
+_CHAINS = [[J.JOINT_INDEX[n] for n in chain] for _, chain in PRIOR_PARTS]
+_USED = sorted({j for c in _CHAINS for j in c})
+
+
 def pose_features(full_pose: Tensor) -> Tensor:
     """full_pose [..., 55, 3] axis-angle -> [..., 27] (PRIOR_PARTS, each an axis-angle)."""
-    rot = axis_angle_to_matrix(full_pose)
-    out = []
-    for _, chain in PRIOR_PARTS:
-        m = rot[..., J.JOINT_INDEX[chain[0]], :, :]
-        for name in chain[1:]:
-            m = m @ rot[..., J.JOINT_INDEX[name], :, :]
-        out.append(matrix_to_axis_angle(m))
-    return torch.cat(out, -1)
+    rot = dict(zip(_USED, axis_angle_to_matrix(full_pose[..., _USED, :]).unbind(-3)))
+    parts = []
+    for chain in _CHAINS:
+        m = rot[chain[0]]
+        for j in chain[1:]:
+            m = m @ rot[j]
+        parts.append(m)
+    return matrix_to_axis_angle(torch.stack(parts, -3)).flatten(-2)
 
 
 @dataclass(frozen=True)
