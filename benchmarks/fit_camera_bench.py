@@ -33,9 +33,9 @@ from idol_core.fit.smplify import FitBody, FitConfig  # noqa: E402
 from idol_core.fit.synthetic import make_case, mpjpe_mm, root_angle_deg  # noqa: E402
 
 
-def run(cases: int, seed: int, pitch: float) -> list[dict]:
+def run(cases: int, seed: int, pitch: float, overrides: dict | None = None) -> list[dict]:
     body = load_body("free")
-    cfg = FitConfig()
+    cfg = FitConfig(**(overrides or {}))
     fb = FitBody(body, cfg.num_betas, cfg.sil_points, cfg.seed)
     rows = []
     for i in range(cases):
@@ -65,8 +65,10 @@ def main() -> None:
     ap.add_argument("--cases", type=int, default=12)
     ap.add_argument("--seed", type=int, default=500)
     ap.add_argument("--pitch", type=float, default=25.0, help="camera pitch range (+- degrees)")
+    ap.add_argument("--fit-set", action="append", default=[], metavar="KEY=VALUE",
+                    help="a FitConfig field for this run (repeatable; numbers only), e.g. w_gmm=0")
     args = ap.parse_args()
-    rows = run(args.cases, args.seed, args.pitch)
+    rows = run(args.cases, args.seed, args.pitch, {k: float(v) for k, v in (kv.split("=", 1) for kv in args.fit_set)})
     print(f"{'case':>5s} {'vfov':>5s} {'pitch':>6s} | level camera: {'MPJPE':>6s} {'root':>5s} {'pitch':>5s} | "
           f"gravity step: {'MPJPE':>6s} {'root':>5s} {'pitch':>5s} {'focal%':>6s} {'depth%':>6s}")
     for r in rows:

@@ -63,7 +63,7 @@ class FitConfig:
     sil_sigma: float = 0.05  # Geman-McClure scale of silhouette distances, fraction of person size
     cover_sigma: float = 0.03  # the same for the coverage half: mask far outside the body (clothes) stops pulling
     w_pose: float = 0.02
-    w_gmm: float = 0.0  # the pose prior learned from motion capture (pose_prior.py); 0 = off
+    w_gmm: float = 0.05  # the pose prior learned from motion capture (pose_prior.py, in nats); 0 = off
     w_limits: float = 5.0
     w_shape: float = 0.05  # with w_cover / cover_sigma: loose clothes do not inflate the body (docs/FIT.md)
     w_hand_prior: float = 0.01
