@@ -23,6 +23,7 @@ from ..rotations import axis_angle_to_matrix
 from . import render
 from .camera import focal_from_mm
 from .landmarks import MP_BONES, MP_POSE_NAMES, POSE_TARGETS, metric_bone_depths
+from .pose_prior import load_prior
 from .smplify import (BODY, BONE3D_SCALE, COLLISION_SCALE, KP_SCALE, LIMITS_SCALE, STAGES, UPPER_BODY_LEGS_WEIGHT, FitBody,
                       FitConfig, Observation, _Adam, _gm, _initial_trans, _metric_bones, _Problem, _run_stage, _Targets,
                       _Variables, fit_smplify, profile_minimum, world_to_cam)
@@ -188,7 +189,7 @@ def _batch_forward(fb: FitBody, z: torch.Tensor, pose: torch.Tensor, trans: torc
 def _window_energy(fb: FitBody, bt: _Batch, cfg: TemporalConfig, focal: float, z: torch.Tensor, pose: torch.Tensor, trans: torch.Tensor,
                    anchor: tuple[torch.Tensor, torch.Tensor] | None) -> torch.Tensor:
     """Sum over the window's frames of smplify's stage-1 terms (keypoints, metric bones, pose
-    prior, joint limits, interpenetration; batched forms) + the temporal term: squared pose /
+    priors, joint limits, interpenetration; batched forms) + the temporal term: squared pose /
     orientation / translation change between consecutive frames (and from the anchor, the
     frame before the window)."""
     fc = cfg.fit
@@ -206,6 +207,8 @@ def _window_energy(fb: FitBody, bt: _Batch, cfg: TemporalConfig, focal: float, z
     dp = pose[:, body] - fb.pose_mean[body]
     e_pose = fc.w_pose * (fb.pose_w[body] * dp ** 2).sum() + UPPER_BODY_LEGS_WEIGHT * (bt.upper[:, None, None]
                                                                                         * dp[:, _LEGS] ** 2).sum()
+    if fc.w_gmm > 0:  # the pose prior learned from motion capture (pose_prior.py), per frame
+        e_pose = e_pose + fc.w_gmm * load_prior().energy(pose).sum()
     lim = torch.relu(fb.pose_lo - pose) + torch.relu(pose - fb.pose_hi)
     e_lim = fc.w_limits * (lim ** 2).sum() * LIMITS_SCALE
     e_col = fc.w_collision * fb.spheres.penetration(rw, joints).sum() * COLLISION_SCALE  # [B] per frame
