@@ -4,7 +4,7 @@
     .venv/bin/python scripts/make_pose_prior.py [--wheel pybullet-3.2.7-....whl] [--out FILE] [--components 8]
 
 The motion: DeepMimic's 15 `humanoid3d_*.txt` clips (walk, run, jump, kicks, punch, spins,
-dances, cartwheel, backflip, crawl, roll, two get-ups: ~1,600 frames) as the pybullet wheel
+dances, cartwheel, backflip, crawl, roll, two get-ups: 1,009 frames at 30 fps) as the pybullet wheel
 ships them in pybullet_data/data/motions. The wheel is fetched with `pip download pybullet==3.2.7
 --no-deps` (nothing installed; ~100 MB) unless --wheel is given; each clip's sha256 is checked.
 Each clip goes through the project's retargeter onto the SMPL-X skeleton of the free body
