@@ -97,6 +97,9 @@ def test_estimated_fits_are_cached_and_a_failed_fit_leaves_its_subject_out(rec, 
     with pytest.raises(IdolError, match="delete it to refit") as e:
         estimate_fits([rec], free_body, tmp_path / "fits")
     assert "\n" not in str(e.value)
+    (tmp_path / "fits" / f"{rec.name}.json").write_text("[1, 2]")
+    with pytest.raises(IdolError, match="delete it to refit"):
+        estimate_fits([rec], free_body, tmp_path / "fits")
 
 
 def test_data_fit_is_checked():

@@ -72,7 +72,7 @@ class EstimatedFit:
             k, m = np.asarray(d["K"], np.float64), np.asarray(d["world_to_camera"], np.float64)
             if k.shape != (3, 3) or m.shape != (4, 4) or not (np.isfinite(k).all() and np.isfinite(m).all()):
                 raise ValueError("K must be a finite 3x3 and world_to_camera a finite 4x4")
-        except (KeyError, TypeError, ValueError) as e:
+        except (AttributeError, KeyError, TypeError, ValueError) as e:
             raise IdolError(f"{what}: not a cached estimated fit ({e}); delete it to refit") from None
         return EstimatedFit(params, k, m)
 
