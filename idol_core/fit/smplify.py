@@ -22,6 +22,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from .. import quat as Q
 from ..body import joints as J
 from ..body.lbs import skin_points, transform_chain
 from ..body.model import BodyModelData
@@ -29,6 +30,7 @@ from ..rotations import axis_angle_to_matrix
 from . import render
 from .camera import FULL_FRAME_DIAG_MM, focal_from_mm
 from .collision import SphereProxies
+from .pose_prior import load_prior
 from .silhouette import SilhouetteTarget
 from .landmarks import (MP_BONES, MP_HAND_NAMES, MP_POSE_INDEX, MP_POSE_NAMES, POSE_TARGETS, Correspondence, correspondence,
                         hand_targets, metric_bone_depths)
@@ -336,8 +338,7 @@ def _initial_trans(fb: FitBody, obs: Observation, f: float, cx: float, cy: float
     yaw = math.pi if sh[0][0] < sh[1][0] - 0.1 * max(size_px, 1.0) else 0.0
     if turned is not None:
         yaw = turned
-    c, s_ = math.cos(yaw), math.sin(yaw)
-    anchor3 = np.array([[c, 0.0, s_], [0.0, 1.0, 0.0], [-s_, 0.0, c]]) @ anchor3  # the rest anchor turned by the heading
+    anchor3 = Q.rotate(Q.from_axis(1, yaw), anchor3)  # the rest anchor turned by the heading
     return CAM_R.T @ p_cam - anchor3, yaw
 
 
@@ -456,8 +457,6 @@ def _e_gmm(p: _Problem, v: _Variables, e: _Evaluation, sigma: float) -> Tensor:
     """The mixture pose prior learned from motion capture (pose_prior.py), in nats."""
     if p.cfg.w_gmm <= 0:
         return e.pose.new_zeros(e.pose.shape[:-2])
-    from .pose_prior import load_prior
-
     return p.cfg.w_gmm * load_prior().energy(e.pose)
 
 
