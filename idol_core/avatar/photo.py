@@ -35,15 +35,21 @@ CLOTHING_MARGIN = 0.02  # metres
 
 
 def clothing_offsets(body: BodyModelData, samples: SurfaceSamples, fit: BodyFit) -> np.ndarray | None:
-    """[N, 3] canonical offsets putting the samples on the fit's clothing layer: the per-vertex
-    offsets less CLOTHING_MARGIN, interpolated at each sample's host face / barycentrics, along the
-    template's (interpolated, unit) vertex normals. None when the fit has no layer."""
+    """[N, 3] canonical offsets putting the samples on the fit's clothing layer (layer_offsets of
+    fit.params.clothing). None when the fit has no layer."""
+    return layer_offsets(body, samples, fit.params.clothing)
+
+
+def layer_offsets(body: BodyModelData, samples: SurfaceSamples, clothing: np.ndarray | None) -> np.ndarray | None:
+    """[N, 3] canonical offsets putting the samples on a clothing layer given as per-vertex
+    offsets [V] (m, along the normals): less CLOTHING_MARGIN, interpolated at each sample's host
+    face / barycentrics, along the template's (interpolated, unit) vertex normals. None without a
+    layer."""
     from ..body.sampling import vertex_normals
 
-    d = fit.params.clothing
-    if d is None or len(d) != body.num_vertices:
+    if clothing is None or len(clothing) != body.num_vertices:
         return None
-    d = np.maximum(np.asarray(d, np.float64) - CLOTHING_MARGIN, 0.0)
+    d = np.maximum(np.asarray(clothing, np.float64) - CLOTHING_MARGIN, 0.0)
     if not d.any():
         return None
     n = samples.interpolate(vertex_normals(body.v_template, body.faces), body.faces)

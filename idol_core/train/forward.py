@@ -207,7 +207,7 @@ class ColorPriors:
 
 class ClothingLayers:
     """Per-subject canonical offsets [N, 3] of the template's samples onto each record's clothing
-    layer (avatar.photo.clothing_offsets: where the product's avatar puts its Gaussians), zeros
+    layer (avatar.photo.layer_offsets: where the product's avatar puts its Gaussians), zeros
     for a record without one; computed once per subject."""
 
     def __init__(self, template: "GaussianTemplate") -> None:
@@ -215,13 +215,12 @@ class ClothingLayers:
 
     def __call__(self, records) -> Tensor:
         """records (SubjectRecord) -> [B, N, 3]."""
-        from ..avatar.photo import clothing_offsets
-        from .records import known_fit
+        from ..avatar.photo import layer_offsets
 
         t = self.template
         for r in records:
             if r.name not in self.cache:
-                off = clothing_offsets(t.data, t.samples, known_fit(r)) if r.clothing is not None else None
+                off = layer_offsets(t.data, t.samples, r.clothing)
                 self.cache[r.name] = torch.zeros(t.num_points, 3) if off is None else torch.as_tensor(off, dtype=torch.float32)
         return torch.stack([self.cache[r.name] for r in records])
 
