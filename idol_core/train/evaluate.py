@@ -34,7 +34,7 @@ from ..io.atomic import write_text_atomic
 from ..render import Camera, GaussianSet, render
 from .losses import image_metrics, mean
 from .plots import grid_image, label_grid
-from .fitted import FIT_SOURCES, cameras_in_fit_world, fit_camera  # noqa: F401 (re-exported)
+from .fitted import FIT_SOURCES, cameras_in_fit_world, estimated_fit, fit_camera  # noqa: F401 (re-exported)
 from .records import KnownFit, SubjectRecord, known_fit, params_from_record, person_mask  # noqa: F401 (re-exported)
 
 GRID_VIEWS_DEG = (45, 90, 180, 270)
@@ -69,14 +69,6 @@ def render_avatar(avatar: Avatar, body: BodyModelData, fit: BodyFit, cameras: Se
     g = GaussianSet.from_arrays(p)
     with torch.no_grad():
         return render(g, list(cameras), antialias=True).image.clamp(0, 1)
-
-
-def estimated_fit(photo: np.ndarray, body: BodyModelData):
-    """The photo fit (fit/api.fit_image: detection, focal search, clothing layer) of a subject's
-    input view [H, W, 3], as on a real photo: the avatar then lives with the fit's errors. -> FitResult."""
-    from ..fit.api import FIT_THREADS, fit_image
-
-    return fit_image(np.ascontiguousarray(photo, np.float32), body, threads=FIT_THREADS)
 
 
 def _views(rec: SubjectRecord, views: Optional[Sequence[int]]) -> list[int]:

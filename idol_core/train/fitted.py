@@ -77,6 +77,14 @@ class EstimatedFit:
         return EstimatedFit(params, k, m)
 
 
+def estimated_fit(photo: np.ndarray, body: BodyModelData):
+    """The photo fit (fit/api.fit_image: detection, focal search, clothing layer) of a subject's
+    input view [H, W, 3], as on a real photo: the avatar then lives with the fit's errors. -> FitResult."""
+    from ..fit.api import FIT_THREADS, fit_image
+
+    return fit_image(np.ascontiguousarray(photo, np.float32), body, threads=FIT_THREADS)
+
+
 def cameras_in_fit_world(rec: SubjectRecord, views: Sequence[int], fit, body: BodyModelData) -> list[Camera]:
     """The subject's cameras `views` seen from an estimated fit's world: each view's pose relative
     to the input camera, put on the fit's own camera, with the fitted body moved along the input
@@ -127,11 +135,9 @@ def with_estimated_fit(rec: SubjectRecord, fit, body: BodyModelData) -> SubjectR
 def estimate_fits(records: Sequence[SubjectRecord], body: BodyModelData, cache_dir: str | Path,
                   log: Callable[[str], None] = print) -> dict[str, Optional[EstimatedFit]]:
     """name -> the photo fit of each record's input view (None: the fit failed, e.g. no person
-    found), read from cache_dir/NAME.json or computed (fit.api.fit_image) and written there
+    found), read from cache_dir/NAME.json or computed (estimated_fit) and written there
     atomically, so that a killed run keeps what it had fitted."""
     from tqdm import tqdm
-
-    from ..fit.api import FIT_THREADS, fit_image
 
     cache = Path(cache_dir)
     cache.mkdir(parents=True, exist_ok=True)
@@ -148,7 +154,7 @@ def estimate_fits(records: Sequence[SubjectRecord], body: BodyModelData, cache_d
         log(f"fitting {len(todo)} input views (cached in {cache})")
     for rec in tqdm(todo, desc="estimated fits", unit="subject", disable=not todo):
         try:
-            fit = EstimatedFit.of(fit_image(np.ascontiguousarray(rec.view(rec.front_view)), body, threads=FIT_THREADS))
+            fit = EstimatedFit.of(estimated_fit(rec.view(rec.front_view), body))
             text = json.dumps(fit.to_json())
         except IdolError as e:  # no person, several people...: the subject is left out, once
             fit, text = None, json.dumps({"error": str(e)})
