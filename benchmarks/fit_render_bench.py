@@ -8,7 +8,10 @@ The fit runs as `idol fit` does: no known camera (focal search), gravity step, n
 Compared in each input camera's frame:
   MPJPE (mm, pelvis-aligned, 22 body joints), root orientation error (deg), lean error (deg:
   the body's up direction about the camera's x axis, + = the top leans away from the camera),
-  camera pitch error (deg), focal error (%), pelvis depth error (%), seconds per fit.
+  camera pitch error (deg), focal error (%), pelvis depth error (%), seconds per fit; and where
+  the MPJPE comes from: the same with the fitted root turned as the truth's ("root made right":
+  pose + size), PA-MPJPE (after the best similarity transform: pose alone), the heading error
+  (deg, about the camera's vertical axis) and the body size error (%, the least-squares scale).
 
     python benchmarks/fit_render_bench.py --data DIR[,DIR2] [--split test] [--max 0] [--widen 1,2]
         [--views 0,3,6,9,12,15,18,21]
@@ -72,6 +75,16 @@ def pitch_deg(world_to_camera: np.ndarray) -> float:
     return float(np.degrees(np.arcsin(np.clip(-world_to_camera[2, 1], -1.0, 1.0))))
 
 
+def pa_mpjpe_mm(est: np.ndarray, true: np.ndarray) -> float:
+    """Mean joint error (mm) after the best similarity transform of est [N, 3] onto true [N, 3]."""
+    a, b = est - est.mean(0), true - true.mean(0)
+    u, s, vt = np.linalg.svd(a.T @ b)
+    d = np.sign(np.linalg.det(u @ vt))
+    r = u @ np.diag([1.0, 1.0, d]) @ vt  # a @ r ~ b
+    scale = (s * [1.0, 1.0, d]).sum() / (a * a).sum()
+    return float(1000 * np.linalg.norm(scale * a @ r - b, axis=1).mean())
+
+
 def score(body, rec, res, k: np.ndarray, view: int) -> dict:
     cam = rec.cameras[view]
     wt = cam.world_to_camera.double().numpy()
@@ -83,8 +96,16 @@ def score(body, rec, res, k: np.ndarray, view: int) -> dict:
     rt = wt[:3, :3] @ Q.to_matrix(Q.from_axis_angle(truth.full_pose[0]))
     re = we[:3, :3] @ Q.to_matrix(Q.from_axis_angle(res.params.full_pose[0]))
     cos = np.clip((np.trace(rt.T @ re) - 1.0) / 2.0, -1.0, 1.0)
-    return {"mpjpe": float(1000 * np.linalg.norm((ce - ce[:1]) - (ct - ct[:1]), axis=1).mean()),
+    pt, pe = ct - ct[:1], ce - ce[:1]
+    turned = pe @ (rt @ re.T).T  # the fitted body with its root turned as the truth's
+    scale = float((turned * pt).sum() / (turned * turned).sum())
+    heading = lambda r: np.arctan2(r[0, 2], r[2, 2])  # noqa: E731  the body's +z about the camera's y axis
+    return {"mpjpe": float(1000 * np.linalg.norm(pe - pt, axis=1).mean()),
             "root": float(np.degrees(np.arccos(cos))),
+            "heading": float(np.degrees(np.angle(np.exp(1j * (heading(re) - heading(rt)))))),
+            "root_free": float(1000 * np.linalg.norm(turned - pt, axis=1).mean()),
+            "pa": pa_mpjpe_mm(ce, ct),
+            "size": 100 * (1.0 / scale - 1.0),
             "lean": lean_deg(we[:3, :3] @ body_up(je)) - lean_deg(wt[:3, :3] @ body_up(jt)),
             "pitch": pitch_deg(we[:3, :3]) - pitch_deg(wt[:3, :3]),
             "focal": 100 * abs(res.intrinsics[0, 0] / k[0, 0] - 1.0),
@@ -126,16 +147,19 @@ def main() -> None:
     views = sorted({r["view"] for r in rows})
     if len(views) > 1:
         print("\nper view (mean; root: also the share of fits more than 90 degrees off, turned round)")
-        print("view  MPJPE   root  >90deg  focal%  depth%")
+        print("view  MPJPE  root-right  PA   root  >90deg  |heading|  focal%  depth%")
         for v in views:
             m = a["view"] == v
-            print(f"{v:4d} {a['mpjpe'][m].mean():6.1f} {a['root'][m].mean():6.1f} {(a['root'][m] > 90).mean():6.2f} "
-                  f"{a['focal'][m].mean():7.1f} {a['depth'][m].mean():7.1f}")
+            print(f"{v:4d} {a['mpjpe'][m].mean():6.1f} {a['root_free'][m].mean():8.1f} {a['pa'][m].mean():6.1f} "
+                  f"{a['root'][m].mean():6.1f} {(a['root'][m] > 90).mean():6.2f} {np.abs(a['heading'][m]).mean():8.1f} "
+                  f"{a['focal'][m].mean():8.1f} {a['depth'][m].mean():7.1f}")
     print(f"\n{len(rows)} fits             mean   median")
-    for key, name in (("mpjpe", "MPJPE (mm)"), ("root", "root orientation (deg)"), ("focal", "focal error (%)"),
+    for key, name in (("mpjpe", "MPJPE (mm)"), ("root_free", "  root made right (mm)"), ("pa", "  PA-MPJPE (mm)"),
+                      ("root", "root orientation (deg)"), ("focal", "focal error (%)"),
                       ("depth", "depth error (%)"), ("seconds", "seconds per fit")):
         print(f"{name:24s} {a[key].mean():6.1f} {np.median(a[key]):6.1f}")
-    for key, name in (("lean", "lean error (deg)"), ("pitch", "pitch error (deg)")):
+    for key, name in (("lean", "lean error (deg)"), ("heading", "heading error (deg)"), ("pitch", "pitch error (deg)"),
+                      ("size", "body size error (%)")):
         print(f"{name:24s} {a[key].mean():+6.1f} (mean abs {np.abs(a[key]).mean():.1f})")
     if args.json:
         Path(args.json).write_text(json.dumps(rows, indent=1))
