@@ -464,8 +464,10 @@ def test_old_training_state_resumes_with_new_keys(tmp_path):
 def test_cameras_in_fit_world_see_an_estimated_fit_as_the_true_cameras_see_the_truth(free_body):
     """`eval --fit estimated` renders the other views from the fit's own world: a fit that is the
     truth in a turned world (its camera turned with it) projects every joint where the truth does
-    in every view; one placed twice as far along the input camera's ray through the pelvis is
-    moved back to the true depth (every joint lands on the truth's in every view)."""
+    in every view; one placed twice as far along the input camera's ray through the pelvis (as a
+    body twice too big would be fitted) is seen by a rig scaled twice about the input camera: its
+    pelvis lands on the truth's in every view, and every joint where the truth's world scaled
+    twice about the input camera puts it."""
     from dataclasses import replace
 
     from idol_core import quat as Q
@@ -498,7 +500,10 @@ def test_cameras_in_fit_world_see_an_estimated_fit_as_the_true_cameras_see_the_t
     far_pelvis = wf[:3, :3].T @ (2.0 * pelvis_cam - wf[:3, 3])
     far = replace(truth, params=replace(truth.params, transl=truth.params.transl + far_pelvis - j_true[0]))
     _, j_far = body_vertices(free_body, far.params)
+    halved = ((j_far @ wf[:3, :3].T + wf[:3, 3]) / 2.0 - wf[:3, 3]) @ wf[:3, :3]  # the far world scaled by 1/2
     for v, cam in zip(views, cameras_in_fit_world(rec, views, far, free_body)):
-        np.testing.assert_allclose(project(cam, j_far), project(rec.cameras[v], j_true), atol=1e-5)
-    unmoved = [rec.cameras[v] for v in views]  # without the move, the far body is off in the other views
+        np.testing.assert_allclose(project(cam, j_far), project(rec.cameras[v], halved), atol=1e-5)
+        np.testing.assert_allclose(project(cam, j_far[:1]), project(rec.cameras[v], j_true[:1]), atol=1e-5)
+        assert np.abs(project(cam, j_far) - project(rec.cameras[v], j_true)).max() > 1.0  # half-size limbs
+    unmoved = [rec.cameras[v] for v in views]  # without the scale, the far body is off in the other views
     assert min(np.abs(project(c, j_far) - project(c, j_true)).max() for c in unmoved) > 2.0

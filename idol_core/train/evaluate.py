@@ -87,7 +87,8 @@ def evaluate(records: Sequence[SubjectRecord], models: Sequence[str], out_dir, b
              device: str = "cpu", fit_source: str = "known", log=print) -> dict:
     """Score `models` on `records`; write metrics.json + grid.png into out_dir. Returns the metrics.
     fit_source: "known" (the dataset's body and cameras) or "estimated" (the photo fit of the input
-    view, the other views seen from its world, its pelvis at the true depth: cameras_in_fit_world)."""
+    view, the other views seen from its world after one scale along the input camera's rays:
+    cameras_in_fit_world)."""
     if fit_source not in FIT_SOURCES:
         raise ValueError(f"fit_source must be one of {FIT_SOURCES}, got {fit_source!r}")
     from ..model.inference import load_model

@@ -9,8 +9,8 @@ estimated fits). Here each training subject is re-expressed in its own fit's wor
   input view --fit_image (detection, focal search, clothing layer)--> EstimatedFit  (cached JSON)
   record' = the same views; betas / pose / transl / clothing layer from the fit;
             the input camera = the fit's own camera; every other view = the dataset's camera
-            placed relative to it, the fitted body moved along the input ray to the true
-            pelvis depth (cameras_in_fit_world)
+            placed relative to it, the rig scaled along the input camera's rays to the
+            fitted pelvis depth (cameras_in_fit_world)
 
 so the colour prior, the Gaussians and the supervising renders all come from the fit, and the
 loss against the real views carries what the fit gets wrong.
@@ -86,18 +86,19 @@ def estimated_fit(photo: np.ndarray, body: BodyModelData):
 
 
 def cameras_in_fit_world(rec: SubjectRecord, views: Sequence[int], fit, body: BodyModelData) -> list[Camera]:
-    """The subject's cameras `views` seen from an estimated fit's world: each view's pose relative
-    to the input camera, put on the fit's own camera, with the fitted body moved along the input
-    camera's ray through its pelvis to the true pelvis depth (one photo cannot tell the depth;
-    the fit's depth follows its focal). The fit's errors in turn, lean, pose, shape and focal
-    (the perspective of the input view) stay in the renders."""
+    """The subject's cameras `views` seen from an estimated fit's world, after one scale along the
+    input camera's rays (the issue's protocol on real captures): each view's pose relative to the
+    input camera is put on the fit's own camera, with the rig scaled by s = the fitted pelvis depth
+    over the true one. One photo cannot tell a person's size from their depth (a body 10 % too
+    big fits the photo 10 % farther); scaling the rig, not moving the body, keeps the input view
+    exactly as fitted. The fit's errors in turn, lean, pose, proportions and focal (the input
+    view's perspective) stay in the renders."""
     front = rec.cameras[rec.front_view]
     wf = front.world_to_camera.double().numpy()
     we = np.asarray(fit.world_to_camera, np.float64)
     _, j_true = body_vertices(body, params_from_record(rec))
     _, j_fit = body_vertices(body, fit.params)
-    pelvis = we[:3, :3] @ j_fit[0] + we[:3, 3]  # in the input camera
-    shift = ((wf[:3, :3] @ j_true[0] + wf[:3, 3])[2] / pelvis[2] - 1.0) * pelvis
+    scale = (we[:3, :3] @ j_fit[0] + we[:3, 3])[2] / (wf[:3, :3] @ j_true[0] + wf[:3, 3])[2]
     out = []
     for v in views:
         cam = rec.cameras[v]
@@ -105,9 +106,9 @@ def cameras_in_fit_world(rec: SubjectRecord, views: Sequence[int], fit, body: Bo
         rel = wv[:3, :3] @ wf[:3, :3].T  # input camera -> view camera
         m = np.eye(4)
         m[:3, :3] = rel @ we[:3, :3]
-        m[:3, 3] = rel @ (we[:3, 3] + shift) + wv[:3, 3] - rel @ wf[:3, 3]
+        m[:3, 3] = rel @ we[:3, 3] + scale * (wv[:3, 3] - rel @ wf[:3, 3])
         out.append(Camera(K=cam.K, world_to_camera=torch.as_tensor(m), width=cam.width, height=cam.height,
-                          near=cam.near, far=cam.far))
+                          near=cam.near * scale, far=cam.far * scale))
     return out
 
 
