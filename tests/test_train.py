@@ -467,7 +467,8 @@ def test_cameras_in_fit_world_see_an_estimated_fit_as_the_true_cameras_see_the_t
     in every view; one placed twice as far along the input camera's ray through the pelvis (as a
     body twice too big would be fitted) is seen by a rig scaled twice about the input camera: its
     pelvis lands on the truth's in every view, and every joint where the truth's world scaled
-    twice about the input camera puts it."""
+    twice about the input camera puts it; with align="depth" it is moved back to the true depth
+    (every joint on the truth's)."""
     from dataclasses import replace
 
     from idol_core import quat as Q
@@ -505,5 +506,9 @@ def test_cameras_in_fit_world_see_an_estimated_fit_as_the_true_cameras_see_the_t
         np.testing.assert_allclose(project(cam, j_far), project(rec.cameras[v], halved), atol=1e-5)
         np.testing.assert_allclose(project(cam, j_far[:1]), project(rec.cameras[v], j_true[:1]), atol=1e-5)
         assert np.abs(project(cam, j_far) - project(rec.cameras[v], j_true)).max() > 1.0  # half-size limbs
+    for v, cam in zip(views, cameras_in_fit_world(rec, views, far, free_body, align="depth")):
+        np.testing.assert_allclose(project(cam, j_far), project(rec.cameras[v], j_true), atol=1e-5)  # moved back
+    with pytest.raises(ValueError, match="align"):
+        cameras_in_fit_world(rec, views, far, free_body, align="bogus")
     unmoved = [rec.cameras[v] for v in views]  # without the scale, the far body is off in the other views
     assert min(np.abs(project(c, j_far) - project(c, j_true)).max() for c in unmoved) > 2.0

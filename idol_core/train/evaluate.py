@@ -34,7 +34,7 @@ from ..io.atomic import write_text_atomic
 from ..render import Camera, GaussianSet, render
 from .losses import image_metrics, mean
 from .plots import grid_image, label_grid
-from .fitted import FIT_SOURCES, cameras_in_fit_world, estimated_fit, fit_camera  # noqa: F401 (re-exported)
+from .fitted import FIT_ALIGNS, FIT_SOURCES, cameras_in_fit_world, estimated_fit, fit_camera  # noqa: F401 (re-exported)
 from .records import KnownFit, SubjectRecord, known_fit, params_from_record, person_mask  # noqa: F401 (re-exported)
 
 GRID_VIEWS_DEG = (45, 90, 180, 270)
@@ -84,13 +84,15 @@ def _azimuth(rec: SubjectRecord, v: int) -> float:
 def evaluate(records: Sequence[SubjectRecord], models: Sequence[str], out_dir, body: BodyModelData,
              views: Optional[Sequence[int]] = None, refine_steps: int = 0, refine_models: Optional[Sequence[str]] = None,
              num_gaussians: int = 50_000, seed: int = 0, with_lpips: bool = True, grid_subjects: int = 3,
-             device: str = "cpu", fit_source: str = "known", log=print) -> dict:
+             device: str = "cpu", fit_source: str = "known", fit_align: str = "rays", log=print) -> dict:
     """Score `models` on `records`; write metrics.json + grid.png into out_dir. Returns the metrics.
     fit_source: "known" (the dataset's body and cameras) or "estimated" (the photo fit of the input
-    view, the other views seen from its world after one scale along the input camera's rays:
-    cameras_in_fit_world)."""
+    view, the other views seen from its world after one scale alignment: cameras_in_fit_world's
+    fit_align, "rays" or "depth")."""
     if fit_source not in FIT_SOURCES:
         raise ValueError(f"fit_source must be one of {FIT_SOURCES}, got {fit_source!r}")
+    if fit_align not in FIT_ALIGNS:
+        raise ValueError(f"fit_align must be one of {FIT_ALIGNS}, got {fit_align!r}")
     from ..model.inference import load_model
     from .forward import cached_weight_volume
 
@@ -122,7 +124,7 @@ def evaluate(records: Sequence[SubjectRecord], models: Sequence[str], out_dir, b
             cams = [rec.cameras[v] for v in vs + [rec.front_view]]
         else:
             fit = estimated_fit(photo, body)
-            cams = cameras_in_fit_world(rec, vs, fit, body) + [fit_camera(rec, fit)]
+            cams = cameras_in_fit_world(rec, vs, fit, body, fit_align) + [fit_camera(rec, fit)]
         gviews = [min(vs, key=lambda v: abs(_azimuth(rec, v) - a)) for a in GRID_VIEWS_DEG]
         grid_rows = [[photo] + [rec.view(v) for v in gviews]]
         avatars: dict[str, Avatar] = {}
@@ -146,6 +148,7 @@ def evaluate(records: Sequence[SubjectRecord], models: Sequence[str], out_dir, b
             f"{r} {mean([x['psnr'] for x in per[r] if x['subject'] == rec.name]):.2f} dB" for r in rows)
             + f" ({time.perf_counter() - t0:.0f}s)")
     metrics = {"models": {}, "subjects": [r.name for r in records], "fit": fit_source,
+               "align": fit_align if fit_source == "estimated" else None,
                "views": "all but the front" if views is None else list(views),
                "num_gaussians": num_gaussians, "refine_steps": refine_steps, "lpips": with_lpips}
     for r in rows:

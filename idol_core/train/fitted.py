@@ -85,20 +85,32 @@ def estimated_fit(photo: np.ndarray, body: BodyModelData):
     return fit_image(np.ascontiguousarray(photo, np.float32), body, threads=FIT_THREADS)
 
 
-def cameras_in_fit_world(rec: SubjectRecord, views: Sequence[int], fit, body: BodyModelData) -> list[Camera]:
-    """The subject's cameras `views` seen from an estimated fit's world, after one scale along the
-    input camera's rays (the issue's protocol on real captures): each view's pose relative to the
-    input camera is put on the fit's own camera, with the rig scaled by s = the fitted pelvis depth
-    over the true one. One photo cannot tell a person's size from their depth (a body 10 % too
-    big fits the photo 10 % farther); scaling the rig, not moving the body, keeps the input view
-    exactly as fitted. The fit's errors in turn, lean, pose, proportions and focal (the input
-    view's perspective) stay in the renders."""
+FIT_ALIGNS = ("rays", "depth")
+
+
+def cameras_in_fit_world(rec: SubjectRecord, views: Sequence[int], fit, body: BodyModelData,
+                         align: str = "rays") -> list[Camera]:
+    """The subject's cameras `views` seen from an estimated fit's world: each view's pose relative
+    to the input camera, put on the fit's own camera. One photo cannot tell a person's size from
+    their depth (a body 10 % too big fits the photo 10 % farther), so one scale is aligned:
+    - "rays" (the issue's protocol on real captures): the rig is scaled along the input camera's
+      rays by s = the fitted pelvis depth over the true one. The input view stays exactly as
+      fitted; a focal error (the fit's depth follows its focal) shows as a body of the wrong size
+      in the other views.
+    - "depth" (stops 23-26): the fitted body is moved along the input camera's ray through its
+      pelvis to the true depth, unscaled. The other views see the fitted size at the true place,
+      whatever the focal; the body no longer fits the input view when its size is off.
+    The fit's errors in turn, lean, pose and proportions stay in the renders either way."""
+    if align not in FIT_ALIGNS:
+        raise ValueError(f"align must be one of {FIT_ALIGNS}, got {align!r}")
     front = rec.cameras[rec.front_view]
     wf = front.world_to_camera.double().numpy()
     we = np.asarray(fit.world_to_camera, np.float64)
     _, j_true = body_vertices(body, params_from_record(rec))
     _, j_fit = body_vertices(body, fit.params)
-    scale = (we[:3, :3] @ j_fit[0] + we[:3, 3])[2] / (wf[:3, :3] @ j_true[0] + wf[:3, 3])[2]
+    pelvis = we[:3, :3] @ j_fit[0] + we[:3, 3]  # in the input camera
+    true_depth = (wf[:3, :3] @ j_true[0] + wf[:3, 3])[2]
+    scale, shift = (pelvis[2] / true_depth, np.zeros(3)) if align == "rays" else (1.0, (true_depth / pelvis[2] - 1.0) * pelvis)
     out = []
     for v in views:
         cam = rec.cameras[v]
@@ -106,7 +118,7 @@ def cameras_in_fit_world(rec: SubjectRecord, views: Sequence[int], fit, body: Bo
         rel = wv[:3, :3] @ wf[:3, :3].T  # input camera -> view camera
         m = np.eye(4)
         m[:3, :3] = rel @ we[:3, :3]
-        m[:3, 3] = rel @ we[:3, 3] + scale * (wv[:3, 3] - rel @ wf[:3, 3])
+        m[:3, 3] = rel @ (we[:3, 3] + shift) + scale * (wv[:3, 3] - rel @ wf[:3, 3])
         out.append(Camera(K=cam.K, world_to_camera=torch.as_tensor(m), width=cam.width, height=cam.height,
                           near=cam.near * scale, far=cam.far * scale))
     return out
