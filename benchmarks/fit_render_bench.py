@@ -139,11 +139,12 @@ def main() -> None:
                 res = fit_image(photo, body, cfg, make_crop=False, evaluate=False, fit_body=fb, clothing=False,
                                 threads=FIT_THREADS)
                 row = {"subject": rec.name, "view": view, "focal_mm": mm_from_focal(k[0, 0], photo.shape[1], photo.shape[0]),
-                       **score(body, rec, res, k, view), "seconds": time.perf_counter() - t}
+                       **score(body, rec, res, k, view), "seconds": time.perf_counter() - t,
+                       "focal_profile": res.focal_profile}
                 rows.append(row)
                 print(f"{row['subject']:12s} {view:2d} {row['focal_mm']:4.0f} {row['mpjpe']:6.1f} {row['root']:5.1f} {row['lean']:+6.1f} "
                       f"{row['pitch']:+6.1f} {row['focal']:6.1f} {row['depth']:6.1f} {row['seconds']:5.2f}", flush=True)
-    a = {key: np.array([r[key] for r in rows]) for key in rows[0] if key != "subject"}
+    a = {key: np.array([r[key] for r in rows]) for key in rows[0] if key not in ("subject", "focal_profile")}
     views = sorted({r["view"] for r in rows})
     if len(views) > 1:
         print("\nper view (mean; root: also the share of fits more than 90 degrees off, turned round)")
