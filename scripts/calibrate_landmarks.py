@@ -5,11 +5,12 @@ JOINT_OFFSETS and BONE_DEPTH_TRUST (issue #20). Not run by tests: it prints the 
   python -m idol_blender.runner dataset --out CAL --num-subjects 120 --resolution 320x448 \
       --supersample 1 --num-shards 120 --shard K          # K = 0..39 (calibration)
   ... the same with --out HELD --shard K                   # K = 100..119 (held out)
-  python scripts/calibrate_landmarks.py --cal CAL --held-out HELD
+  python scripts/calibrate_landmarks.py --cal CAL --held-out HELD [--views 0,3,6,9,12,15,18,21]
 
 Leg offsets (hips, knees, ankles): least squares of the 2-D reprojection of joint + R_bone @ o
 (o in the rest frame, x and y: depth offsets are not observable in one view) against mediapipe's
-keypoints, mirrored left/right. Shoulders, elbows and wrists are left at the joints: their
+keypoints, mirrored left/right. `--views 0,3,6,...` uses those ring views of each subject
+(relative to its front view) and fits o's depth (z) too, with the residual per view. Shoulders, elbows and wrists are left at the joints: their
 offsets did not hold on the held-out renders. Bone depths: for each bone kind, the slope of the
 truth's unit-direction z against mediapipe's (the table keeps a bone when it is >= 0.5 or the bone
 is a shoulder / hip line) and the mean difference.
@@ -39,21 +40,24 @@ LEGS = ("hip", "knee", "ankle")
 NAMES = [f"{s}_{p}" for s in ("left", "right") for p in LEGS]
 
 
-def collect(roots: str, body) -> list[dict]:
-    """Per render: mediapipe keypoints / metric landmarks and the true joints / rotations / camera."""
+def collect(roots: str, body, views: list[int] | None = None, max_subjects: int = 0) -> list[dict]:
+    """Per render: mediapipe keypoints / metric landmarks and the true joints / rotations / camera.
+    views: ring views relative to each subject's front view (default: the front view only)."""
     model = BodyModel(body)
     out = []
     for root in roots.split(","):
-        for rec in open_dataset(root, "all", 0, "free", cache_views=False):
-            try:
-                det, _ = detect_upright(np.ascontiguousarray(rec.view(rec.front_view), np.float32), None, name=rec.name)
-            except Exception as e:  # noqa: BLE001 - a render without a detection is skipped, and said
-                print(f"{rec.name}: skipped ({e})")
-                continue
+        for rec in open_dataset(root, "all", max_subjects, "free", cache_views=False):
             _, joints, rot = posed_body(model, params_from_record(rec))
-            cam = rec.cameras[rec.front_view]
-            out.append({"kp": det.keypoints, "world": det.world, "joints": joints, "rot": rot,
-                        "K": cam.K.double().numpy(), "W": cam.world_to_camera.double().numpy()})
+            for dv in views or [0]:
+                v = (rec.front_view + dv) % rec.num_views
+                try:
+                    det, _ = detect_upright(np.ascontiguousarray(rec.view(v), np.float32), None, name=rec.name)
+                except Exception as e:  # noqa: BLE001 - a render without a detection is skipped, and said
+                    print(f"{rec.name} view {v}: skipped ({e})")
+                    continue
+                cam = rec.cameras[v]
+                out.append({"kp": det.keypoints, "world": det.world, "joints": joints, "rot": rot, "view": dv,
+                            "K": cam.K.double().numpy(), "W": cam.world_to_camera.double().numpy()})
             print(f"{rec.name}: detected", flush=True)
     return out
 
@@ -67,19 +71,22 @@ def _leg_arrays(data: list[dict]):
 
 
 def _residual(o_left: torch.Tensor, arrays) -> tuple[torch.Tensor, torch.Tensor]:
-    """Reprojection residuals [N, 6, 2] in torso lengths for left-side offsets [3, 2] (x, y), mirrored."""
+    """Reprojection residuals [N, 6, 2] in torso lengths for left-side offsets [3, 2] (x, y) or
+    [3, 3] (x, y, z), mirrored."""
     kp, jt, rot, k, w, torso = arrays
-    o = torch.cat([o_left, o_left * torch.tensor([-1.0, 1.0], dtype=o_left.dtype)])
-    o3 = torch.cat([o, torch.zeros(len(o), 1, dtype=o.dtype)], 1)
+    mirror = torch.tensor([-1.0, 1.0, 1.0][:o_left.shape[1]], dtype=o_left.dtype)
+    o = torch.cat([o_left, o_left * mirror])
+    o3 = o if o.shape[1] == 3 else torch.cat([o, torch.zeros(len(o), 1, dtype=o.dtype)], 1)
     x = jt + (rot @ o3[None, :, :, None])[..., 0]
     pc = (w[:, None, :3, :3] @ x[..., None])[..., 0] + w[:, None, :3, 3]
     uv = pc[..., :2] / pc[..., 2:] * torch.stack([k[:, 0, 0], k[:, 1, 1]], -1)[:, None] + k[:, None, :2, 2]
     return (uv - kp[..., :2]) / torso[:, None, None], (kp[..., 2] > 0.5).double()
 
 
-def leg_offsets(cal: list[dict], held: list[dict]) -> None:
+def leg_offsets(cal: list[dict], held: list[dict], depth: bool = False) -> None:
+    """depth: also the offsets' z (observable only when the renders see the body from several sides)."""
     arrays = _leg_arrays(cal)
-    o = torch.zeros(3, 2, dtype=torch.float64, requires_grad=True)
+    o = torch.zeros(3, 3 if depth else 2, dtype=torch.float64, requires_grad=True)
     opt = torch.optim.LBFGS([o], max_iter=200, line_search_fn="strong_wolfe")
 
     def closure():
@@ -96,8 +103,14 @@ def leg_offsets(cal: list[dict], held: list[dict]) -> None:
             (r0, m), (r1, _) = _residual(torch.zeros_like(o), a), _residual(o, a)
             e0, e1 = ((r.norm(dim=-1) * m).sum() / m.sum() for r in (r0, r1))
             print(f"leg keypoint residual, {tag} ({len(d)} renders): {e0:.4f} -> {e1:.4f} torso lengths")
-    for part, (x, y) in zip(LEGS, o.detach().numpy()):
-        print(f"  {part:6s} offset (left side, m): x {x:+.4f}  y {y:+.4f}")
+            for dv in sorted({x["view"] for x in d}) if len({x["view"] for x in d}) > 1 else []:
+                sel = [x for x in d if x["view"] == dv]
+                a = _leg_arrays(sel)
+                (r0, m), (r1, _) = _residual(torch.zeros_like(o), a), _residual(o, a)
+                e0, e1 = ((r.norm(dim=-1) * m).sum() / m.sum() for r in (r0, r1))
+                print(f"    view +{dv:2d}: {e0:.4f} -> {e1:.4f}")
+    for part, xyz in zip(LEGS, o.detach().numpy()):
+        print(f"  {part:6s} offset (left side, m): " + "  ".join(f"{c} {v:+.4f}" for c, v in zip("xyz", xyz)))
 
 
 def bone_depths(cal: list[dict]) -> None:
@@ -122,11 +135,16 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cal", required=True, help="runner dataset folder(s) to calibrate on, comma-separated")
     ap.add_argument("--held-out", required=True, help="runner dataset folder(s) to check on, comma-separated")
+    ap.add_argument("--views", default="0", help="ring views relative to the front, comma-separated (default: 0); "
+                    "with several, the offsets' depth (z) is fitted too")
+    ap.add_argument("--max-subjects", type=int, default=0, help="per folder (0: all)")
     args = ap.parse_args()
     body = load_body("free")
-    cal, held = collect(args.cal, body), collect(args.held_out, body)
-    leg_offsets(cal, held)
-    bone_depths(cal)
+    views = [int(v) for v in args.views.split(",")]
+    cal = collect(args.cal, body, views, args.max_subjects)
+    held = collect(args.held_out, body, views, args.max_subjects)
+    leg_offsets(cal, held, depth=len(views) > 1)
+    bone_depths([d for d in cal if d["view"] == 0])
 
 
 if __name__ == "__main__":
