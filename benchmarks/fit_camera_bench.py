@@ -29,7 +29,7 @@ from idol_core.body import load_body  # noqa: E402
 from idol_core.body.params import body_vertices  # noqa: E402
 from idol_core.fit.api import FIT_THREADS, fit_image  # noqa: E402
 from idol_core.fit.gravity import tilt_angles_deg  # noqa: E402
-from idol_core.fit.smplify import FitBody, FitConfig  # noqa: E402
+from idol_core.fit.smplify import FitBody, FitConfig, config_overrides  # noqa: E402
 from idol_core.fit.synthetic import make_case, mpjpe_mm, root_angle_deg  # noqa: E402
 
 
@@ -68,7 +68,11 @@ def main() -> None:
     ap.add_argument("--fit-set", action="append", default=[], metavar="KEY=VALUE",
                     help="a FitConfig field for this run (repeatable; numbers only), e.g. w_gmm=0")
     args = ap.parse_args()
-    rows = run(args.cases, args.seed, args.pitch, {k: float(v) for k, v in (kv.split("=", 1) for kv in args.fit_set)})
+    try:
+        overrides = config_overrides(args.fit_set)
+    except ValueError as e:
+        ap.error(f"--fit-set {e}")
+    rows = run(args.cases, args.seed, args.pitch, overrides)
     print(f"{'case':>5s} {'vfov':>5s} {'pitch':>6s} | level camera: {'MPJPE':>6s} {'root':>5s} {'pitch':>5s} | "
           f"gravity step: {'MPJPE':>6s} {'root':>5s} {'pitch':>5s} {'focal%':>6s} {'depth%':>6s}")
     for r in rows:

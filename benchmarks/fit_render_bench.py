@@ -44,7 +44,7 @@ from idol_core.body.params import body_vertices  # noqa: E402
 from idol_core.fit.api import FIT_THREADS, fit_image  # noqa: E402
 from idol_core.fit.camera import mm_from_focal  # noqa: E402
 from idol_core.fit.gravity import body_up  # noqa: E402
-from idol_core.fit.smplify import FitBody, FitConfig  # noqa: E402
+from idol_core.fit.smplify import FitBody, FitConfig, config_overrides  # noqa: E402
 from idol_core.train.datasets import open_dataset  # noqa: E402
 from idol_core.train.records import params_from_record  # noqa: E402
 
@@ -124,7 +124,10 @@ def main() -> None:
                     help="a FitConfig field for this run (repeatable; numbers only), e.g. w_gmm=0.05")
     args = ap.parse_args()
     body = load_body("free")
-    cfg = FitConfig(**{k: float(v) for k, v in (kv.split("=", 1) for kv in args.fit_set)})
+    try:
+        cfg = FitConfig(**config_overrides(args.fit_set))
+    except ValueError as e:
+        ap.error(f"--fit-set {e}")
     fb = FitBody(body, cfg.num_betas, cfg.sil_points, cfg.seed)
     lo, hi = (float(v) for v in args.widen.split(","))
     rows = []

@@ -376,3 +376,16 @@ def test_the_fit_leaves_torch_threads_alone_unless_asked(free_body, monkeypatch)
     assert calls == []
     fit_image(case.image, free_body, FitConfig(iters=(5, 5, 5)), threads=1, **kw)
     assert calls == [1, before, 1, before] and torch.get_num_threads() == before  # body fit, clothing layer
+
+
+def test_config_overrides_take_numeric_fields_and_name_a_bad_pair():
+    """The benchmarks' --fit-set FIELD=NUMBER: numbers for numeric FitConfig fields (ints stay
+    ints); anything else is a ValueError naming the pair."""
+    from idol_core.fit.smplify import FitConfig, config_overrides
+
+    got = config_overrides(["w_gmm=0", "sil_points=1000", "focal_mm=50"])
+    assert got == {"w_gmm": 0.0, "sil_points": 1000, "focal_mm": 50.0} and isinstance(got["sil_points"], int)
+    assert FitConfig(**got).sil_points == 1000
+    for bad in ("bogus=1", "w_gmm", "w_gmm=x", "iters=3", "sil_points=1.5"):
+        with pytest.raises(ValueError, match=bad.split("=")[0]):
+            config_overrides([bad])

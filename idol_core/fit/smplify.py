@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
 import torch
@@ -74,6 +74,27 @@ class FitConfig:
     sil_grid: int = 256  # long side of the mask distance-transform grid (cells)
     sil_points: int = 2000  # body surface samples projected for the silhouette term
     seed: int = 0
+
+
+def config_overrides(pairs: list[str]) -> dict[str, float]:
+    """FIELD=NUMBER strings (the benchmarks' --fit-set) -> FitConfig keyword arguments; a ValueError
+    naming the pair for anything else (unknown field, no '=', not a number, a tuple field)."""
+    numeric = {f.name: f.type for f in fields(FitConfig) if f.type in ("float", "int", "float | None")}
+    out: dict[str, float] = {}
+    for kv in pairs:
+        key, sep, value = kv.partition("=")
+        try:
+            if not sep or key not in numeric:
+                raise ValueError
+            number = float(value)
+            if numeric[key] == "int":
+                if number != int(number):
+                    raise ValueError
+                number = int(number)
+            out[key] = number
+        except ValueError:
+            raise ValueError(f"{kv!r}: expected FIELD=NUMBER with FIELD a numeric FitConfig field") from None
+    return out
 
 
 SIDE_ON_RATIO = 0.6  # _initial_trans: shoulders this close across the image (of their width): started side-on
