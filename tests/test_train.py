@@ -512,3 +512,12 @@ def test_cameras_in_fit_world_see_an_estimated_fit_as_the_true_cameras_see_the_t
         cameras_in_fit_world(rec, views, far, free_body, align="bogus")
     unmoved = [rec.cameras[v] for v in views]  # without the scale, the far body is off in the other views
     assert min(np.abs(project(c, j_far) - project(c, j_true)).max() for c in unmoved) > 2.0
+
+
+def test_evaluate_names_a_bad_fit_placement_or_lens(free_body, tmp_path):
+    """eval --fit estimated's --align and --lens take their listed values only, checked before any work."""
+    from idol_core.train.evaluate import evaluate
+
+    for kw in ({"fit_align": "bogus"}, {"fit_lens": "exif"}, {"fit_source": "guessed"}):
+        with pytest.raises(ValueError, match=next(iter(kw))):
+            evaluate([], ["baseline"], tmp_path, free_body, **({"fit_source": "estimated"} | kw))

@@ -33,6 +33,9 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--align", default="rays", choices=["rays", "depth"],
                    help="with --fit estimated: one scale along the input camera's rays (default), or the "
                         "fitted body moved to the true pelvis depth unscaled (stops 23-26)")
+    p.add_argument("--lens", default="estimated", choices=["estimated", "known"],
+                   help="with --fit estimated: the fit searches the focal (default), or is given the input "
+                        "camera's (as a photo's EXIF gives it)")
     return p
 
 
@@ -54,7 +57,7 @@ def run(args: argparse.Namespace) -> int:
     metrics = evaluate(records, models, args.output, body, views=views, refine_steps=args.refine_steps,
                        refine_models=refine, num_gaussians=args.num_gaussians, seed=args.seed,
                        with_lpips=not args.no_lpips, grid_subjects=args.grid_subjects, device=args.device,
-                       fit_source=args.fit, fit_align=args.align)
+                       fit_source=args.fit, fit_align=args.align, fit_lens=args.lens)
     print(summary_table(metrics))
     print(f"wrote {args.output}/metrics.json and grid.png")
     return 0

@@ -84,15 +84,19 @@ def _azimuth(rec: SubjectRecord, v: int) -> float:
 def evaluate(records: Sequence[SubjectRecord], models: Sequence[str], out_dir, body: BodyModelData,
              views: Optional[Sequence[int]] = None, refine_steps: int = 0, refine_models: Optional[Sequence[str]] = None,
              num_gaussians: int = 50_000, seed: int = 0, with_lpips: bool = True, grid_subjects: int = 3,
-             device: str = "cpu", fit_source: str = "known", fit_align: str = "rays", log=print) -> dict:
+             device: str = "cpu", fit_source: str = "known", fit_align: str = "rays", fit_lens: str = "estimated",
+             log=print) -> dict:
     """Score `models` on `records`; write metrics.json + grid.png into out_dir. Returns the metrics.
     fit_source: "known" (the dataset's body and cameras) or "estimated" (the photo fit of the input
     view, the other views seen from its world after one scale alignment: cameras_in_fit_world's
-    fit_align, "rays" or "depth")."""
+    fit_align, "rays" or "depth"); fit_lens: the fit's focal searched ("estimated") or the input
+    camera's given to it ("known", as from a photo's EXIF)."""
     if fit_source not in FIT_SOURCES:
         raise ValueError(f"fit_source must be one of {FIT_SOURCES}, got {fit_source!r}")
     if fit_align not in FIT_ALIGNS:
         raise ValueError(f"fit_align must be one of {FIT_ALIGNS}, got {fit_align!r}")
+    if fit_lens not in ("estimated", "known"):
+        raise ValueError(f"fit_lens must be 'estimated' or 'known', got {fit_lens!r}")
     from ..model.inference import load_model
     from .forward import cached_weight_volume
 
@@ -123,7 +127,8 @@ def evaluate(records: Sequence[SubjectRecord], models: Sequence[str], out_dir, b
             fit = known_fit(rec)
             cams = [rec.cameras[v] for v in vs + [rec.front_view]]
         else:
-            fit = estimated_fit(photo, body)
+            lens = float(rec.cameras[rec.front_view].K[0, 0]) if fit_lens == "known" else None
+            fit = estimated_fit(photo, body, lens)
             cams = cameras_in_fit_world(rec, vs, fit, body, fit_align) + [fit_camera(rec, fit)]
         gviews = [min(vs, key=lambda v: abs(_azimuth(rec, v) - a)) for a in GRID_VIEWS_DEG]
         grid_rows = [[photo] + [rec.view(v) for v in gviews]]
@@ -149,6 +154,7 @@ def evaluate(records: Sequence[SubjectRecord], models: Sequence[str], out_dir, b
             + f" ({time.perf_counter() - t0:.0f}s)")
     metrics = {"models": {}, "subjects": [r.name for r in records], "fit": fit_source,
                "align": fit_align if fit_source == "estimated" else None,
+               "lens": fit_lens if fit_source == "estimated" else None,
                "views": "all but the front" if views is None else list(views),
                "num_gaussians": num_gaussians, "refine_steps": refine_steps, "lpips": with_lpips}
     for r in rows:

@@ -77,12 +77,13 @@ class EstimatedFit:
         return EstimatedFit(params, k, m)
 
 
-def estimated_fit(photo: np.ndarray, body: BodyModelData):
+def estimated_fit(photo: np.ndarray, body: BodyModelData, focal_px: float | None = None):
     """The photo fit (fit/api.fit_image: detection, focal search, clothing layer) of a subject's
-    input view [H, W, 3], as on a real photo: the avatar then lives with the fit's errors. -> FitResult."""
+    input view [H, W, 3], as on a real photo: the avatar then lives with the fit's errors.
+    focal_px: the lens given (a photo with EXIF) instead of searched. -> FitResult."""
     from ..fit.api import FIT_THREADS, fit_image
 
-    return fit_image(np.ascontiguousarray(photo, np.float32), body, threads=FIT_THREADS)
+    return fit_image(np.ascontiguousarray(photo, np.float32), body, focal_px=focal_px, threads=FIT_THREADS)
 
 
 FIT_ALIGNS = ("rays", "depth")
