@@ -77,7 +77,7 @@ def test_estimated_fits_are_cached_and_a_failed_fit_leaves_its_subject_out(rec, 
     b = dataclasses.replace(rec, name="syn_b")
     clothing = np.full(free_body.num_vertices, 0.04)
 
-    def fake_fit(photo, body, threads=None):
+    def fake_fit(photo, body, focal_px=None, threads=None):
         calls.append(photo.shape)
         if len(calls) == 2:
             raise IdolError("no person found in the photo")
