@@ -45,6 +45,7 @@ from idol_core.fit.api import FIT_THREADS, fit_image  # noqa: E402
 from idol_core.fit.camera import mm_from_focal  # noqa: E402
 from idol_core.fit.gravity import body_up  # noqa: E402
 from idol_core.fit.smplify import FitBody, FitConfig, config_overrides  # noqa: E402
+from idol_core.fit.synthetic import pa_mpjpe_mm  # noqa: E402
 from idol_core.train.datasets import open_dataset  # noqa: E402
 from idol_core.train.records import params_from_record  # noqa: E402
 
@@ -73,16 +74,6 @@ def pitch_deg(world_to_camera: np.ndarray) -> float:
     (gravity.tilt_angles_deg measures from the level camera diag(1, -1, -1): a camera turned
     to the side reads +-180 there)."""
     return float(np.degrees(np.arcsin(np.clip(-world_to_camera[2, 1], -1.0, 1.0))))
-
-
-def pa_mpjpe_mm(est: np.ndarray, true: np.ndarray) -> float:
-    """Mean joint error (mm) after the best similarity transform of est [N, 3] onto true [N, 3]."""
-    a, b = est - est.mean(0), true - true.mean(0)
-    u, s, vt = np.linalg.svd(a.T @ b)
-    d = np.sign(np.linalg.det(u @ vt))
-    r = u @ np.diag([1.0, 1.0, d]) @ vt  # a @ r ~ b
-    scale = (s * [1.0, 1.0, d]).sum() / (a * a).sum()
-    return float(1000 * np.linalg.norm(scale * a @ r - b, axis=1).mean())
 
 
 def score(body, rec, res, k: np.ndarray, view: int) -> dict:

@@ -137,16 +137,23 @@ def mpjpe_mm(body: BodyModelData, fitted: BodyParams, truth_joints: np.ndarray, 
     """Mean joint position error (mm) over the first `joints` SMPL-X joints (the body, no hands)
     after aligning the pelvis, or (procrustes=True) after the best similarity transform."""
     _, fj = body_vertices(body, fitted)
+    if procrustes:
+        return pa_mpjpe_mm(fj[:joints], truth_joints[:joints])
     a = fj[:joints] - fj[:1]
     b = truth_joints[:joints] - truth_joints[:1]
-    if procrustes:
-        a, b = a - a.mean(0), b - b.mean(0)
-        u, s, vt = np.linalg.svd(a.T @ b)
-        d = np.sign(np.linalg.det(u @ vt))
-        s[-1] *= d
-        u[:, -1] *= d
-        r = u @ vt  # rotation taking a onto b: a @ r
-        a = (s.sum() / (a ** 2).sum()) * a @ r
+    return float(np.linalg.norm(a - b, axis=1).mean() * 1000.0)
+
+
+def pa_mpjpe_mm(est: np.ndarray, true: np.ndarray) -> float:
+    """Mean joint position error (mm) of joints est [N, 3] against true [N, 3] after the best
+    similarity transform (rotation, scale, translation) of est onto true."""
+    a, b = est - est.mean(0), true - true.mean(0)
+    u, s, vt = np.linalg.svd(a.T @ b)
+    d = np.sign(np.linalg.det(u @ vt))
+    s[-1] *= d
+    u[:, -1] *= d
+    r = u @ vt  # rotation taking a onto b: a @ r
+    a = (s.sum() / (a ** 2).sum()) * a @ r
     return float(np.linalg.norm(a - b, axis=1).mean() * 1000.0)
 
 
