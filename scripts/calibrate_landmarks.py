@@ -10,8 +10,8 @@ JOINT_OFFSETS and BONE_DEPTH_TRUST (issue #20). Not run by tests: it prints the 
 Leg offsets (hips, knees, ankles): least squares of the 2-D reprojection of joint + R_bone @ o
 (o in the rest frame, x and y: depth offsets are not observable in one view) against mediapipe's
 keypoints, mirrored left/right. `--views 0,3,6,...` uses those ring views of each subject
-(relative to its front view) and fits o's depth (z) too, with the residual per view. Shoulders, elbows and wrists are left at the joints: their
-offsets did not hold on the held-out renders. Bone depths: for each bone kind, the slope of the
+(relative to its front view) and fits o's depth (z) too, with the residual per view. Shoulders,
+elbows and wrists are left at the joints: their offsets did not hold on the held-out renders. Bone depths: for each bone kind, the slope of the
 truth's unit-direction z against mediapipe's (the table keeps a bone when it is >= 0.5 or the bone
 is a shoulder / hip line) and the mean difference.
 """
@@ -97,18 +97,19 @@ def leg_offsets(cal: list[dict], held: list[dict], depth: bool = False) -> None:
         return loss
 
     opt.step(closure)
+
+    def errors(d: list[dict]) -> tuple[float, float]:
+        """Mean keypoint residual (torso lengths) of renders d at the joints and with the offsets."""
+        a = _leg_arrays(d)
+        (r0, m), (r1, _) = _residual(torch.zeros_like(o), a), _residual(o, a)
+        return tuple(float((r.norm(dim=-1) * m).sum() / m.sum()) for r in (r0, r1))
+
     with torch.no_grad():
         for tag, d in (("calibration", cal), ("held out", held)):
-            a = _leg_arrays(d)
-            (r0, m), (r1, _) = _residual(torch.zeros_like(o), a), _residual(o, a)
-            e0, e1 = ((r.norm(dim=-1) * m).sum() / m.sum() for r in (r0, r1))
-            print(f"leg keypoint residual, {tag} ({len(d)} renders): {e0:.4f} -> {e1:.4f} torso lengths")
-            for dv in sorted({x["view"] for x in d}) if len({x["view"] for x in d}) > 1 else []:
-                sel = [x for x in d if x["view"] == dv]
-                a = _leg_arrays(sel)
-                (r0, m), (r1, _) = _residual(torch.zeros_like(o), a), _residual(o, a)
-                e0, e1 = ((r.norm(dim=-1) * m).sum() / m.sum() for r in (r0, r1))
-                print(f"    view +{dv:2d}: {e0:.4f} -> {e1:.4f}")
+            print("leg keypoint residual, {} ({} renders): {:.4f} -> {:.4f} torso lengths".format(tag, len(d), *errors(d)))
+            views = sorted({x["view"] for x in d})
+            for dv in views if len(views) > 1 else []:
+                print("    view +{:2d}: {:.4f} -> {:.4f}".format(dv, *errors([x for x in d if x["view"] == dv])))
     for part, xyz in zip(LEGS, o.detach().numpy()):
         print(f"  {part:6s} offset (left side, m): " + "  ".join(f"{c} {v:+.4f}" for c, v in zip("xyz", xyz)))
 

@@ -34,7 +34,8 @@ from ..io.atomic import write_text_atomic
 from ..render import Camera, GaussianSet, render
 from .losses import image_metrics, mean
 from .plots import grid_image, label_grid
-from .fitted import FIT_ALIGNS, FIT_SOURCES, cameras_in_fit_world, estimated_fit, fit_camera  # noqa: F401 (re-exported)
+from .fitted import (FIT_ALIGNS, FIT_LENSES, FIT_SOURCES, cameras_in_fit_world, estimated_fit,  # noqa: F401 (re-exported)
+                     fit_camera)
 from .records import KnownFit, SubjectRecord, known_fit, params_from_record, person_mask  # noqa: F401 (re-exported)
 
 GRID_VIEWS_DEG = (45, 90, 180, 270)
@@ -95,8 +96,8 @@ def evaluate(records: Sequence[SubjectRecord], models: Sequence[str], out_dir, b
         raise ValueError(f"fit_source must be one of {FIT_SOURCES}, got {fit_source!r}")
     if fit_align not in FIT_ALIGNS:
         raise ValueError(f"fit_align must be one of {FIT_ALIGNS}, got {fit_align!r}")
-    if fit_lens not in ("estimated", "known"):
-        raise ValueError(f"fit_lens must be 'estimated' or 'known', got {fit_lens!r}")
+    if fit_lens not in FIT_LENSES:
+        raise ValueError(f"fit_lens must be one of {FIT_LENSES}, got {fit_lens!r}")
     from ..model.inference import load_model
     from .forward import cached_weight_volume
 

@@ -86,7 +86,8 @@ def estimated_fit(photo: np.ndarray, body: BodyModelData, focal_px: float | None
     return fit_image(np.ascontiguousarray(photo, np.float32), body, focal_px=focal_px, threads=FIT_THREADS)
 
 
-FIT_ALIGNS = ("rays", "depth")
+FIT_ALIGNS = ("rays", "depth")  # cameras_in_fit_world's placements
+FIT_LENSES = ("estimated", "known")  # the estimated fit's focal: searched, or the input camera's given
 
 
 def cameras_in_fit_world(rec: SubjectRecord, views: Sequence[int], fit, body: BodyModelData,
@@ -111,7 +112,10 @@ def cameras_in_fit_world(rec: SubjectRecord, views: Sequence[int], fit, body: Bo
     _, j_fit = body_vertices(body, fit.params)
     pelvis = we[:3, :3] @ j_fit[0] + we[:3, 3]  # in the input camera
     true_depth = (wf[:3, :3] @ j_true[0] + wf[:3, 3])[2]
-    scale, shift = (pelvis[2] / true_depth, np.zeros(3)) if align == "rays" else (1.0, (true_depth / pelvis[2] - 1.0) * pelvis)
+    if align == "rays":  # the rig scaled about the input camera
+        scale, shift = pelvis[2] / true_depth, np.zeros(3)
+    else:  # the body moved along the input camera's ray through its pelvis
+        scale, shift = 1.0, (true_depth / pelvis[2] - 1.0) * pelvis
     out = []
     for v in views:
         cam = rec.cameras[v]
